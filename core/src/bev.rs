@@ -1,0 +1,192 @@
+//! The LiDAR BEV feature builder: points in the ego frame → a [channels, H, W] raster.
+//!
+//! Layout: row 0 is the far front (x = +range), rows go backwards; column 0 is the far left
+//! (y = +range), columns go right. So the raster looks like a map with the ego's forward up.
+//! Channel 0 counts points above `height_split` (obstacles), channel 1 points at or below it
+//! (ground returns); with `intensity_channel`, channel 2 holds the mean intensity of the ground
+//! returns (lane markings are bright). Counts are capped at `max_points_per_pixel` and divided by it.
+
+use serde::{Deserialize, Serialize};
+
+/// One LiDAR return in the ego frame; `z` is height above the ground plane at the ego.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+pub struct LidarPoint {
+    pub x: f32,
+    pub y: f32,
+    pub z: f32,
+    pub intensity: f32,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BevConfig {
+    /// Pixels per side (the raster is square and centred on the ego rear axle).
+    pub size: usize,
+    /// Metres per pixel.
+    pub resolution: f64,
+    /// Points at or below this height are ground returns.
+    pub height_split: f32,
+    /// Points above this height (or below `min_height`) are dropped.
+    pub max_height: f32,
+    pub min_height: f32,
+    /// Per-pixel cap of the point counts.
+    pub max_points_per_pixel: u32,
+    pub intensity_channel: bool,
+}
+
+impl Default for BevConfig {
+    fn default() -> Self {
+        Self {
+            size: 256,
+            resolution: 0.25,
+            height_split: 0.2,
+            max_height: 3.5,
+            min_height: -1.0,
+            max_points_per_pixel: 5,
+            intensity_channel: false,
+        }
+    }
+}
+
+impl BevConfig {
+    pub fn channels(&self) -> usize {
+        if self.intensity_channel {
+            3
+        } else {
+            2
+        }
+    }
+
+    /// Half the side length, in metres.
+    pub fn range(&self) -> f64 {
+        self.size as f64 * self.resolution / 2.0
+    }
+
+    /// The (row, column) of an ego-frame position, or `None` outside the raster.
+    pub fn cell(&self, x: f64, y: f64) -> Option<(usize, usize)> {
+        let r = self.range();
+        let row = ((r - x) / self.resolution).floor();
+        let col = ((r - y) / self.resolution).floor();
+        let n = self.size as f64;
+        if row >= 0.0 && row < n && col >= 0.0 && col < n {
+            Some((row as usize, col as usize))
+        } else {
+            None
+        }
+    }
+
+    /// The ego-frame position of a cell's centre.
+    pub fn cell_center(&self, row: usize, col: usize) -> (f64, f64) {
+        let r = self.range();
+        (r - (row as f64 + 0.5) * self.resolution, r - (col as f64 + 0.5) * self.resolution)
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
+        if self.size == 0 || !(self.resolution > 0.0) || self.max_points_per_pixel == 0 {
+            return Err("BEV size, resolution and max_points_per_pixel must be positive".into());
+        }
+        if !(self.min_height < self.height_split && self.height_split < self.max_height) {
+            return Err("BEV heights must satisfy min_height < height_split < max_height".into());
+        }
+        Ok(())
+    }
+}
+
+/// A BEV raster, [channels, size, size] row-major f32.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BevRaster {
+    pub channels: usize,
+    pub size: usize,
+    pub data: Vec<f32>,
+}
+
+impl BevRaster {
+    pub fn get(&self, channel: usize, row: usize, col: usize) -> f32 {
+        self.data[(channel * self.size + row) * self.size + col]
+    }
+
+    pub fn shape(&self) -> [usize; 3] {
+        [self.channels, self.size, self.size]
+    }
+}
+
+/// Builds the raster from points in the ego frame. Non-finite points are dropped.
+pub fn build_bev(points: &[LidarPoint], cfg: &BevConfig) -> BevRaster {
+    let n = cfg.size;
+    let plane = n * n;
+    let mut counts = vec![0u32; 2 * plane];
+    let mut intensity_sum = vec![0f32; if cfg.intensity_channel { plane } else { 0 }];
+    for p in points {
+        if !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()) {
+            continue;
+        }
+        if p.z > cfg.max_height || p.z < cfg.min_height {
+            continue;
+        }
+        let Some((row, col)) = cfg.cell(p.x as f64, p.y as f64) else { continue };
+        let ground = p.z <= cfg.height_split;
+        let idx = if ground { plane } else { 0 } + row * n + col;
+        counts[idx] += 1;
+        if ground && cfg.intensity_channel && p.intensity.is_finite() {
+            intensity_sum[row * n + col] += p.intensity;
+        }
+    }
+    let cap = cfg.max_points_per_pixel;
+    let mut data = Vec::with_capacity(cfg.channels() * plane);
+    data.extend(counts.iter().map(|&c| c.min(cap) as f32 / cap as f32));
+    if cfg.intensity_channel {
+        data.extend((0..plane).map(|i| {
+            let c = counts[plane + i];
+            if c == 0 {
+                0.0
+            } else {
+                intensity_sum[i] / c as f32
+            }
+        }));
+    }
+    BevRaster { channels: cfg.channels(), size: n, data }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pt(x: f32, y: f32, z: f32) -> LidarPoint {
+        LidarPoint { x, y, z, intensity: 0.5 }
+    }
+
+    #[test]
+    fn hand_placed_points_land_in_expected_cells() {
+        let cfg = BevConfig { size: 8, resolution: 1.0, ..Default::default() };
+        // Range ±4 m. x = 3.5 (front) → row 0; y = 3.5 (left) → col 0.
+        let bev = build_bev(&[pt(3.5, 3.5, 1.0), pt(-3.5, -3.5, 0.0), pt(0.5, -0.5, 0.1)], &cfg);
+        assert_eq!(bev.shape(), [2, 8, 8]);
+        assert_eq!(bev.get(0, 0, 0), 0.2);
+        assert_eq!(bev.get(1, 7, 7), 0.2);
+        assert_eq!(bev.get(1, 3, 4), 0.2);
+        assert_eq!(bev.data.iter().filter(|&&v| v > 0.0).count(), 3);
+        assert_eq!(cfg.cell(0.5, -0.5), Some((3, 4)));
+        let (cx, cy) = cfg.cell_center(3, 4);
+        assert_eq!((cx, cy), (0.5, -0.5));
+    }
+
+    #[test]
+    fn out_of_range_and_above_the_cut_are_dropped() {
+        let cfg = BevConfig { size: 8, resolution: 1.0, ..Default::default() };
+        let bev = build_bev(
+            &[pt(4.5, 0.0, 0.5), pt(0.0, -4.01, 0.5), pt(0.0, 0.0, 3.6), pt(0.0, 0.0, -1.5), pt(f32::NAN, 0.0, 0.0)],
+            &cfg,
+        );
+        assert!(bev.data.iter().all(|&v| v == 0.0));
+    }
+
+    #[test]
+    fn the_cap_holds() {
+        let cfg = BevConfig { size: 4, resolution: 1.0, max_points_per_pixel: 3, intensity_channel: true, ..Default::default() };
+        let pts: Vec<_> = (0..10).map(|_| pt(0.5, 0.5, 0.0)).collect();
+        let bev = build_bev(&pts, &cfg);
+        assert_eq!(bev.channels, 3);
+        assert_eq!(bev.get(1, 1, 1), 1.0);
+        assert_eq!(bev.get(2, 1, 1), 0.5);
+        assert!(bev.data.iter().all(|&v| v <= 1.0));
+    }
+}
