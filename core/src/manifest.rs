@@ -15,20 +15,39 @@ use std::path::Path;
 /// Bumped whenever a field changes meaning; a reader refuses other versions.
 pub const MANIFEST_FORMAT_VERSION: u32 = 1;
 
-/// A ResNet-style backbone: a stride-2 3×3 stem, then stages of basic blocks, the first block
-/// of each stage with stride 2. ResNet-34 is `stage_channels = [64, 128, 256, 512]`,
-/// `blocks_per_stage = [3, 4, 6, 3]`.
+/// A ResNet-style backbone: a stride-2 stem convolution (`stem_kernel` × `stem_kernel`, then
+/// BN + ReLU, then optionally a 3×3 stride-2 max-pool), then stages of basic blocks. The first
+/// block of each stage has stride 2, except the first stage's when the stem pools (as ResNet).
+/// ResNet-34: `stem_kernel = 7`, `stem_max_pool = true`, `stage_channels = [64, 128, 256, 512]`,
+/// `blocks_per_stage = [3, 4, 6, 3]`: stride 32.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct BackboneConfig {
     pub stem_channels: usize,
+    pub stem_kernel: usize,
+    pub stem_max_pool: bool,
     pub stage_channels: Vec<usize>,
     pub blocks_per_stage: Vec<usize>,
 }
 
 impl BackboneConfig {
+    /// The stride of the first block of stage `s`.
+    pub fn stage_stride(&self, s: usize) -> usize {
+        if s == 0 && self.stem_max_pool {
+            1
+        } else {
+            2
+        }
+    }
+
     /// Total downsampling factor of the backbone.
     pub fn stride(&self) -> usize {
-        2usize.pow(1 + self.stage_channels.len() as u32)
+        let stem = if self.stem_max_pool { 4 } else { 2 };
+        stem * (0..self.stage_channels.len()).map(|s| self.stage_stride(s)).product::<usize>()
+    }
+
+    /// Channels of the output feature map.
+    pub fn out_channels(&self) -> usize {
+        *self.stage_channels.last().unwrap_or(&self.stem_channels)
     }
 }
 
@@ -252,6 +271,21 @@ impl Manifest {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn resnet34_stride_is_32() {
+        let r34 = BackboneConfig {
+            stem_channels: 64,
+            stem_kernel: 7,
+            stem_max_pool: true,
+            stage_channels: vec![64, 128, 256, 512],
+            blocks_per_stage: vec![3, 4, 6, 3],
+        };
+        assert_eq!(r34.stride(), 32);
+        assert_eq!(r34.out_channels(), 512);
+        let small = BackboneConfig { stem_channels: 8, stem_kernel: 3, stem_max_pool: false, stage_channels: vec![16, 32], blocks_per_stage: vec![1, 1] };
+        assert_eq!(small.stride(), 8);
+    }
 
     #[test]
     fn hash_is_hex_sha256() {
