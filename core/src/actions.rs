@@ -63,7 +63,10 @@ impl Default for ActionBins {
 
 impl ActionBins {
     pub fn action(&self, index: ActionIndex) -> Action {
-        Action { accel: self.accel[index.accel_bin()], yaw_rate: self.yaw_rate[index.yaw_bin()] }
+        Action {
+            accel: self.accel[index.accel_bin()],
+            yaw_rate: self.yaw_rate[index.yaw_bin()],
+        }
     }
 
     pub fn accel_step(&self) -> f64 {
@@ -94,7 +97,7 @@ impl ActionBins {
             ));
         }
         for (name, v) in [("accel", &self.accel), ("yaw_rate", &self.yaw_rate)] {
-            if v.windows(2).any(|w| !(w[1] > w[0])) || v.iter().any(|x| !x.is_finite()) {
+            if v.windows(2).any(|w| w[1] <= w[0] || w[1].is_nan()) || v.iter().any(|x| !x.is_finite()) {
                 return Err(format!("{name} bins must be finite and strictly increasing"));
             }
         }

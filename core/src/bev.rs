@@ -77,11 +77,14 @@ impl BevConfig {
     /// The ego-frame position of a cell's centre.
     pub fn cell_center(&self, row: usize, col: usize) -> (f64, f64) {
         let r = self.range();
-        (r - (row as f64 + 0.5) * self.resolution, r - (col as f64 + 0.5) * self.resolution)
+        (
+            r - (row as f64 + 0.5) * self.resolution,
+            r - (col as f64 + 0.5) * self.resolution,
+        )
     }
 
     pub fn validate(&self) -> Result<(), String> {
-        if self.size == 0 || !(self.resolution > 0.0) || self.max_points_per_pixel == 0 {
+        if self.size == 0 || self.resolution.is_nan() || self.resolution <= 0.0 || self.max_points_per_pixel == 0 {
             return Err("BEV size, resolution and max_points_per_pixel must be positive".into());
         }
         if !(self.min_height < self.height_split && self.height_split < self.max_height) {
@@ -122,7 +125,9 @@ pub fn build_bev(points: &[LidarPoint], cfg: &BevConfig) -> BevRaster {
         if p.z > cfg.max_height || p.z < cfg.min_height {
             continue;
         }
-        let Some((row, col)) = cfg.cell(p.x as f64, p.y as f64) else { continue };
+        let Some((row, col)) = cfg.cell(p.x as f64, p.y as f64) else {
+            continue;
+        };
         let ground = p.z <= cfg.height_split;
         let idx = if ground { plane } else { 0 } + row * n + col;
         counts[idx] += 1;
@@ -143,7 +148,11 @@ pub fn build_bev(points: &[LidarPoint], cfg: &BevConfig) -> BevRaster {
             }
         }));
     }
-    BevRaster { channels: cfg.channels(), size: n, data }
+    BevRaster {
+        channels: cfg.channels(),
+        size: n,
+        data,
+    }
 }
 
 #[cfg(test)]
@@ -151,12 +160,21 @@ mod tests {
     use super::*;
 
     fn pt(x: f32, y: f32, z: f32) -> LidarPoint {
-        LidarPoint { x, y, z, intensity: 0.5 }
+        LidarPoint {
+            x,
+            y,
+            z,
+            intensity: 0.5,
+        }
     }
 
     #[test]
     fn hand_placed_points_land_in_expected_cells() {
-        let cfg = BevConfig { size: 8, resolution: 1.0, ..Default::default() };
+        let cfg = BevConfig {
+            size: 8,
+            resolution: 1.0,
+            ..Default::default()
+        };
         // Range ±4 m. x = 3.5 (front) → row 0; y = 3.5 (left) → col 0.
         let bev = build_bev(&[pt(3.5, 3.5, 1.0), pt(-3.5, -3.5, 0.0), pt(0.5, -0.5, 0.1)], &cfg);
         assert_eq!(bev.shape(), [2, 8, 8]);
@@ -171,9 +189,19 @@ mod tests {
 
     #[test]
     fn out_of_range_and_above_the_cut_are_dropped() {
-        let cfg = BevConfig { size: 8, resolution: 1.0, ..Default::default() };
+        let cfg = BevConfig {
+            size: 8,
+            resolution: 1.0,
+            ..Default::default()
+        };
         let bev = build_bev(
-            &[pt(4.5, 0.0, 0.5), pt(0.0, -4.01, 0.5), pt(0.0, 0.0, 3.6), pt(0.0, 0.0, -1.5), pt(f32::NAN, 0.0, 0.0)],
+            &[
+                pt(4.5, 0.0, 0.5),
+                pt(0.0, -4.01, 0.5),
+                pt(0.0, 0.0, 3.6),
+                pt(0.0, 0.0, -1.5),
+                pt(f32::NAN, 0.0, 0.0),
+            ],
             &cfg,
         );
         assert!(bev.data.iter().all(|&v| v == 0.0));
@@ -181,7 +209,13 @@ mod tests {
 
     #[test]
     fn the_cap_holds() {
-        let cfg = BevConfig { size: 4, resolution: 1.0, max_points_per_pixel: 3, intensity_channel: true, ..Default::default() };
+        let cfg = BevConfig {
+            size: 4,
+            resolution: 1.0,
+            max_points_per_pixel: 3,
+            intensity_channel: true,
+            ..Default::default()
+        };
         let pts: Vec<_> = (0..10).map(|_| pt(0.5, 0.5, 0.0)).collect();
         let bev = build_bev(&pts, &cfg);
         assert_eq!(bev.channels, 3);

@@ -40,7 +40,12 @@ pub struct StepDelta {
 impl EgoState {
     /// The state at time t: at the origin of its own frame.
     pub fn initial(speed: f64) -> Self {
-        Self { x: 0.0, y: 0.0, v: speed.max(0.0), heading: 0.0 }
+        Self {
+            x: 0.0,
+            y: 0.0,
+            v: speed.max(0.0),
+            heading: 0.0,
+        }
     }
 
     /// The model's input vector (x, y, v, θ) as f32, the `state` tensor of the step graph.
@@ -77,7 +82,12 @@ pub fn delta(v: f64, dt: f64, action: Action) -> StepDelta {
     let half = 0.5 * dtheta;
     let chord = distance * sinc(half);
     let (s, c) = half.sin_cos();
-    StepDelta { dx: chord * c, dy: chord * s, dv: v_next - v, dtheta }
+    StepDelta {
+        dx: chord * c,
+        dy: chord * s,
+        dv: v_next - v,
+        dtheta,
+    }
 }
 
 /// One step of Eq. 2: applies `action` for `dt` to `state` (both in the frame of t).
@@ -110,14 +120,36 @@ mod tests {
 
     #[test]
     fn straight_constant_speed() {
-        let s = step(&EgoState::initial(10.0), Action { accel: 0.0, yaw_rate: 0.0 }, 0.5);
-        assert_eq!(s, EgoState { x: 5.0, y: 0.0, v: 10.0, heading: 0.0 });
+        let s = step(
+            &EgoState::initial(10.0),
+            Action {
+                accel: 0.0,
+                yaw_rate: 0.0,
+            },
+            0.5,
+        );
+        assert_eq!(
+            s,
+            EgoState {
+                x: 5.0,
+                y: 0.0,
+                v: 10.0,
+                heading: 0.0
+            }
+        );
     }
 
     #[test]
     fn constant_turn_is_a_circular_arc() {
         // v = 10, ψ̇ = 0.5 → radius 20; after 0.5 s the heading is 0.25.
-        let s = step(&EgoState::initial(10.0), Action { accel: 0.0, yaw_rate: 0.5 }, 0.5);
+        let s = step(
+            &EgoState::initial(10.0),
+            Action {
+                accel: 0.0,
+                yaw_rate: 0.5,
+            },
+            0.5,
+        );
         assert!((s.x - 20.0 * 0.25f64.sin()).abs() < 1e-12);
         assert!((s.y - 20.0 * (1.0 - 0.25f64.cos())).abs() < 1e-12);
         assert!((s.heading - 0.25).abs() < 1e-15);
@@ -126,11 +158,25 @@ mod tests {
     #[test]
     fn braking_stops_within_the_step() {
         // v = 2, a = -8: stops after 0.25 s having travelled 0.25 m, and turns only while moving.
-        let s = step(&EgoState::initial(2.0), Action { accel: -8.0, yaw_rate: 1.0 }, 0.5);
+        let s = step(
+            &EgoState::initial(2.0),
+            Action {
+                accel: -8.0,
+                yaw_rate: 1.0,
+            },
+            0.5,
+        );
         assert_eq!(s.v, 0.0);
         assert!((s.heading - 0.25).abs() < 1e-15);
         assert!(((s.x).hypot(s.y) - 0.25 * sinc(0.125)).abs() < 1e-12);
-        let still = step(&s, Action { accel: -3.0, yaw_rate: 1.5 }, 0.5);
+        let still = step(
+            &s,
+            Action {
+                accel: -3.0,
+                yaw_rate: 1.5,
+            },
+            0.5,
+        );
         assert_eq!((still.x, still.y, still.v, still.heading), (s.x, s.y, 0.0, s.heading));
     }
 

@@ -40,7 +40,13 @@ pub struct LabelConfig {
 
 impl Default for LabelConfig {
     fn default() -> Self {
-        Self { horizon: 3, horizon_decay: DECAY, dt: 0.5, max_position_error: 1.0, exact_tolerance: 1e-6 }
+        Self {
+            horizon: 3,
+            horizon_decay: DECAY,
+            dt: 0.5,
+            max_position_error: 1.0,
+            exact_tolerance: 1e-6,
+        }
     }
 }
 
@@ -96,7 +102,11 @@ fn one_step_inverse(state: &EgoState, target: &Pose2, dt: f64) -> (f64, f64) {
         return (accel, 0.0);
     }
     let half = local.y.atan2(local.x);
-    let sinc = if half.abs() < 1e-4 { 1.0 - half * half / 6.0 } else { half.sin() / half };
+    let sinc = if half.abs() < 1e-4 {
+        1.0 - half * half / 6.0
+    } else {
+        half.sin() / half
+    };
     let distance = chord / sinc;
     let accel = 2.0 * (distance - state.v * dt) / (dt * dt);
     (accel, 2.0 * half / dt)
@@ -118,7 +128,10 @@ pub fn infer_labels(gt: &[Pose2], initial_speed: f64, bins: &ActionBins, cfg: &L
     let mut reconstructed = Vec::with_capacity(gt.len());
     let mut out_of_range = false;
     let a_hi = bins.accel[ACCEL_BINS - 1] + bins.accel_step();
-    let (w_lo, w_hi) = (bins.yaw_rate[0] - bins.yaw_step(), bins.yaw_rate[YAW_RATE_BINS - 1] + bins.yaw_step());
+    let (w_lo, w_hi) = (
+        bins.yaw_rate[0] - bins.yaw_step(),
+        bins.yaw_rate[YAW_RATE_BINS - 1] + bins.yaw_step(),
+    );
 
     for k in 0..gt.len() {
         let target = &gt[k];
@@ -156,9 +169,17 @@ pub fn infer_labels(gt: &[Pose2], initial_speed: f64, bins: &ActionBins, cfg: &L
         reconstructed.push(state);
     }
 
-    let errors: Vec<f64> = reconstructed.iter().zip(gt).map(|(s, g)| s.pose().distance(g)).collect();
+    let errors: Vec<f64> = reconstructed
+        .iter()
+        .zip(gt)
+        .map(|(s, g)| s.pose().distance(g))
+        .collect();
     let max_error = errors.iter().cloned().fold(0.0, f64::max);
-    let mean_error = if errors.is_empty() { 0.0 } else { errors.iter().sum::<f64>() / errors.len() as f64 };
+    let mean_error = if errors.is_empty() {
+        0.0
+    } else {
+        errors.iter().sum::<f64>() / errors.len() as f64
+    };
     let filtered = if out_of_range {
         Some(FilterReason::ActionOutOfRange)
     } else if max_error > cfg.max_position_error {
@@ -166,13 +187,27 @@ pub fn infer_labels(gt: &[Pose2], initial_speed: f64, bins: &ActionBins, cfg: &L
     } else {
         None
     };
-    LabelResult { actions, reconstructed, max_error, mean_error, filtered }
+    LabelResult {
+        actions,
+        reconstructed,
+        max_error,
+        mean_error,
+        filtered,
+    }
 }
 
 /// Greedy descent over the 8-neighbourhood of the action grid, first with a coarse stride, then
 /// with stride 1. The held-action cost is smooth in both axes, so this finds the grid optimum
 /// in a few dozen evaluations instead of 8192.
-fn hill_climb(state: &EgoState, bins: &ActionBins, ia: usize, iw: usize, gt: &[Pose2], dt: f64, decay: f64) -> ActionIndex {
+fn hill_climb(
+    state: &EgoState,
+    bins: &ActionBins,
+    ia: usize,
+    iw: usize,
+    gt: &[Pose2],
+    dt: f64,
+    decay: f64,
+) -> ActionIndex {
     let mut best = (ia as i64, iw as i64);
     let mut best_cost = held_cost(state, bins, ActionIndex::from_bins(ia, iw), gt, dt, decay);
     for stride in [4i64, 1] {
@@ -187,7 +222,14 @@ fn hill_climb(state: &EgoState, bins: &ActionBins, ia: usize, iw: usize, gt: &[P
                     if i < 0 || j < 0 || i >= ACCEL_BINS as i64 || j >= YAW_RATE_BINS as i64 {
                         continue;
                     }
-                    let c = held_cost(state, bins, ActionIndex::from_bins(i as usize, j as usize), gt, dt, decay);
+                    let c = held_cost(
+                        state,
+                        bins,
+                        ActionIndex::from_bins(i as usize, j as usize),
+                        gt,
+                        dt,
+                        decay,
+                    );
                     if c < best_cost {
                         best_cost = c;
                         best = (i, j);
@@ -280,26 +322,57 @@ mod tests {
         let mut agree = 0;
         let cases = 200;
         for _ in 0..cases {
-            let state = EgoState { x: 0.0, y: 0.0, v: rng.random_range(0.5..25.0), heading: 0.0 };
+            let state = EgoState {
+                x: 0.0,
+                y: 0.0,
+                v: rng.random_range(0.5..25.0),
+                heading: 0.0,
+            };
             // GT: a held continuous action plus noise, so the optimum is off-grid.
-            let a = crate::kinematics::Action { accel: rng.random_range(-4.0..3.0), yaw_rate: rng.random_range(-0.5..0.5) };
+            let a = crate::kinematics::Action {
+                accel: rng.random_range(-4.0..3.0),
+                yaw_rate: rng.random_range(-0.5..0.5),
+            };
             let mut s = state;
             let gt: Vec<Pose2> = (0..3)
                 .map(|_| {
                     s = step(&s, a, 0.5);
-                    Pose2::new(s.x + rng.random_range(-0.1..0.1), s.y + rng.random_range(-0.1..0.1), s.heading)
+                    Pose2::new(
+                        s.x + rng.random_range(-0.1..0.1),
+                        s.y + rng.random_range(-0.1..0.1),
+                        s.heading,
+                    )
                 })
                 .collect();
             let (ea, ew) = one_step_inverse(&state, &gt[0], 0.5);
-            let climbed = hill_climb(&state, &bins, bins.nearest_accel(ea), bins.nearest_yaw(ew), &gt, 0.5, 0.25);
+            let climbed = hill_climb(
+                &state,
+                &bins,
+                bins.nearest_accel(ea),
+                bins.nearest_yaw(ew),
+                &gt,
+                0.5,
+                0.25,
+            );
             let best = (0..crate::actions::JOINT_ACTIONS)
                 .map(|j| ActionIndex(j as u16))
-                .min_by(|x, y| held_cost(&state, &bins, *x, &gt, 0.5, 0.25).total_cmp(&held_cost(&state, &bins, *y, &gt, 0.5, 0.25)))
+                .min_by(|x, y| {
+                    held_cost(&state, &bins, *x, &gt, 0.5, 0.25)
+                        .total_cmp(&held_cost(&state, &bins, *y, &gt, 0.5, 0.25))
+                })
                 .unwrap();
-            let (c1, c2) = (held_cost(&state, &bins, climbed, &gt, 0.5, 0.25), held_cost(&state, &bins, best, &gt, 0.5, 0.25));
-            if c1 <= c2 + 1e-12 { agree += 1; }
+            let (c1, c2) = (
+                held_cost(&state, &bins, climbed, &gt, 0.5, 0.25),
+                held_cost(&state, &bins, best, &gt, 0.5, 0.25),
+            );
+            if c1 <= c2 + 1e-12 {
+                agree += 1;
+            }
         }
-        assert!(agree >= cases * 99 / 100, "hill climb found the optimum in {agree}/{cases} cases");
+        assert!(
+            agree >= cases * 99 / 100,
+            "hill climb found the optimum in {agree}/{cases} cases"
+        );
     }
 
     #[test]

@@ -42,7 +42,9 @@ impl BackboneConfig {
     /// Total downsampling factor of the backbone.
     pub fn stride(&self) -> usize {
         let stem = if self.stem_max_pool { 4 } else { 2 };
-        stem * (0..self.stage_channels.len()).map(|s| self.stage_stride(s)).product::<usize>()
+        stem * (0..self.stage_channels.len())
+            .map(|s| self.stage_stride(s))
+            .product::<usize>()
     }
 
     /// Channels of the output feature map.
@@ -111,14 +113,21 @@ impl ModelConfig {
     }
 
     pub fn validate(&self) -> Result<(), String> {
-        if self.n_heads == 0 || self.d_model % self.n_heads != 0 {
-            return Err(format!("d_model {} must be a multiple of n_heads {}", self.d_model, self.n_heads));
+        if self.n_heads == 0 || !self.d_model.is_multiple_of(self.n_heads) {
+            return Err(format!(
+                "d_model {} must be a multiple of n_heads {}",
+                self.d_model, self.n_heads
+            ));
         }
         if self.backbone.stage_channels.len() != self.backbone.blocks_per_stage.len() {
             return Err("backbone.stage_channels and backbone.blocks_per_stage differ in length".into());
         }
-        if self.bev.size % self.backbone.stride() != 0 {
-            return Err(format!("bev.size {} is not a multiple of the backbone stride {}", self.bev.size, self.backbone.stride()));
+        if !self.bev.size.is_multiple_of(self.backbone.stride()) {
+            return Err(format!(
+                "bev.size {} is not a multiple of the backbone stride {}",
+                self.bev.size,
+                self.backbone.stride()
+            ));
         }
         if self.tisa && self.tisa_slots == 0 {
             return Err("tisa_slots must be positive when TISA is on".into());
@@ -228,20 +237,33 @@ impl Manifest {
     /// Reads and checks a manifest: format version, config, bins, kinematics and horizon.
     pub fn load(path: &Path) -> Result<Manifest, ManifestError> {
         let p = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| ManifestError::Io { path: p.clone(), source })?;
-        let m: Manifest = serde_json::from_str(&text).map_err(|e| ManifestError::Invalid { path: p.clone(), message: e.to_string() })?;
-        m.check().map_err(|message| ManifestError::Invalid { path: p, message })?;
+        let text = std::fs::read_to_string(path).map_err(|source| ManifestError::Io {
+            path: p.clone(),
+            source,
+        })?;
+        let m: Manifest = serde_json::from_str(&text).map_err(|e| ManifestError::Invalid {
+            path: p.clone(),
+            message: e.to_string(),
+        })?;
+        m.check()
+            .map_err(|message| ManifestError::Invalid { path: p, message })?;
         Ok(m)
     }
 
     pub fn check(&self) -> Result<(), String> {
         if self.format_version != MANIFEST_FORMAT_VERSION {
-            return Err(format!("format_version {} is not the supported {}", self.format_version, MANIFEST_FORMAT_VERSION));
+            return Err(format!(
+                "format_version {} is not the supported {}",
+                self.format_version, MANIFEST_FORMAT_VERSION
+            ));
         }
         self.config.validate()?;
         self.actions.validate()?;
         if self.kinematics.model != KINEMATIC_MODEL {
-            return Err(format!("kinematic model {:?} is not {:?}", self.kinematics.model, KINEMATIC_MODEL));
+            return Err(format!(
+                "kinematic model {:?} is not {:?}",
+                self.kinematics.model, KINEMATIC_MODEL
+            ));
         }
         if self.horizon != self.config.horizon {
             return Err("horizon differs from config.horizon".into());
@@ -256,7 +278,10 @@ impl Manifest {
     pub fn verify_file(&self, dir: &Path, graph: &GraphFile) -> Result<Vec<u8>, ManifestError> {
         let path = dir.join(&graph.file);
         let p = path.display().to_string();
-        let bytes = std::fs::read(&path).map_err(|source| ManifestError::Io { path: p.clone(), source })?;
+        let bytes = std::fs::read(&path).map_err(|source| ManifestError::Io {
+            path: p.clone(),
+            source,
+        })?;
         let got = sha256_hex(&bytes);
         if got != graph.sha256 {
             return Err(ManifestError::Invalid {
@@ -283,12 +308,21 @@ mod tests {
         };
         assert_eq!(r34.stride(), 32);
         assert_eq!(r34.out_channels(), 512);
-        let small = BackboneConfig { stem_channels: 8, stem_kernel: 3, stem_max_pool: false, stage_channels: vec![16, 32], blocks_per_stage: vec![1, 1] };
+        let small = BackboneConfig {
+            stem_channels: 8,
+            stem_kernel: 3,
+            stem_max_pool: false,
+            stage_channels: vec![16, 32],
+            blocks_per_stage: vec![1, 1],
+        };
         assert_eq!(small.stride(), 8);
     }
 
     #[test]
     fn hash_is_hex_sha256() {
-        assert_eq!(sha256_hex(b"abc"), "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad");
+        assert_eq!(
+            sha256_hex(b"abc"),
+            "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
+        );
     }
 }

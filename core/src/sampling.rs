@@ -10,7 +10,10 @@ use serde::{Deserialize, Serialize};
 pub enum Sampling {
     Greedy,
     /// Softmax of logits / temperature over the `top_k` largest (all when 0).
-    Sample { temperature: f32, top_k: usize },
+    Sample {
+        temperature: f32,
+        top_k: usize,
+    },
 }
 
 /// The random stream of sample `index` of a request with `seed`: independent per sample, and the
@@ -46,13 +49,20 @@ pub fn choose(logits: &[f32], mode: Sampling, rng: &mut ChaCha8Rng) -> usize {
         Sampling::Sample { temperature, top_k } => {
             let t = temperature.max(1e-6) as f64;
             let mut order: Vec<usize> = (0..logits.len()).collect();
-            let k = if top_k == 0 || top_k > logits.len() { logits.len() } else { top_k };
+            let k = if top_k == 0 || top_k > logits.len() {
+                logits.len()
+            } else {
+                top_k
+            };
             if k < logits.len() {
                 // Stable: equal logits keep index order, so the choice is reproducible.
                 order.sort_by(|&a, &b| logits[b].total_cmp(&logits[a]).then(a.cmp(&b)));
                 order.truncate(k);
             }
-            let max = order.iter().map(|&i| logits[i] as f64).fold(f64::NEG_INFINITY, f64::max);
+            let max = order
+                .iter()
+                .map(|&i| logits[i] as f64)
+                .fold(f64::NEG_INFINITY, f64::max);
             let weights: Vec<f64> = order.iter().map(|&i| ((logits[i] as f64 - max) / t).exp()).collect();
             let total: f64 = weights.iter().sum();
             let mut u = rng.random::<f64>() * total;
@@ -81,10 +91,31 @@ mod tests {
     fn top_1_is_greedy_and_seeds_reproduce() {
         let logits: Vec<f32> = (0..100).map(|i| ((i * 37) % 17) as f32 * 0.1).collect();
         let mut rng = sample_rng(7, 0);
-        assert_eq!(choose(&logits, Sampling::Sample { temperature: 1.0, top_k: 1 }, &mut rng), argmax(&logits));
+        assert_eq!(
+            choose(
+                &logits,
+                Sampling::Sample {
+                    temperature: 1.0,
+                    top_k: 1
+                },
+                &mut rng
+            ),
+            argmax(&logits)
+        );
         let draw = |seed, idx| {
             let mut r = sample_rng(seed, idx);
-            (0..20).map(|_| choose(&logits, Sampling::Sample { temperature: 1.0, top_k: 10 }, &mut r)).collect::<Vec<_>>()
+            (0..20)
+                .map(|_| {
+                    choose(
+                        &logits,
+                        Sampling::Sample {
+                            temperature: 1.0,
+                            top_k: 10,
+                        },
+                        &mut r,
+                    )
+                })
+                .collect::<Vec<_>>()
         };
         assert_eq!(draw(3, 1), draw(3, 1));
         assert_ne!(draw(3, 1), draw(3, 2));

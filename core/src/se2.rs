@@ -46,7 +46,11 @@ impl Pose2 {
 
     pub fn inverse(&self) -> Pose2 {
         let (s, c) = self.heading.sin_cos();
-        Pose2::new(-(c * self.x + s * self.y), s * self.x - c * self.y, wrap_angle(-self.heading))
+        Pose2::new(
+            -(c * self.x + s * self.y),
+            s * self.x - c * self.y,
+            wrap_angle(-self.heading),
+        )
     }
 
     /// Expresses `other` (given in the same parent frame as `self`) in the frame of `self`.

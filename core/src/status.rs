@@ -84,7 +84,11 @@ mod tests {
 
     #[test]
     fn layout() {
-        let s = StatusVector { command: Command::Right, velocity: [5.0, 0.5], acceleration: [-1.0, 0.25] };
+        let s = StatusVector {
+            command: Command::Right,
+            velocity: [5.0, 0.5],
+            acceleration: [-1.0, 0.25],
+        };
         assert_eq!(s.to_array(), [0.0, 0.0, 1.0, 0.0, 5.0, 0.5, -1.0, 0.25]);
         for c in Command::ALL {
             assert_eq!(Command::from_index(c.index()), Some(c));

@@ -38,7 +38,10 @@ impl Trajectory {
     /// A trajectory from the initial state and the states after each step of `dt`.
     pub fn from_states(initial: &EgoState, states: &[EgoState], dt: f64, actions: Vec<Action>) -> Self {
         let all = std::iter::once(initial).chain(states.iter());
-        let mut t = Trajectory { actions, ..Default::default() };
+        let mut t = Trajectory {
+            actions,
+            ..Default::default()
+        };
         for (k, s) in all.enumerate() {
             t.timestamps.push(k as f64 * dt);
             t.poses.push(s.pose());
@@ -60,10 +63,13 @@ impl Trajectory {
         if self.poses.len() != self.timestamps.len() || self.speeds.len() != self.poses.len() {
             return Err("timestamps, poses and speeds must have the same length".into());
         }
-        if self.timestamps.windows(2).any(|w| !(w[1] > w[0])) {
-            return Err("timestamps must be strictly increasing".into());
+        if self.timestamps.iter().any(|t| !t.is_finite()) || self.timestamps.windows(2).any(|w| w[1] <= w[0]) {
+            return Err("timestamps must be finite and strictly increasing".into());
         }
-        let finite = self.poses.iter().all(|p| p.x.is_finite() && p.y.is_finite() && p.heading.is_finite());
+        let finite = self
+            .poses
+            .iter()
+            .all(|p| p.x.is_finite() && p.y.is_finite() && p.heading.is_finite());
         if !finite || self.speeds.iter().any(|v| !v.is_finite()) {
             return Err("poses and speeds must be finite".into());
         }
@@ -112,7 +118,13 @@ mod tests {
     #[test]
     fn resample_a_4s_plan_to_41_states() {
         let init = EgoState::initial(8.0);
-        let acts = vec![Action { accel: 1.0, yaw_rate: 0.1 }; 8];
+        let acts = vec![
+            Action {
+                accel: 1.0,
+                yaw_rate: 0.1
+            };
+            8
+        ];
         let states = rollout(&init, &acts, 0.5);
         let t = Trajectory::from_states(&init, &states, 0.5, acts);
         t.validate().unwrap();
@@ -129,7 +141,12 @@ mod tests {
 
     #[test]
     fn validate_rejects_bad_times() {
-        let t = Trajectory { timestamps: vec![0.0, 0.0], poses: vec![Pose2::default(); 2], speeds: vec![0.0; 2], actions: vec![] };
+        let t = Trajectory {
+            timestamps: vec![0.0, 0.0],
+            poses: vec![Pose2::default(); 2],
+            speeds: vec![0.0; 2],
+            actions: vec![],
+        };
         assert!(t.validate().is_err());
     }
 }

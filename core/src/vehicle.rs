@@ -17,7 +17,12 @@ pub struct VehicleParams {
 
 impl Default for VehicleParams {
     fn default() -> Self {
-        Self { wheelbase: 3.089, width: 2.297, front_length: 4.049, rear_length: 1.127 }
+        Self {
+            wheelbase: 3.089,
+            width: 2.297,
+            front_length: 4.049,
+            rear_length: 1.127,
+        }
     }
 }
 
