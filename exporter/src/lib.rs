@@ -1,0 +1,8 @@
+//! `tisa-exporter`: the TISA planner as ONNX graphs.
+//!
+//! burn cannot export this model, so the exporter writes ONNX itself over the protobuf types of
+//! `tract_onnx::pb`: a small graph builder ([`onnx`]), the three graphs of DESIGN.md, the
+//! manifest, and parity validation in tract and ONNX Runtime ([`runtime`]).
+
+pub mod onnx;
+pub mod runtime;
