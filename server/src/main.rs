@@ -1,0 +1,90 @@
+//! `tisa-server --model DIR [--runtime tract|ort] [--addr 127.0.0.1:8080] [--ort-lib PATH]`
+
+use clap::Parser;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::time::Duration;
+use tisa_server::app::App;
+use tisa_server::config::ServerConfig;
+use tisa_server::model::ModelFiles;
+use tisa_server::runtime::{self, RuntimeKind, RuntimeOptions};
+
+/// Serves a TISA planner: POST /v1/plan, GET /healthz, /v1/model, /metrics, /openapi.json.
+#[derive(Debug, Parser)]
+#[command(name = "tisa-server", version)]
+struct Cli {
+    /// The model directory (encoder.onnx, step.onnx, decoder_full.onnx, manifest.json).
+    #[arg(long, default_value = "models/default")]
+    model: PathBuf,
+    /// tract (pure Rust) or ort (ONNX Runtime).
+    #[arg(long, default_value = "tract")]
+    runtime: RuntimeKind,
+    #[arg(long, default_value = "127.0.0.1:8080")]
+    addr: SocketAddr,
+    /// The ONNX Runtime shared library; else ORT_DYLIB_PATH, else the project's .venv.
+    #[arg(long)]
+    ort_lib: Option<PathBuf>,
+    /// Plans computed at once (default: the CPU count, at most 16).
+    #[arg(long)]
+    workers: Option<usize>,
+    /// Plan requests admitted at once; more are answered 503 with Retry-After.
+    #[arg(long, default_value_t = 64)]
+    max_in_flight: usize,
+    /// Per-request timeout, milliseconds (answered 504).
+    #[arg(long, default_value_t = 30_000)]
+    timeout_ms: u64,
+    /// Largest request body, bytes.
+    #[arg(long, default_value_t = 64 << 20)]
+    max_body_bytes: usize,
+    /// Largest `samples` of a request.
+    #[arg(long, default_value_t = 256)]
+    max_samples: usize,
+    /// Threads inside one graph run (ORT only; tract runs a graph on one thread).
+    #[arg(long, default_value_t = 1)]
+    intra_threads: usize,
+}
+
+fn main() -> anyhow::Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
+        .init();
+    let cli = Cli::parse();
+    let defaults = ServerConfig::default();
+    let mut config = ServerConfig {
+        addr: cli.addr,
+        workers: cli.workers.map(|w| w.max(1)).unwrap_or(defaults.workers),
+        max_in_flight: cli.max_in_flight.max(1),
+        request_timeout: Duration::from_millis(cli.timeout_ms.max(1)),
+        max_body_bytes: cli.max_body_bytes,
+        ..defaults
+    };
+    config.limits.max_samples = cli.max_samples.max(1);
+
+    let model =
+        ModelFiles::load(&cli.model).map_err(|e| anyhow::anyhow!("refusing model {}: {e}", cli.model.display()))?;
+    let options = RuntimeOptions {
+        kind: cli.runtime,
+        intra_threads: cli.intra_threads.max(1),
+        prepared: config.workers,
+        ort_lib: cli.ort_lib.clone(),
+    };
+    let started = std::time::Instant::now();
+    let rt = runtime::load(&model, &options)
+        .map_err(|e| anyhow::anyhow!("cannot load the model into {}: {e}", cli.runtime.name()))?;
+    tracing::info!(
+        model = %model.model_id(),
+        runtime = cli.runtime.name(),
+        workers = config.workers,
+        "graphs loaded and optimised in {:.0} ms",
+        started.elapsed().as_secs_f64() * 1e3
+    );
+    let app = App::new(model, rt, config.clone());
+    let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
+    runtime.block_on(async move {
+        let listener = tokio::net::TcpListener::bind(config.addr).await?;
+        tracing::info!("listening on http://{}", listener.local_addr()?);
+        tisa_server::serve::serve(app, listener, tisa_server::serve::shutdown_signal()).await?;
+        tracing::info!("stopped");
+        Ok::<_, anyhow::Error>(())
+    })
+}

@@ -1,0 +1,210 @@
+//! The `POST /v1/plan` reply. It deserialises too, for clients, the load generator and tests.
+
+use crate::planner::{Candidate, PlanOutput};
+use serde::{Deserialize, Serialize};
+use tisa_core::sampling::Sampling;
+use tisa_core::trajectory::Horizon;
+
+/// One trajectory: the T states after each step, in the frame of t.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrajectoryReply {
+    /// [x, y, heading] after each step (m, m, rad).
+    pub poses: Vec<[f64; 3]>,
+    /// m/s after each step.
+    pub speeds: Vec<f64>,
+    /// [acceleration m/s², yaw rate rad/s] of each step.
+    pub actions: Vec<[f64; 2]>,
+    /// Joint action indices (i_accel · 64 + i_yaw).
+    pub action_indices: Vec<usize>,
+    /// The policy's log-probability of the trajectory (temperature 1).
+    pub log_prob: f64,
+}
+
+impl From<&Candidate> for TrajectoryReply {
+    fn from(c: &Candidate) -> Self {
+        TrajectoryReply {
+            poses: c.states.iter().map(|s| [s.x, s.y, s.heading]).collect(),
+            speeds: c.states.iter().map(|s| s.v).collect(),
+            actions: c.actions.iter().map(|a| [a.accel, a.yaw_rate]).collect(),
+            action_indices: c.action_indices.clone(),
+            log_prob: c.log_prob,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SamplingReply {
+    /// `greedy` or `sample`.
+    pub mode: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub temperature: Option<f32>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub top_k: Option<usize>,
+    pub seed: u64,
+    pub samples: usize,
+}
+
+impl SamplingReply {
+    pub fn new(mode: Sampling, seed: u64, samples: usize) -> Self {
+        match mode {
+            Sampling::Greedy => SamplingReply {
+                mode: "greedy".into(),
+                temperature: None,
+                top_k: None,
+                seed,
+                samples,
+            },
+            Sampling::Sample { temperature, top_k } => SamplingReply {
+                mode: "sample".into(),
+                temperature: Some(temperature),
+                top_k: Some(top_k),
+                seed,
+                samples,
+            },
+        }
+    }
+}
+
+/// Milliseconds per stage.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct TimingReply {
+    /// Parsing and validating the request.
+    pub decode: f64,
+    /// Building the encoder inputs (BEV, camera, scene rendering).
+    pub features: f64,
+    /// Waiting for a planning worker.
+    pub queue: f64,
+    pub encoder: f64,
+    /// Each decoder step.
+    pub steps: Vec<f64>,
+    pub steps_total: f64,
+    /// Choosing actions and kinematics, all steps.
+    pub sampling: f64,
+    /// Encoder + steps + sampling.
+    pub plan: f64,
+    /// From the body received to the reply built.
+    pub total: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlanReply {
+    pub model_id: String,
+    pub runtime: String,
+    /// `features`, `sensors` or `scene`.
+    pub input: String,
+    pub horizon: Horizon,
+    /// The plan: the most likely candidate.
+    #[serde(flatten)]
+    pub plan: TrajectoryReply,
+    /// Every sampled trajectory, when `samples` > 1.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub candidates: Option<Vec<TrajectoryReply>>,
+    /// Index of the plan among the candidates.
+    pub best: usize,
+    pub sampling: SamplingReply,
+    pub timing_ms: TimingReply,
+}
+
+/// What the handler knows besides the plan.
+pub struct ReplyContext<'a> {
+    pub model_id: &'a str,
+    pub runtime: &'a str,
+    pub input: &'a str,
+    pub horizon: Horizon,
+    pub sampling: SamplingReply,
+    pub timing: TimingReply,
+}
+
+impl PlanReply {
+    pub fn new(out: &PlanOutput, ctx: ReplyContext<'_>) -> PlanReply {
+        let mut timing = ctx.timing;
+        timing.encoder = out.timing.encoder_ms;
+        timing.steps = out.timing.steps_ms.clone();
+        timing.steps_total = out.timing.steps_ms.iter().sum();
+        timing.sampling = out.timing.sampling_ms;
+        timing.plan = out.timing.total_ms;
+        let candidates = (out.candidates.len() > 1).then(|| out.candidates.iter().map(TrajectoryReply::from).collect());
+        let plan = out
+            .candidates
+            .get(out.best)
+            .map(TrajectoryReply::from)
+            .unwrap_or(TrajectoryReply {
+                poses: vec![],
+                speeds: vec![],
+                actions: vec![],
+                action_indices: vec![],
+                log_prob: 0.0,
+            });
+        PlanReply {
+            model_id: ctx.model_id.to_string(),
+            runtime: ctx.runtime.to_string(),
+            input: ctx.input.to_string(),
+            horizon: ctx.horizon,
+            plan,
+            candidates,
+            best: out.best,
+            sampling: ctx.sampling,
+            timing_ms: timing,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::planner::PlanTiming;
+    use tisa_core::kinematics::{Action, EgoState};
+
+    #[test]
+    fn reply_shape_round_trips() {
+        let c = Candidate {
+            states: vec![EgoState {
+                x: 1.0,
+                y: 0.5,
+                v: 2.0,
+                heading: 0.1,
+            }],
+            actions: vec![Action {
+                accel: 1.0,
+                yaw_rate: 0.2,
+            }],
+            action_indices: vec![4100],
+            log_prob: -3.5,
+        };
+        let out = PlanOutput {
+            candidates: vec![c.clone(), c],
+            best: 1,
+            timing: PlanTiming {
+                steps_ms: vec![1.0, 2.0],
+                ..Default::default()
+            },
+        };
+        let r = PlanReply::new(
+            &out,
+            ReplyContext {
+                model_id: "m",
+                runtime: "tract",
+                input: "features",
+                horizon: Horizon { steps: 1, dt: 0.5 },
+                sampling: SamplingReply::new(
+                    Sampling::Sample {
+                        temperature: 1.0,
+                        top_k: 0,
+                    },
+                    3,
+                    2,
+                ),
+                timing: TimingReply::default(),
+            },
+        );
+        let v = serde_json::to_value(&r).unwrap();
+        assert_eq!(v["poses"], serde_json::json!([[1.0, 0.5, 0.1]]));
+        assert_eq!(v["actions"], serde_json::json!([[1.0, 0.2]]));
+        assert_eq!(v["speeds"], serde_json::json!([2.0]));
+        assert_eq!(v["candidates"].as_array().unwrap().len(), 2);
+        assert_eq!(v["timing_ms"]["steps_total"], 3.0);
+        assert_eq!(v["sampling"]["mode"], "sample");
+        let back: PlanReply = serde_json::from_value(v).unwrap();
+        assert_eq!(back, r);
+    }
+}
