@@ -1,0 +1,192 @@
+//! Scene → training example: sensors rendered for the ego at t, status, GT future and its
+//! inferred labels, map-segmentation target and object boxes.
+
+use crate::error::SceneError;
+use crate::lidar::{self, LidarConfig};
+use crate::raster::{lane_lines, to_ego, EgoGrid};
+use crate::scene::{Scene, SCENE_DT};
+use serde::{Deserialize, Serialize};
+use tisa_core::example::{Example, ObjectBox, SEG_AGENT, SEG_DRIVABLE, SEG_LANE_MARKING};
+use tisa_core::{bev, infer_labels, ActionBins, BevConfig, Horizon, LabelConfig, Pose2, StatusVector};
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ExampleConfig {
+    pub bev: BevConfig,
+    pub lidar: LidarConfig,
+    pub horizon: Horizon,
+    /// Label inference settings; its `dt` must equal `horizon.dt`.
+    pub labels: LabelConfig,
+    pub bins: ActionBins,
+    /// Build the map-segmentation target.
+    pub seg_target: bool,
+    /// Render the camera image (three front views concatenated).
+    pub camera: Option<crate::camera::CameraRenderConfig>,
+}
+
+impl Default for ExampleConfig {
+    fn default() -> Self {
+        ExampleConfig {
+            bev: BevConfig::default(),
+            lidar: LidarConfig::default(),
+            horizon: Horizon::default(),
+            labels: LabelConfig::default(),
+            bins: ActionBins::default(),
+            seg_target: true,
+            camera: None,
+        }
+    }
+}
+
+impl ExampleConfig {
+    pub fn validate(&self) -> Result<(), SceneError> {
+        self.bev.validate().map_err(SceneError::Config)?;
+        self.lidar.validate().map_err(SceneError::Config)?;
+        self.bins.validate().map_err(SceneError::Config)?;
+        if (self.labels.dt - self.horizon.dt).abs() > 1e-9 {
+            return Err(SceneError::Config(format!(
+                "labels.dt ({}) must equal horizon.dt ({})",
+                self.labels.dt, self.horizon.dt
+            )));
+        }
+        let ratio = self.horizon.dt / SCENE_DT;
+        if self.horizon.steps == 0 || (ratio - ratio.round()).abs() > 1e-6 || ratio < 0.5 {
+            return Err(SceneError::Config(format!(
+                "horizon.dt ({}) must be a positive multiple of {SCENE_DT} s",
+                self.horizon.dt
+            )));
+        }
+        if let Some(c) = &self.camera {
+            c.validate().map_err(SceneError::Config)?;
+        }
+        Ok(())
+    }
+}
+
+/// The GT future poses at k·Δt, k = 1..T, in the frame of t.
+pub fn gt_future(scene: &Scene, horizon: &Horizon) -> Result<Vec<Pose2>, SceneError> {
+    let stride = (horizon.dt / SCENE_DT).round() as usize;
+    let need = stride * horizon.steps;
+    if scene.ego.future.len() < need {
+        return Err(SceneError::Unusable {
+            id: scene.id,
+            reason: format!(
+                "ego future has {} states at 0.1 s, the horizon needs {need}",
+                scene.ego.future.len()
+            ),
+        });
+    }
+    Ok((1..=horizon.steps)
+        .map(|k| scene.ego.pose.relative(&scene.ego.future[k * stride - 1].pose))
+        .collect())
+}
+
+/// The model's status input at t.
+pub fn status(scene: &Scene) -> StatusVector {
+    StatusVector {
+        command: scene.ego.command,
+        velocity: scene.ego.velocity,
+        acceleration: scene.ego.acceleration,
+    }
+}
+
+/// Agents at t as boxes in the ego frame, those whose centre is within the BEV.
+pub fn objects(scene: &Scene, bev: &BevConfig) -> Vec<ObjectBox> {
+    let r = bev.range();
+    scene
+        .agents
+        .iter()
+        .filter_map(|a| {
+            let c = scene.ego.pose.relative(&a.state.pose);
+            (c.x.abs() <= r && c.y.abs() <= r).then_some(ObjectBox {
+                center: c,
+                length: a.length,
+                width: a.width,
+                class: a.class.id(),
+            })
+        })
+        .collect()
+}
+
+/// The map-segmentation target on the BEV grid: drivable area, painted lines, agents at t.
+pub fn seg_target(scene: &Scene, bev: &BevConfig) -> Vec<u8> {
+    let ego = &scene.ego.pose;
+    let mut g = EgoGrid::new(bev.size, bev.resolution);
+    for poly in &scene.map.drivable {
+        g.fill_polygon(&to_ego(ego, poly), SEG_DRIVABLE);
+    }
+    for poly in &scene.map.crosswalks {
+        g.fill_polygon(&to_ego(ego, poly), SEG_LANE_MARKING);
+    }
+    for (line, kind) in lane_lines(&scene.map) {
+        // At least a pixel wide, so that lines survive the coarse grid.
+        let w = crate::raster::LINE_WIDTH.max(bev.resolution);
+        g.stroke(
+            &to_ego(ego, &line),
+            w,
+            kind == crate::scene::LineType::Dashed,
+            SEG_LANE_MARKING,
+        );
+    }
+    for a in &scene.agents {
+        let c = ego.relative(&a.state.pose);
+        g.fill_polygon(&crate::geometry::box_corners(&c, a.length, a.width), SEG_AGENT);
+    }
+    g.data
+}
+
+/// Renders the LiDAR sweep and rasterises it with `tisa_core::bev::build_bev`.
+pub fn lidar_bev(scene: &Scene, cfg: &ExampleConfig) -> tisa_core::BevRaster {
+    bev::build_bev(&lidar::render(scene, &cfg.lidar), &cfg.bev)
+}
+
+/// Builds the training example of `scene`.
+pub fn build_example(scene: &Scene, cfg: &ExampleConfig) -> Result<Example, SceneError> {
+    cfg.validate()?;
+    let gt = gt_future(scene, &cfg.horizon)?;
+    let status = status(scene);
+    let labels = infer_labels(&gt, status.speed(), &cfg.bins, &cfg.labels);
+    let camera = cfg.camera.as_ref().map(|c| crate::camera::render(scene, c));
+    Ok(Example {
+        bev: lidar_bev(scene, cfg),
+        camera,
+        status,
+        gt_future: gt,
+        labels,
+        seg_target: cfg.seg_target.then(|| seg_target(scene, &cfg.bev)),
+        objects: objects(scene, &cfg.bev),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn examples_from_generated_scenes() {
+        let cfg = ExampleConfig::default();
+        let mut filtered = 0;
+        for seed in 0..20 {
+            let scene = crate::generate(seed);
+            let ex = build_example(&scene, &cfg).unwrap();
+            assert_eq!(ex.bev.shape(), [2, 256, 256]);
+            assert_eq!(ex.gt_future.len(), 8);
+            assert_eq!(ex.labels.actions.len(), 8);
+            filtered += ex.labels.is_filtered() as usize;
+            let seg = ex.seg_target.unwrap();
+            assert_eq!(seg.len(), 256 * 256);
+            // The ego stands on drivable ground.
+            let (row, col) = cfg.bev.cell(0.0, 0.0).unwrap();
+            assert_ne!(seg[row * 256 + col], 0, "seed {seed}");
+            assert!(ex.bev.data.iter().any(|&v| v > 0.0));
+        }
+        assert!(filtered <= 1, "{filtered} of 20 filtered");
+    }
+
+    #[test]
+    fn config_mismatch_is_an_error() {
+        let mut cfg = ExampleConfig::default();
+        cfg.labels.dt = 0.25;
+        let e = build_example(&crate::generate(1), &cfg).unwrap_err().to_string();
+        assert!(e.contains("labels.dt"), "{e}");
+    }
+}

@@ -1,0 +1,26 @@
+//! `tisa-scenes`: the synthetic NAVSIM-like world of the TISA toolkit.
+//!
+//! Scenes ([`scene::Scene`]) are generated from a seed ([`generate()`]), stored in checksummed
+//! shards ([`shard`]), and turned into training examples with simulated sensors
+//! ([`example::build_example`]).
+
+pub mod camera;
+pub mod codec;
+pub mod error;
+pub mod example;
+pub mod generate;
+pub mod geometry;
+pub mod layouts;
+pub mod lidar;
+pub mod picture;
+pub mod raster;
+pub mod scene;
+pub mod shard;
+pub mod stats;
+pub mod traffic;
+
+pub use error::SceneError;
+pub use example::{build_example, ExampleConfig};
+pub use generate::{generate, generate_with, GenConfig};
+pub use scene::{Agent, AgentClass, Ego, Lane, Layout, LineType, Map, Scene, TrackState};
+pub use shard::{Dataset, ShardReader, ShardWriter, Split};

@@ -1,0 +1,173 @@
+//! `scenes`: generate, inspect and score the synthetic driving world.
+
+use anyhow::{bail, Context, Result};
+use clap::{Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::PathBuf;
+use tisa_scenes::shard::{self, Split};
+
+#[derive(Parser)]
+#[command(
+    name = "scenes",
+    about = "The synthetic driving world of the TISA toolkit: generate dataset shards, look at them, score baselines"
+)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Generate `count` scenes of a split into checksummed shards (1000 scenes per file), on all cores.
+    Generate {
+        /// Output directory (created if missing).
+        #[arg(long)]
+        out: PathBuf,
+        /// train, val or test: each split draws from its own seed range.
+        #[arg(long, value_enum)]
+        split: Split,
+        #[arg(long)]
+        count: usize,
+        /// User seed (0 ..= 16777215); the same seed gives byte-identical shards.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+    },
+    /// Counts by layout, command, speed and agents, and how many segments label inference filters.
+    Stats {
+        #[arg(long)]
+        data: PathBuf,
+        /// Print one JSON object as the last line.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Draw one scene: BEV map with agents and futures, LiDAR raster, camera image, side by side.
+    Show {
+        /// Dataset directory (shards); without it, `--seed` generates the scene on the fly.
+        #[arg(long)]
+        data: Option<PathBuf>,
+        #[arg(long, default_value_t = 0)]
+        index: usize,
+        /// Generator seed of a scene to draw instead of one from `--data`.
+        #[arg(long)]
+        seed: Option<u64>,
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+fn load_scene(data: &Option<PathBuf>, index: usize, seed: Option<u64>) -> Result<tisa_scenes::Scene> {
+    match (data, seed) {
+        (Some(dir), None) => Ok(tisa_scenes::Dataset::open(dir)?.get(index)?),
+        (None, Some(seed)) => Ok(tisa_scenes::generate(seed)),
+        _ => bail!("give exactly one of --data DIR (with --index) or --seed S"),
+    }
+}
+
+fn main() -> Result<()> {
+    let cli = Cli::parse();
+    match cli.cmd {
+        Cmd::Generate {
+            out,
+            split,
+            count,
+            seed,
+            threads,
+        } => {
+            if let Some(t) = threads {
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(t)
+                    .build_global()
+                    .context("setting up the thread pool")?;
+            }
+            if count == 0 {
+                bail!("--count must be at least 1");
+            }
+            let bar = ProgressBar::new(count as u64);
+            bar.set_style(
+                ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/{len} scenes ({per_sec}, eta {eta})")
+                    .context("progress style")?,
+            );
+            let start = std::time::Instant::now();
+            let files = shard::generate_shards(&out, split, count, seed, &tisa_scenes::GenConfig::default(), &|n| {
+                bar.set_position(n)
+            })?;
+            bar.finish();
+            let bytes: u64 = files
+                .iter()
+                .filter_map(|f| std::fs::metadata(f).ok())
+                .map(|m| m.len())
+                .sum();
+            println!(
+                "wrote {count} {} scenes in {} shard(s) to {} ({:.1} MB) in {:.1} s",
+                split.name(),
+                files.len(),
+                out.display(),
+                bytes as f64 / 1e6,
+                start.elapsed().as_secs_f64()
+            );
+        }
+        Cmd::Stats { data, json } => {
+            let ds = tisa_scenes::Dataset::open(&data)?;
+            let (h, l, b) = (
+                tisa_core::Horizon::default(),
+                tisa_core::LabelConfig::default(),
+                tisa_core::ActionBins::default(),
+            );
+            let mut stats = tisa_scenes::stats::Stats::default();
+            for scene in ds.iter() {
+                stats.add(&scene?, &h, &l, &b);
+            }
+            stats.finish();
+            println!("{} scenes ({}) in {}", stats.scenes, ds.split().name(), data.display());
+            for (name, map) in [
+                ("layout", &stats.layouts),
+                ("command", &stats.commands),
+                ("speed m/s", &stats.speeds),
+                ("agents", &stats.agents),
+            ] {
+                let parts: Vec<String> = map.iter().map(|(k, v)| format!("{k}: {v}")).collect();
+                println!("  {name:<10} {}", parts.join(", "));
+            }
+            println!(
+                "  mean speed {:.2} m/s, mean agents {:.1}",
+                stats.mean_speed, stats.mean_agents
+            );
+            println!(
+                "  label inference: {} of {} segments filtered ({:.2}%) {:?}, mean error {:.3} m, max {:.3} m",
+                stats.label_filtered,
+                stats.scenes - stats.unusable,
+                100.0 * stats.label_filtered_fraction,
+                stats.label_filtered_reasons,
+                stats.mean_label_error,
+                stats.max_label_error
+            );
+            if json {
+                println!("{}", serde_json::to_string(&stats)?);
+            }
+        }
+        Cmd::Show { data, index, seed, out } => {
+            let scene = load_scene(&data, index, seed)?;
+            let cfg = tisa_scenes::ExampleConfig {
+                bev: tisa_core::BevConfig {
+                    intensity_channel: true,
+                    ..Default::default()
+                },
+                ..Default::default()
+            };
+            let img = tisa_scenes::picture::show(&scene, &cfg);
+            img.save(&out).with_context(|| format!("writing {}", out.display()))?;
+            println!(
+                "scene {} ({}, command {}, {} agents) drawn to {}",
+                scene.id,
+                scene.layout.name(),
+                scene.ego.command.name(),
+                scene.agents.len(),
+                out.display()
+            );
+        }
+    }
+    Ok(())
+}

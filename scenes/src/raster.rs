@@ -1,0 +1,197 @@
+//! Rasters in the ego frame, laid out like `tisa_core::bev` (row 0 = far front, column 0 = far
+//! left), with polygon filling and line stroking. Used for the map-segmentation target and for
+//! the LiDAR's ground lookup.
+
+use crate::geometry::{offset_polyline, P2};
+use crate::scene::{LineType, Map};
+use tisa_core::Pose2;
+
+/// Dash pattern of dashed lane lines: `DASH_ON` metres painted every `DASH_PERIOD` metres.
+pub const DASH_ON: f64 = 3.0;
+pub const DASH_PERIOD: f64 = 9.0;
+/// Painted line width (m).
+pub const LINE_WIDTH: f64 = 0.15;
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct EgoGrid {
+    pub size: usize,
+    pub resolution: f64,
+    pub data: Vec<u8>,
+}
+
+impl EgoGrid {
+    pub fn new(size: usize, resolution: f64) -> EgoGrid {
+        EgoGrid {
+            size,
+            resolution,
+            data: vec![0; size * size],
+        }
+    }
+
+    pub fn range(&self) -> f64 {
+        self.size as f64 * self.resolution / 2.0
+    }
+
+    pub fn cell(&self, x: f64, y: f64) -> Option<(usize, usize)> {
+        let r = self.range();
+        let row = ((r - x) / self.resolution).floor();
+        let col = ((r - y) / self.resolution).floor();
+        let n = self.size as f64;
+        (row >= 0.0 && row < n && col >= 0.0 && col < n).then_some((row as usize, col as usize))
+    }
+
+    /// The value at an ego-frame position, 0 outside.
+    pub fn at(&self, x: f64, y: f64) -> u8 {
+        self.cell(x, y).map_or(0, |(r, c)| self.data[r * self.size + c])
+    }
+
+    /// Sets every cell whose centre is inside `poly` (ego frame, even-odd rule).
+    pub fn fill_polygon(&mut self, poly: &[P2], value: u8) {
+        if poly.len() < 3 {
+            return;
+        }
+        let (r, res, n) = (self.range(), self.resolution, self.size);
+        let (xmin, xmax) = poly.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+            (lo.min(p[0]), hi.max(p[0]))
+        });
+        let row_lo = ((r - xmax) / res - 0.5).ceil().max(0.0) as usize;
+        let row_hi = ((r - xmin) / res - 0.5).floor().min(n as f64 - 1.0);
+        if row_hi < 0.0 {
+            return;
+        }
+        let mut ys = Vec::with_capacity(16);
+        for row in row_lo..=(row_hi as usize) {
+            let xc = r - (row as f64 + 0.5) * res;
+            ys.clear();
+            let mut j = poly.len() - 1;
+            for i in 0..poly.len() {
+                let (a, b) = (poly[i], poly[j]);
+                if (a[0] > xc) != (b[0] > xc) {
+                    ys.push(a[1] + (xc - a[0]) * (b[1] - a[1]) / (b[0] - a[0]));
+                }
+                j = i;
+            }
+            ys.sort_by(|a, b| a.total_cmp(b));
+            for pair in ys.chunks_exact(2) {
+                let c_lo = ((r - pair[1]) / res - 0.5).ceil().max(0.0);
+                let c_hi = ((r - pair[0]) / res - 0.5).floor().min(n as f64 - 1.0);
+                if c_hi < c_lo {
+                    continue;
+                }
+                let base = row * n;
+                self.data[base + c_lo as usize..=base + c_hi as usize].fill(value);
+            }
+        }
+    }
+
+    /// Paints a polyline (ego frame) `width` wide; `dashed` uses the lane-line dash pattern
+    /// measured from the polyline's start.
+    pub fn stroke(&mut self, pts: &[P2], width: f64, dashed: bool, value: u8) {
+        let step = (self.resolution * 0.5).min(width.max(0.05));
+        let mut s0 = 0.0;
+        let r = self.range() + 1.0;
+        for w in pts.windows(2) {
+            let (a, b) = (w[0], w[1]);
+            let len = crate::geometry::dist(a, b);
+            let outside = (a[0].abs() > r && b[0].abs() > r && a[0].signum() == b[0].signum())
+                || (a[1].abs() > r && b[1].abs() > r && a[1].signum() == b[1].signum());
+            if len < 1e-9 || outside {
+                s0 += len;
+                continue;
+            }
+            let (ux, uy) = ((b[0] - a[0]) / len, (b[1] - a[1]) / len);
+            let n_along = (len / step).ceil() as usize;
+            let n_across = ((width / step).round() as usize).max(1);
+            for k in 0..n_along {
+                let t = k as f64 * step;
+                if dashed && (s0 + t).rem_euclid(DASH_PERIOD) >= DASH_ON {
+                    continue;
+                }
+                for m in 0..n_across {
+                    let off = (m as f64 + 0.5) / n_across as f64 * width - width / 2.0;
+                    let (x, y) = (a[0] + ux * t - uy * off, a[1] + uy * t + ux * off);
+                    if let Some((row, col)) = self.cell(x, y) {
+                        self.data[row * self.size + col] = value;
+                    }
+                }
+            }
+            s0 += len;
+        }
+    }
+}
+
+/// The painted lines of a map (world frame): each lane's edges with their line types.
+pub fn lane_lines(map: &Map) -> Vec<(Vec<P2>, LineType)> {
+    let mut out = vec![];
+    for l in &map.lanes {
+        if l.left_line != LineType::None {
+            out.push((offset_polyline(&l.centerline, l.width / 2.0), l.left_line));
+        }
+        if l.right_line != LineType::None {
+            out.push((offset_polyline(&l.centerline, -l.width / 2.0), l.right_line));
+        }
+    }
+    out
+}
+
+/// Points mapped from the world into the frame of `ego`.
+pub fn to_ego(ego: &Pose2, pts: &[P2]) -> Vec<P2> {
+    let (s, c) = ego.heading.sin_cos();
+    pts.iter()
+        .map(|p| {
+            let (dx, dy) = (p[0] - ego.x, p[1] - ego.y);
+            [c * dx + s * dy, -s * dx + c * dy]
+        })
+        .collect()
+}
+
+/// Class values of the ground grid.
+pub const GROUND_OFFROAD: u8 = 0;
+pub const GROUND_ROAD: u8 = 1;
+pub const GROUND_MARKING: u8 = 2;
+pub const GROUND_CROSSWALK: u8 = 3;
+
+/// The ground around the ego: drivable area, painted lines and crosswalks.
+pub fn ground_grid(map: &Map, ego: &Pose2, size: usize, resolution: f64) -> EgoGrid {
+    let mut g = EgoGrid::new(size, resolution);
+    for poly in &map.drivable {
+        g.fill_polygon(&to_ego(ego, poly), GROUND_ROAD);
+    }
+    for poly in &map.crosswalks {
+        g.fill_polygon(&to_ego(ego, poly), GROUND_CROSSWALK);
+    }
+    for (line, kind) in lane_lines(map) {
+        g.stroke(
+            &to_ego(ego, &line),
+            LINE_WIDTH,
+            kind == LineType::Dashed,
+            GROUND_MARKING,
+        );
+    }
+    g
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fill_matches_cell_centres() {
+        let mut g = EgoGrid::new(8, 1.0);
+        // x ∈ [0, 2], y ∈ [-1, 1]: rows 2..3 (x centres 1.5, 0.5), cols 3..4.
+        g.fill_polygon(&[[0.0, -1.0], [2.0, -1.0], [2.0, 1.0], [0.0, 1.0]], 1);
+        let set: Vec<(usize, usize)> = (0..64).filter(|i| g.data[*i] == 1).map(|i| (i / 8, i % 8)).collect();
+        assert_eq!(set, vec![(2, 3), (2, 4), (3, 3), (3, 4)]);
+        assert_eq!(g.at(1.5, 0.5), 1);
+        assert_eq!(g.at(-1.5, 0.5), 0);
+    }
+
+    #[test]
+    fn dashed_lines_have_gaps() {
+        let mut g = EgoGrid::new(200, 0.1);
+        g.stroke(&[[-9.0, 0.0], [9.0, 0.0]], 0.1, true, 2);
+        assert_eq!(g.at(-7.5, 0.0), 2); // 1.5 m from the start: painted
+        assert_eq!(g.at(-3.0, 0.0), 0); // 6 m: gap
+        assert_eq!(g.at(1.0, 0.0), 2); // 10 m: painted again
+    }
+}

@@ -1,0 +1,445 @@
+//! The scene: one moment of the world around the ego, with its past and future.
+//!
+//! World frame throughout (metres, radians). This JSON is also the server's structured `scene`
+//! input, so every field a caller may not have is optional (`serde(default)`): a minimal scene
+//! is an ego state, some agents and a map, all in the ego frame (ego pose = identity).
+
+use crate::error::SceneError;
+use serde::{Deserialize, Serialize};
+use tisa_core::{Command, Pose2, VehicleParams};
+
+/// Spacing of all tracks, seconds.
+pub const SCENE_DT: f64 = 0.1;
+/// History states before t stored per track (1.5 s).
+pub const HISTORY_STEPS: usize = 15;
+/// Future states after t stored per track (5 s).
+pub const FUTURE_STEPS: usize = 50;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Layout {
+    #[default]
+    Straight,
+    Curved,
+    Intersection,
+    TJunction,
+    Merge,
+}
+
+impl Layout {
+    pub const ALL: [Layout; 5] = [
+        Layout::Straight,
+        Layout::Curved,
+        Layout::Intersection,
+        Layout::TJunction,
+        Layout::Merge,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Layout::Straight => "straight",
+            Layout::Curved => "curved",
+            Layout::Intersection => "intersection",
+            Layout::TJunction => "t_junction",
+            Layout::Merge => "merge",
+        }
+    }
+
+    pub fn from_index(i: u8) -> Option<Layout> {
+        Layout::ALL.get(i as usize).copied()
+    }
+
+    pub fn index(self) -> u8 {
+        Layout::ALL.iter().position(|&l| l == self).unwrap_or(0) as u8
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum AgentClass {
+    #[default]
+    Vehicle,
+    Pedestrian,
+    Cyclist,
+}
+
+impl AgentClass {
+    /// The class id of `tisa_core::example::ObjectBox`.
+    pub fn id(self) -> u8 {
+        match self {
+            AgentClass::Vehicle => 0,
+            AgentClass::Pedestrian => 1,
+            AgentClass::Cyclist => 2,
+        }
+    }
+
+    pub fn from_id(id: u8) -> Option<AgentClass> {
+        match id {
+            0 => Some(AgentClass::Vehicle),
+            1 => Some(AgentClass::Pedestrian),
+            2 => Some(AgentClass::Cyclist),
+            _ => None,
+        }
+    }
+}
+
+/// A box state: centre pose and world-frame velocity.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+pub struct TrackState {
+    pub pose: Pose2,
+    #[serde(default)]
+    pub velocity: [f64; 2],
+}
+
+impl TrackState {
+    pub fn speed(&self) -> f64 {
+        self.velocity[0].hypot(self.velocity[1])
+    }
+}
+
+/// Another road user: an oriented box (centre pose) with its tracks.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Agent {
+    pub id: u32,
+    #[serde(default)]
+    pub class: AgentClass,
+    pub length: f64,
+    pub width: f64,
+    #[serde(default = "default_height")]
+    pub height: f64,
+    /// The state at t.
+    pub state: TrackState,
+    /// Parked or otherwise never moving (NAVSIM's static objects score ½ when hit).
+    #[serde(default)]
+    pub is_static: bool,
+    /// States at t − k·0.1 s, oldest first, t itself excluded.
+    #[serde(default)]
+    pub history: Vec<TrackState>,
+    /// States at t + k·0.1 s, k = 1, 2, …
+    #[serde(default)]
+    pub future: Vec<TrackState>,
+}
+
+fn default_height() -> f64 {
+    1.6
+}
+
+impl Agent {
+    /// The state `k` steps of 0.1 s after t (k < 0: history). Beyond the stored track the last
+    /// known state is extrapolated at constant velocity.
+    pub fn state_at(&self, k: i64) -> TrackState {
+        if k == 0 {
+            return self.state;
+        }
+        if k > 0 {
+            let ku = k as usize;
+            if ku <= self.future.len() {
+                return self.future[ku - 1];
+            }
+            let (last, at) = match self.future.last() {
+                Some(s) => (*s, self.future.len()),
+                None => (self.state, 0),
+            };
+            if self.is_static {
+                return last;
+            }
+            let dt = (ku - at) as f64 * SCENE_DT;
+            let mut s = last;
+            s.pose.x += last.velocity[0] * dt;
+            s.pose.y += last.velocity[1] * dt;
+            return s;
+        }
+        let back = (-k) as usize;
+        if back <= self.history.len() {
+            self.history[self.history.len() - back]
+        } else {
+            self.history.first().copied().unwrap_or(self.state)
+        }
+    }
+}
+
+/// The kind of line painted at a lane's edge.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum LineType {
+    #[default]
+    None,
+    Dashed,
+    Solid,
+}
+
+impl LineType {
+    pub fn from_index(i: u8) -> Option<LineType> {
+        [LineType::None, LineType::Dashed, LineType::Solid]
+            .get(i as usize)
+            .copied()
+    }
+
+    pub fn index(self) -> u8 {
+        match self {
+            LineType::None => 0,
+            LineType::Dashed => 1,
+            LineType::Solid => 2,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Lane {
+    pub id: u32,
+    /// Centreline in the direction of travel, world frame.
+    pub centerline: Vec<[f64; 2]>,
+    pub width: f64,
+    #[serde(default)]
+    pub successors: Vec<u32>,
+    /// m/s.
+    #[serde(default = "default_speed_limit")]
+    pub speed_limit: f64,
+    #[serde(default)]
+    pub left_line: LineType,
+    #[serde(default)]
+    pub right_line: LineType,
+    /// A connector inside a junction.
+    #[serde(default)]
+    pub in_junction: bool,
+}
+
+fn default_speed_limit() -> f64 {
+    13.9
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct Map {
+    #[serde(default)]
+    pub lanes: Vec<Lane>,
+    /// Drivable-area polygons (simple polygons, any orientation); their union is drivable.
+    #[serde(default)]
+    pub drivable: Vec<Vec<[f64; 2]>>,
+    /// Pedestrian crossings (painted zebras), polygons.
+    #[serde(default)]
+    pub crosswalks: Vec<Vec<[f64; 2]>>,
+}
+
+impl Map {
+    pub fn lane(&self, id: u32) -> Option<&Lane> {
+        self.lanes.iter().find(|l| l.id == id)
+    }
+}
+
+/// The ego at t, with its past and (in generated scenes) its expert future.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct Ego {
+    /// Rear-axle pose in the world frame.
+    #[serde(default)]
+    pub pose: Pose2,
+    /// (vx, vy) in the ego frame, m/s.
+    #[serde(default)]
+    pub velocity: [f64; 2],
+    /// (ax, ay) in the ego frame, m/s².
+    #[serde(default)]
+    pub acceleration: [f64; 2],
+    #[serde(default)]
+    pub command: Command,
+    #[serde(default)]
+    pub vehicle: VehicleParams,
+    /// Rear-axle states at t − k·0.1 s, oldest first (velocity in the world frame).
+    #[serde(default)]
+    pub history: Vec<TrackState>,
+    /// The expert's rear-axle states at t + k·0.1 s, k = 1, 2, … (the ground truth).
+    #[serde(default)]
+    pub future: Vec<TrackState>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct Scene {
+    /// The generator seed (0 for scenes that came from elsewhere).
+    #[serde(default)]
+    pub id: u64,
+    #[serde(default)]
+    pub layout: Layout,
+    pub ego: Ego,
+    #[serde(default)]
+    pub agents: Vec<Agent>,
+    #[serde(default)]
+    pub map: Map,
+    /// Lane ids of the ego's route, in order.
+    #[serde(default)]
+    pub route: Vec<u32>,
+}
+
+fn finite_pose(p: &Pose2) -> bool {
+    p.x.is_finite() && p.y.is_finite() && p.heading.is_finite()
+}
+
+fn finite_state(s: &TrackState) -> bool {
+    finite_pose(&s.pose) && s.velocity.iter().all(|v| v.is_finite())
+}
+
+fn bad(field: String, why: &str) -> SceneError {
+    SceneError::Invalid {
+        field,
+        reason: why.to_string(),
+    }
+}
+
+impl Scene {
+    /// Checks what a caller-provided scene must satisfy; the error names the field.
+    pub fn validate(&self) -> Result<(), SceneError> {
+        let e = &self.ego;
+        if !finite_pose(&e.pose) {
+            return Err(bad("ego.pose".into(), "must be finite"));
+        }
+        if !e.velocity.iter().chain(e.acceleration.iter()).all(|v| v.is_finite()) {
+            return Err(bad("ego.velocity/acceleration".into(), "must be finite"));
+        }
+        let v = &e.vehicle;
+        if !(v.width > 0.0 && v.front_length > 0.0 && v.rear_length >= 0.0 && v.wheelbase > 0.0) {
+            return Err(bad("ego.vehicle".into(), "dimensions must be positive"));
+        }
+        for (name, track) in [("history", &e.history), ("future", &e.future)] {
+            if let Some(i) = track.iter().position(|s| !finite_state(s)) {
+                return Err(bad(format!("ego.{name}[{i}]"), "must be finite"));
+            }
+        }
+        for (i, a) in self.agents.iter().enumerate() {
+            if !(a.length > 0.0 && a.width > 0.0 && a.height > 0.0 && a.length.is_finite() && a.width.is_finite()) {
+                return Err(bad(
+                    format!("agents[{i}]"),
+                    "length, width and height must be positive and finite",
+                ));
+            }
+            if !finite_state(&a.state) {
+                return Err(bad(format!("agents[{i}].state"), "must be finite"));
+            }
+            if a.history.iter().chain(a.future.iter()).any(|s| !finite_state(s)) {
+                return Err(bad(format!("agents[{i}].history/future"), "must be finite"));
+            }
+        }
+        let mut ids = std::collections::HashSet::new();
+        for (i, l) in self.map.lanes.iter().enumerate() {
+            if !ids.insert(l.id) {
+                return Err(bad(format!("map.lanes[{i}].id"), "duplicate lane id"));
+            }
+            if l.centerline.len() < 2 {
+                return Err(bad(format!("map.lanes[{i}].centerline"), "needs at least 2 points"));
+            }
+            if l.centerline.iter().flatten().any(|v| !v.is_finite()) {
+                return Err(bad(format!("map.lanes[{i}].centerline"), "must be finite"));
+            }
+            if !(l.width > 0.0 && l.width.is_finite() && l.speed_limit > 0.0 && l.speed_limit.is_finite()) {
+                return Err(bad(format!("map.lanes[{i}]"), "width and speed_limit must be positive"));
+            }
+        }
+        for (i, l) in self.map.lanes.iter().enumerate() {
+            if let Some(s) = l.successors.iter().find(|s| !ids.contains(s)) {
+                return Err(bad(
+                    format!("map.lanes[{i}].successors"),
+                    &format!("unknown lane id {s}"),
+                ));
+            }
+        }
+        for (name, polys) in [("drivable", &self.map.drivable), ("crosswalks", &self.map.crosswalks)] {
+            for (i, p) in polys.iter().enumerate() {
+                if p.len() < 3 || p.iter().flatten().any(|v| !v.is_finite()) {
+                    return Err(bad(
+                        format!("map.{name}[{i}]"),
+                        "a polygon needs at least 3 finite points",
+                    ));
+                }
+            }
+        }
+        if let Some(r) = self.route.iter().find(|r| !ids.contains(r)) {
+            return Err(bad("route".into(), &format!("unknown lane id {r}")));
+        }
+        Ok(())
+    }
+
+    /// The ego's route centreline (world frame), the lanes' centrelines joined in order.
+    pub fn route_centerline(&self) -> Vec<[f64; 2]> {
+        let mut pts: Vec<[f64; 2]> = Vec::new();
+        for id in &self.route {
+            if let Some(l) = self.map.lane(*id) {
+                for p in &l.centerline {
+                    let dup = pts.last().is_some_and(|q| (q[0] - p[0]).hypot(q[1] - p[1]) < 1e-3);
+                    if !dup {
+                        pts.push(*p);
+                    }
+                }
+            }
+        }
+        pts
+    }
+
+    /// Rounds every stored number to f32 precision: what the shard codec keeps, so a scene read
+    /// back equals the scene generated.
+    pub fn quantize(&mut self) {
+        fn q(v: &mut f64) {
+            *v = *v as f32 as f64;
+        }
+        fn qp(p: &mut Pose2) {
+            q(&mut p.x);
+            q(&mut p.y);
+            q(&mut p.heading);
+        }
+        fn qs(s: &mut TrackState) {
+            qp(&mut s.pose);
+            s.velocity.iter_mut().for_each(q);
+        }
+        let e = &mut self.ego;
+        qp(&mut e.pose);
+        e.velocity.iter_mut().chain(e.acceleration.iter_mut()).for_each(q);
+        q(&mut e.vehicle.wheelbase);
+        q(&mut e.vehicle.width);
+        q(&mut e.vehicle.front_length);
+        q(&mut e.vehicle.rear_length);
+        e.history.iter_mut().chain(e.future.iter_mut()).for_each(qs);
+        for a in &mut self.agents {
+            q(&mut a.length);
+            q(&mut a.width);
+            q(&mut a.height);
+            qs(&mut a.state);
+            a.history.iter_mut().chain(a.future.iter_mut()).for_each(qs);
+        }
+        for l in &mut self.map.lanes {
+            l.centerline.iter_mut().flatten().for_each(q);
+            q(&mut l.width);
+            q(&mut l.speed_limit);
+        }
+        self.map
+            .drivable
+            .iter_mut()
+            .chain(self.map.crosswalks.iter_mut())
+            .flatten()
+            .flatten()
+            .for_each(q);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn minimal_json_parses_and_validates() {
+        let json = r#"{"ego": {"velocity": [5.0, 0.0], "command": "left"},
+            "agents": [{"id": 1, "length": 4.5, "width": 1.9, "state": {"pose": {"x": 10, "y": 0, "heading": 0}, "velocity": [3, 0]}}],
+            "map": {"lanes": [{"id": 7, "centerline": [[0,0],[50,0]], "width": 3.5}], "drivable": [[[-5,-2],[60,-2],[60,2],[-5,2]]]},
+            "route": [7]}"#;
+        let s: Scene = serde_json::from_str(json).unwrap();
+        s.validate().unwrap();
+        assert_eq!(s.ego.command, Command::Left);
+        // No future: constant-velocity extrapolation.
+        assert!((s.agents[0].state_at(10).pose.x - 13.0).abs() < 1e-9);
+        assert_eq!(s.route_centerline().len(), 2);
+    }
+
+    #[test]
+    fn validation_names_the_field() {
+        let s = Scene {
+            route: vec![3],
+            ..Default::default()
+        };
+        let e = s.validate().unwrap_err().to_string();
+        assert!(e.contains("route") && e.contains("unknown lane id 3"), "{e}");
+    }
+}
