@@ -1,8 +1,16 @@
 //! `tisa-exporter`: the TISA planner as ONNX graphs.
 //!
 //! burn cannot export this model, so the exporter writes ONNX itself over the protobuf types of
-//! `tract_onnx::pb`: a small graph builder ([`onnx`]), the three graphs of DESIGN.md, the
-//! manifest, and parity validation in tract and ONNX Runtime ([`runtime`]).
+//! `tract_onnx::pb`: a small graph builder ([`onnx`]), the three graphs of DESIGN.md
+//! ([`graphs`]), weight transfer by module path ([`weights`]), and parity validation in tract
+//! and ONNX Runtime ([`runtime`]).
 
+pub mod error;
+pub mod graphs;
 pub mod onnx;
 pub mod runtime;
+pub mod weights;
+
+pub use error::ExportError;
+pub mod parity;
+pub mod plan;

@@ -1,10 +1,14 @@
 //! Running exported graphs: a plain f32 tensor type, and the two runtimes the server uses —
 //! tract (pure Rust) and ONNX Runtime (through `ort`, loading the shared library at run time).
 
+pub mod burn_ref;
+pub mod engine;
 pub mod ort_rt;
 pub mod tensor;
 pub mod tract_rt;
 
+pub use burn_ref::BurnModel;
+pub use engine::{find, Engine};
 pub use ort_rt::{ort_library_path, OrtModel};
 pub use tensor::TensorF32;
 pub use tract_rt::TractModel;

@@ -1,0 +1,228 @@
+//! The decoder graphs: `step.onnx` (one step, self-attention keys/values cached) and
+//! `decoder_full.onnx` (the whole sequence, causal, no cache). Both share the aligned-token
+//! pipeline (state embedding + TISA) and the pre-LN layers.
+
+use super::blocks::{attend, attend_kv, ffn, layer_norm, linear, merge_heads, split_heads, Heads};
+use super::ctx::Ctx;
+use super::{BATCH, PAST, PRESENT, SEQUENCE};
+use crate::error::ExportError;
+use crate::onnx::{ops, Dim, Value};
+use tisa_core::actions::JOINT_ACTIONS;
+use tisa_core::ModelConfig;
+
+const STATE_NORMALISATION: &str =
+    "(x, y, v, θ) in the frame of t, metres, m/s, radians; the graph divides by config.state_scale itself";
+
+/// `ego` [B, d] and `states` [B, L, 4] → the aligned tokens Ego_{t+k} [B, L, d].
+fn aligned_tokens(c: &mut Ctx, cfg: &ModelConfig, ego: &Value, states: &Value) -> Result<Value, ExportError> {
+    let d = cfg.d_model;
+    let scale = c.b.const_f32("state_scale", &[4], &cfg.state_scale)?;
+    let scaled = ops::div(&mut c.b, states, &scale)?;
+    let s = linear(c, "state_embed.fc1", 4, d, &scaled)?;
+    let s = ops::relu(&mut c.b, &s)?;
+    let s = linear(c, "state_embed.fc2", d, d, &s)?;
+    let e = ops::unsqueeze(&mut c.b, ego, &[1])?;
+    let p = ops::add(&mut c.b, &e, &s)?;
+    if !cfg.tisa {
+        return Ok(p);
+    }
+    let h = Heads { d, n: cfg.n_heads };
+    let m = cfg.tisa_slots;
+    let n = layer_norm(c, "tisa.norm", d, &p)?;
+    let q = linear(c, "tisa.query", d, d, &n)?;
+    let q = split_heads(c, &q, h)?;
+    let mut slots = Vec::new();
+    for which in ["keys", "values"] {
+        let t = c.param(&format!("tisa.{which}"), &[m, d])?;
+        let t = ops::reshape(&mut c.b, &t, &[1, m as i64, h.n as i64, h.d_head() as i64])?;
+        slots.push(ops::transpose(&mut c.b, &t, &[0, 2, 1, 3])?);
+    }
+    c.b.push_scope("tisa");
+    let a = attend(c, &q, &slots[0], &slots[1], None, h);
+    c.b.pop_scope();
+    let a = merge_heads(c, &a?, h)?;
+    linear(c, "tisa.out", d, d, &a)
+}
+
+/// Cross-attention (when on) and the FFN of layer `i`.
+fn cross_and_ffn(
+    c: &mut Ctx,
+    cfg: &ModelConfig,
+    i: usize,
+    x: Value,
+    memory: Option<&(Value, Value)>,
+) -> Result<Value, ExportError> {
+    let d = cfg.d_model;
+    let h = Heads { d, n: cfg.n_heads };
+    let mut x = x;
+    if let Some((k, v)) = memory {
+        let n = layer_norm(c, &format!("decoder.{i}.norm_cross"), d, &x)?;
+        let a = attend_kv(c, &format!("decoder.{i}.cross_attn"), &n, k, v, None, h)?;
+        x = ops::add(&mut c.b, &x, &a)?;
+    }
+    let n = layer_norm(c, &format!("decoder.{i}.norm_ffn"), d, &x)?;
+    let f = ffn(c, &format!("decoder.{i}.ffn"), d, cfg.d_ffn, &n)?;
+    Ok(ops::add(&mut c.b, &x, &f)?)
+}
+
+/// The self-attention keys/values of `normed` for layer `i`.
+fn self_kv(c: &mut Ctx, cfg: &ModelConfig, i: usize, normed: &Value) -> Result<(Value, Value), ExportError> {
+    let h = Heads {
+        d: cfg.d_model,
+        n: cfg.n_heads,
+    };
+    super::blocks::key_value(c, &format!("decoder.{i}.self_attn"), normed, h)
+}
+
+fn memory_inputs(c: &mut Ctx, cfg: &ModelConfig) -> Result<Vec<(Value, Value)>, ExportError> {
+    let mut out = Vec::new();
+    if !cfg.cross_attention {
+        return Ok(out);
+    }
+    let dims = || {
+        vec![
+            Dim::sym(BATCH),
+            Dim::Fixed(cfg.n_heads),
+            Dim::Fixed(cfg.env_tokens()),
+            Dim::Fixed(cfg.d_head()),
+        ]
+    };
+    for i in 0..cfg.decoder_layers {
+        let k = c.input(&format!("memory.{i}.key"), dims(), "from encoder.onnx", None)?;
+        let v = c.input(&format!("memory.{i}.value"), dims(), "from encoder.onnx", None)?;
+        out.push((k, v));
+    }
+    Ok(out)
+}
+
+fn head(c: &mut Ctx, cfg: &ModelConfig, x: &Value) -> Result<Value, ExportError> {
+    let n = layer_norm(c, "final_norm", cfg.d_model, x)?;
+    linear(c, "head", cfg.d_model, JOINT_ACTIONS, &n)
+}
+
+/// `step.onnx`.
+pub fn build_step(c: &mut Ctx, cfg: &ModelConfig) -> Result<(), ExportError> {
+    let d = cfg.d_model;
+    let h = Heads { d, n: cfg.n_heads };
+    let batch = || Dim::sym(BATCH);
+    let ego = c.input(
+        "ego_token",
+        vec![batch(), Dim::Fixed(d)],
+        "Ego_t from encoder.onnx",
+        None,
+    )?;
+    let state = c.input(
+        "state",
+        vec![batch(), Dim::Fixed(4)],
+        "the state of this step",
+        Some(STATE_NORMALISATION),
+    )?;
+    let memory = memory_inputs(c, cfg)?;
+    let kv_dims = |len: &str| vec![batch(), Dim::Fixed(h.n), Dim::sym(len), Dim::Fixed(h.d_head())];
+    let mut past = Vec::new();
+    for i in 0..cfg.decoder_layers {
+        let k = c.input(
+            &format!("past_key_values.{i}.key"),
+            kv_dims(PAST),
+            "self-attention keys of the earlier steps (length 0 on the first)",
+            None,
+        )?;
+        let v = c.input(
+            &format!("past_key_values.{i}.value"),
+            kv_dims(PAST),
+            "self-attention values of the earlier steps",
+            None,
+        )?;
+        past.push((k, v));
+    }
+    let states = ops::unsqueeze(&mut c.b, &state, &[1])?;
+    let mut x = aligned_tokens(c, cfg, &ego, &states)?;
+    let mut present = Vec::new();
+    for (i, (pk, pv)) in past.iter().enumerate() {
+        let n = layer_norm(c, &format!("decoder.{i}.norm_self"), d, &x)?;
+        let (k_new, v_new) = self_kv(c, cfg, i, &n)?;
+        let k = ops::concat(&mut c.b, &[pk, &k_new], 2)?;
+        let v = ops::concat(&mut c.b, &[pv, &v_new], 2)?;
+        // The newest token sees every cached step and itself: no mask.
+        let a = attend_kv(c, &format!("decoder.{i}.self_attn"), &n, &k, &v, None, h)?;
+        x = ops::add(&mut c.b, &x, &a)?;
+        x = cross_and_ffn(c, cfg, i, x, memory.get(i))?;
+        present.push((k, v));
+    }
+    let logits = head(c, cfg, &x)?;
+    let logits = ops::reshape(&mut c.b, &logits, &[0, JOINT_ACTIONS as i64])?;
+    c.output(
+        &logits,
+        "logits",
+        vec![batch(), Dim::Fixed(JOINT_ACTIONS)],
+        "logits over the joint action vocabulary",
+    )?;
+    for (i, (k, v)) in present.iter().enumerate() {
+        c.output(
+            k,
+            &format!("present.{i}.key"),
+            kv_dims(PRESENT),
+            "past keys + this step's",
+        )?;
+        c.output(
+            v,
+            &format!("present.{i}.value"),
+            kv_dims(PRESENT),
+            "past values + this step's",
+        )?;
+    }
+    Ok(())
+}
+
+/// `decoder_full.onnx`.
+pub fn build_full(c: &mut Ctx, cfg: &ModelConfig) -> Result<(), ExportError> {
+    let d = cfg.d_model;
+    let h = Heads { d, n: cfg.n_heads };
+    let batch = || Dim::sym(BATCH);
+    let ego = c.input(
+        "ego_token",
+        vec![batch(), Dim::Fixed(d)],
+        "Ego_t from encoder.onnx",
+        None,
+    )?;
+    let states = c.input(
+        "states",
+        vec![batch(), Dim::sym(SEQUENCE), Dim::Fixed(4)],
+        "the states of every step",
+        Some(STATE_NORMALISATION),
+    )?;
+    let memory = memory_inputs(c, cfg)?;
+
+    // Causal mask [L, L]: true above the diagonal (key j > query i), from the runtime length.
+    c.b.push_scope("causal_mask");
+    let mask = (|| {
+        let b = &mut c.b;
+        let shape = ops::shape_of(b, &states)?;
+        let one = b.scalar_i64("one", 1)?;
+        let len = ops::gather(b, &shape, &one, 0)?;
+        let zero = b.scalar_i64("zero", 0)?;
+        let pos = ops::range(b, &zero, &len, &one)?;
+        let rows = ops::unsqueeze(b, &pos, &[1])?;
+        let cols = ops::unsqueeze(b, &pos, &[0])?;
+        ops::greater(b, &cols, &rows)
+    })();
+    c.b.pop_scope();
+    let mask = mask?;
+
+    let mut x = aligned_tokens(c, cfg, &ego, &states)?;
+    for i in 0..cfg.decoder_layers {
+        let n = layer_norm(c, &format!("decoder.{i}.norm_self"), d, &x)?;
+        let (k, v) = self_kv(c, cfg, i, &n)?;
+        let a = attend_kv(c, &format!("decoder.{i}.self_attn"), &n, &k, &v, Some(&mask), h)?;
+        x = ops::add(&mut c.b, &x, &a)?;
+        x = cross_and_ffn(c, cfg, i, x, memory.get(i))?;
+    }
+    let logits = head(c, cfg, &x)?;
+    c.output(
+        &logits,
+        "logits",
+        vec![batch(), Dim::sym(SEQUENCE), Dim::Fixed(JOINT_ACTIONS)],
+        "logits of every step, causal",
+    )?;
+    Ok(())
+}
