@@ -1,0 +1,287 @@
+//! Examples → model inputs and teacher-forcing targets.
+//!
+//! A [`HostBatch`] is plain vectors (built on a data thread, `Send`); [`HostBatch::to_device`]
+//! turns it, or a share of it, into tensors. Teacher forcing (docs/architecture.md): state_0 =
+//! (0, 0, v0, 0) with v0 = max(status vx, 0), state_k = the label reconstruction after action
+//! k-1; the target of token k is the inferred action k.
+
+use burn::tensor::{Device, Int, Tensor, TensorData};
+use tisa_core::example::Example;
+use tisa_core::kinematics::EgoState;
+use tisa_core::ModelConfig;
+
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum BatchError {
+    #[error("empty batch")]
+    Empty,
+    #[error("example {index}: {message}")]
+    Example { index: usize, message: String },
+}
+
+/// A batch on the host, row-major.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HostBatch {
+    pub size: usize,
+    /// [B, C, H, W].
+    pub bev: Vec<f32>,
+    pub bev_shape: [usize; 4],
+    /// [B, 8].
+    pub status: Vec<f32>,
+    /// [B, 3, Hc, Wc] with the model's camera.
+    pub camera: Option<(Vec<f32>, [usize; 4])>,
+    /// [B, T, 4]: the decoder inputs under teacher forcing.
+    pub states: Vec<f32>,
+    /// [B, T]: joint action indices.
+    pub targets: Vec<i64>,
+    pub steps: usize,
+    /// Map-segmentation targets on the backbone's grid, [B, g, g], with per-cell weights (0 for
+    /// examples without a segmentation target).
+    pub seg: Option<SegTargets>,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct SegTargets {
+    pub grid: usize,
+    pub classes: Vec<i64>,
+    pub weights: Vec<f32>,
+}
+
+/// Tensors of a batch (or of one thread's share of it).
+#[derive(Debug, Clone)]
+pub struct Batch {
+    pub bev: Tensor<4>,
+    pub status: Tensor<2>,
+    pub camera: Option<Tensor<4>>,
+    pub states: Tensor<3>,
+    /// [B·T].
+    pub targets: Tensor<1, Int>,
+    /// [B·g·g] classes and weights.
+    pub seg: Option<(Tensor<1, Int>, Tensor<1>)>,
+    pub size: usize,
+}
+
+/// The teacher-forcing inputs of an example: state_0 and the reconstruction shifted by one.
+pub fn teacher_states(example: &Example, steps: usize) -> Vec<EgoState> {
+    let mut states = Vec::with_capacity(steps);
+    states.push(EgoState::initial(example.status.speed()));
+    states.extend(
+        example
+            .labels
+            .reconstructed
+            .iter()
+            .take(steps.saturating_sub(1))
+            .copied(),
+    );
+    states
+}
+
+/// Majority class of each `stride`×`stride` block of a [size × size] map (ties go to the larger
+/// class index, so thin lane markings and agents survive against background and drivable area).
+pub fn downsample_seg(seg: &[u8], size: usize, stride: usize, classes: usize) -> Vec<i64> {
+    let grid = size / stride;
+    let mut out = Vec::with_capacity(grid * grid);
+    let mut counts = vec![0usize; classes.max(1)];
+    for gr in 0..grid {
+        for gc in 0..grid {
+            counts.iter_mut().for_each(|c| *c = 0);
+            for r in gr * stride..(gr + 1) * stride {
+                for c in gc * stride..(gc + 1) * stride {
+                    let class = seg[r * size + c] as usize;
+                    if class < counts.len() {
+                        counts[class] += 1;
+                    }
+                }
+            }
+            let mut best = 0;
+            for (k, &n) in counts.iter().enumerate() {
+                if n >= counts[best] {
+                    best = k;
+                }
+            }
+            out.push(best as i64);
+        }
+    }
+    out
+}
+
+fn check(cond: bool, index: usize, message: impl FnOnce() -> String) -> Result<(), BatchError> {
+    if cond {
+        Ok(())
+    } else {
+        Err(BatchError::Example {
+            index,
+            message: message(),
+        })
+    }
+}
+
+impl HostBatch {
+    /// Checks every example against the model config and packs them.
+    pub fn from_examples(examples: &[&Example], cfg: &ModelConfig) -> Result<HostBatch, BatchError> {
+        if examples.is_empty() {
+            return Err(BatchError::Empty);
+        }
+        let b = examples.len();
+        let t = cfg.horizon.steps;
+        let (c, size) = (cfg.bev.channels(), cfg.bev.size);
+        let stride = cfg.backbone.stride();
+        let grid = size / stride;
+        let mut out = HostBatch {
+            size: b,
+            bev: Vec::with_capacity(b * c * size * size),
+            bev_shape: [b, c, size, size],
+            status: Vec::with_capacity(b * 8),
+            camera: None,
+            states: Vec::with_capacity(b * t * 4),
+            targets: Vec::with_capacity(b * t),
+            steps: t,
+            seg: None,
+        };
+        let mut camera = cfg.camera.as_ref().map(|cam| {
+            (
+                Vec::with_capacity(b * 3 * cam.width * cam.height),
+                [b, 3, cam.height, cam.width],
+            )
+        });
+        let mut seg = cfg.map_segmentation.then(|| SegTargets {
+            grid,
+            classes: Vec::new(),
+            weights: Vec::new(),
+        });
+        for (i, ex) in examples.iter().enumerate() {
+            check(
+                ex.bev.channels == c && ex.bev.size == size && ex.bev.data.len() == c * size * size,
+                i,
+                || {
+                    format!(
+                        "BEV is {}×{}×{} ({} values), the model wants {c}×{size}×{size}",
+                        ex.bev.channels,
+                        ex.bev.size,
+                        ex.bev.size,
+                        ex.bev.data.len()
+                    )
+                },
+            )?;
+            check(ex.bev.data.iter().all(|v| v.is_finite()), i, || {
+                "BEV has non-finite values".into()
+            })?;
+            check(
+                ex.labels.actions.len() >= t && ex.labels.reconstructed.len() >= t,
+                i,
+                || format!("{} labels for a horizon of {t}", ex.labels.actions.len()),
+            )?;
+            let status = ex.status.to_array();
+            check(status.iter().all(|v| v.is_finite()), i, || {
+                "status has non-finite values".into()
+            })?;
+            out.bev.extend_from_slice(&ex.bev.data);
+            out.status.extend_from_slice(&status);
+            for s in teacher_states(ex, t) {
+                out.states.extend_from_slice(&s.to_input());
+            }
+            check(out.states.iter().all(|v| v.is_finite()), i, || {
+                "reconstructed states are not finite".into()
+            })?;
+            out.targets
+                .extend(ex.labels.actions.iter().take(t).map(|a| a.joint() as i64));
+            if let Some((data, shape)) = camera.as_mut() {
+                let img = ex.camera.as_ref().ok_or_else(|| BatchError::Example {
+                    index: i,
+                    message: "the model takes a camera image, the example has none".into(),
+                })?;
+                check(
+                    img.width == shape[3] && img.height == shape[2] && img.data.len() == 3 * img.width * img.height,
+                    i,
+                    || {
+                        format!(
+                            "camera is {}×{}, the model wants {}×{}",
+                            img.width, img.height, shape[3], shape[2]
+                        )
+                    },
+                )?;
+                data.extend_from_slice(&img.data);
+            }
+            if let Some(seg) = seg.as_mut() {
+                match &ex.seg_target {
+                    Some(target) => {
+                        check(target.len() == size * size, i, || {
+                            format!("segmentation target has {} cells, not {}", target.len(), size * size)
+                        })?;
+                        seg.classes
+                            .extend(downsample_seg(target, size, stride, cfg.seg_classes));
+                        seg.weights.extend(std::iter::repeat_n(1.0, grid * grid));
+                    }
+                    None => {
+                        seg.classes.extend(std::iter::repeat_n(0, grid * grid));
+                        seg.weights.extend(std::iter::repeat_n(0.0, grid * grid));
+                    }
+                }
+            }
+        }
+        out.camera = camera;
+        out.seg = seg;
+        Ok(out)
+    }
+
+    /// Segmentation cells that count (the loss's denominator).
+    pub fn seg_cells(&self) -> f64 {
+        self.seg
+            .as_ref()
+            .map(|s| s.weights.iter().map(|&w| w as f64).sum())
+            .unwrap_or(0.0)
+    }
+
+    /// Examples `range` of the batch as tensors on `device`.
+    pub fn to_device(&self, range: std::ops::Range<usize>, device: &Device) -> Batch {
+        let n = range.len();
+        let [_, c, h, w] = self.bev_shape;
+        let rows = |v: &[f32], per: usize| v[range.start * per..range.end * per].to_vec();
+        let bev = Tensor::from_data(TensorData::new(rows(&self.bev, c * h * w), [n, c, h, w]), device);
+        let status = Tensor::from_data(TensorData::new(rows(&self.status, 8), [n, 8]), device);
+        let camera = self.camera.as_ref().map(|(data, [_, cc, ch, cw])| {
+            Tensor::from_data(TensorData::new(rows(data, cc * ch * cw), [n, *cc, *ch, *cw]), device)
+        });
+        let t = self.steps;
+        let states = Tensor::from_data(TensorData::new(rows(&self.states, t * 4), [n, t, 4]), device);
+        let targets = Tensor::from_data(
+            TensorData::new(self.targets[range.start * t..range.end * t].to_vec(), [n * t]),
+            device,
+        );
+        let seg = self.seg.as_ref().map(|s| {
+            let per = s.grid * s.grid;
+            let classes = Tensor::from_data(
+                TensorData::new(s.classes[range.start * per..range.end * per].to_vec(), [n * per]),
+                device,
+            );
+            let weights = Tensor::from_data(TensorData::new(rows(&s.weights, per), [n * per]), device);
+            (classes, weights)
+        });
+        Batch {
+            bev,
+            status,
+            camera,
+            states,
+            targets,
+            seg,
+            size: n,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn majority_downsampling() {
+        // 4×4 map, stride 2: blocks [0 0;0 0]→0, [1 1;1 2]→1, [2 2;3 3]→3 (tie to larger), [3 …]→3.
+        #[rustfmt::skip]
+        let seg = [
+            0, 0, 1, 1,
+            0, 0, 1, 2,
+            2, 2, 3, 3,
+            3, 3, 3, 0,
+        ];
+        assert_eq!(downsample_seg(&seg, 4, 2, 4), vec![0, 1, 3, 3]);
+    }
+}

@@ -1,0 +1,143 @@
+//! Presets (`trainer/presets/{tiny,small,paper}.json`): the model config and the training
+//! hyper-parameters of a run.
+
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use tisa_core::ModelConfig;
+
+/// Hyper-parameters of imitation training (paper §IV-B where it says).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainConfig {
+    pub batch_size: usize,
+    /// Peak learning rate (paper: 6e-4).
+    pub lr: f64,
+    /// AdamW decoupled weight decay (paper: 1e-2).
+    pub weight_decay: f64,
+    /// The cosine schedule's floor (paper: 1e-6).
+    pub lr_floor: f64,
+    /// Linear warm-up length in epochs of the training set (paper: 5) ...
+    pub warmup_epochs: f64,
+    /// ... but never more than this fraction of the run (short CPU runs).
+    pub max_warmup_fraction: f64,
+    /// Optimiser steps of a run, unless `--steps` says otherwise.
+    pub steps: usize,
+    pub checkpoint_every: usize,
+    pub log_every: usize,
+    /// Weight of the map-segmentation cross-entropy in the total loss.
+    pub seg_weight: f64,
+    /// Seeds the weights and the data order.
+    pub seed: u64,
+    /// Compute threads: each takes a share of the batch with its own fork of the model.
+    pub threads: usize,
+    #[serde(default)]
+    pub grad_clip_norm: Option<f64>,
+}
+
+impl TrainConfig {
+    pub fn validate(&self) -> Result<(), String> {
+        if self.batch_size == 0 || self.threads == 0 || self.checkpoint_every == 0 || self.log_every == 0 {
+            return Err("batch_size, threads, checkpoint_every and log_every must be positive".into());
+        }
+        if self.threads > self.batch_size {
+            return Err(format!(
+                "threads {} exceeds batch_size {}",
+                self.threads, self.batch_size
+            ));
+        }
+        if !(self.lr > 0.0 && self.lr_floor >= 0.0 && self.lr_floor <= self.lr) {
+            return Err("need lr > 0 and 0 ≤ lr_floor ≤ lr".into());
+        }
+        if !(self.weight_decay >= 0.0 && self.seg_weight >= 0.0 && self.warmup_epochs >= 0.0) {
+            return Err("weight_decay, seg_weight and warmup_epochs must be ≥ 0".into());
+        }
+        if !(0.0..=1.0).contains(&self.max_warmup_fraction) {
+            return Err("max_warmup_fraction must be in [0, 1]".into());
+        }
+        Ok(())
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Preset {
+    pub model: ModelConfig,
+    pub train: TrainConfig,
+}
+
+pub const PRESET_NAMES: [&str; 3] = ["tiny", "small", "paper"];
+
+#[derive(Debug, thiserror::Error)]
+pub enum PresetError {
+    #[error("unknown preset {0:?}: use tiny, small, paper or the path of a preset JSON file")]
+    Unknown(String),
+    #[error("cannot read preset {path}: {source}")]
+    Io { path: String, source: std::io::Error },
+    #[error("preset {name} is invalid: {message}")]
+    Invalid { name: String, message: String },
+}
+
+fn builtin(name: &str) -> Option<&'static str> {
+    match name {
+        "tiny" => Some(include_str!("../presets/tiny.json")),
+        "small" => Some(include_str!("../presets/small.json")),
+        "paper" => Some(include_str!("../presets/paper.json")),
+        _ => None,
+    }
+}
+
+impl Preset {
+    pub fn from_json(name: &str, text: &str) -> Result<Preset, PresetError> {
+        let invalid = |message: String| PresetError::Invalid {
+            name: name.to_string(),
+            message,
+        };
+        let preset: Preset = serde_json::from_str(text).map_err(|e| invalid(e.to_string()))?;
+        preset.model.validate().map_err(invalid)?;
+        preset.train.validate().map_err(invalid)?;
+        Ok(preset)
+    }
+
+    /// A built-in preset by name, or a preset file by path.
+    pub fn load(name_or_path: &str) -> Result<Preset, PresetError> {
+        if let Some(text) = builtin(name_or_path) {
+            return Preset::from_json(name_or_path, text);
+        }
+        let path = Path::new(name_or_path);
+        if path.extension().is_some_and(|e| e == "json") || path.exists() {
+            let text = std::fs::read_to_string(path).map_err(|source| PresetError::Io {
+                path: name_or_path.to_string(),
+                source,
+            })?;
+            return Preset::from_json(name_or_path, &text);
+        }
+        Err(PresetError::Unknown(name_or_path.to_string()))
+    }
+
+    /// A built-in preset; panics only if the files shipped in this crate are broken (tested).
+    pub fn builtin(name: &str) -> Result<Preset, PresetError> {
+        let text = builtin(name).ok_or_else(|| PresetError::Unknown(name.to_string()))?;
+        Preset::from_json(name, text)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn builtin_presets_parse_and_validate() {
+        for name in PRESET_NAMES {
+            let p = Preset::builtin(name).unwrap();
+            assert_eq!(p.model.preset, name);
+        }
+        let tiny = Preset::builtin("tiny").unwrap();
+        assert_eq!(tiny.model.bev_tokens(), 64);
+        let paper = Preset::builtin("paper").unwrap();
+        assert_eq!(paper.model.backbone.stride(), 32);
+        assert_eq!(paper.model.backbone.blocks_per_stage, vec![3, 4, 6, 3]);
+        assert_eq!(
+            paper.model.camera.as_ref().map(|c| (c.width, c.height)),
+            Some((1024, 256))
+        );
+        assert!(matches!(Preset::load("nope"), Err(PresetError::Unknown(_))));
+    }
+}

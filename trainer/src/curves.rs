@@ -1,0 +1,111 @@
+//! Curves as PNG (plotters): the loss curve of a run, and a generic multi-series plot.
+
+use crate::checkpoint::{LOSS_CURVE_FILE, METRICS_FILE};
+use crate::metrics::read_metrics;
+use plotters::prelude::*;
+use std::path::Path;
+
+#[derive(Debug, thiserror::Error)]
+pub enum PlotError {
+    #[error("{0}")]
+    Metrics(#[from] crate::checkpoint::CheckpointError),
+    #[error("drawing {path}: {message}")]
+    Draw { path: String, message: String },
+}
+
+/// One named line of (x, y) points.
+pub struct Series {
+    pub name: String,
+    pub points: Vec<(f64, f64)>,
+}
+
+const COLORS: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+];
+
+/// Draws `series` into a PNG at `path`.
+pub fn plot(path: &Path, title: &str, x_label: &str, y_label: &str, series: &[Series]) -> Result<(), PlotError> {
+    let err = |e: &dyn std::fmt::Display| PlotError::Draw {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    };
+    let finite = |p: &&(f64, f64)| p.0.is_finite() && p.1.is_finite();
+    let all: Vec<(f64, f64)> = series
+        .iter()
+        .flat_map(|s| s.points.iter().filter(finite).copied())
+        .collect();
+    if all.is_empty() {
+        return Err(err(&"no points to draw"));
+    }
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for (x, y) in &all {
+        x0 = x0.min(*x);
+        x1 = x1.max(*x);
+        y0 = y0.min(*y);
+        y1 = y1.max(*y);
+    }
+    if x1 <= x0 {
+        x1 = x0 + 1.0;
+    }
+    let pad = ((y1 - y0) * 0.05).max(1e-6);
+    let root = BitMapBackend::new(path, (900, 560)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(&e))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(x0..x1, (y0 - pad)..(y1 + pad))
+        .map_err(|e| err(&e))?;
+    chart
+        .configure_mesh()
+        .x_desc(x_label)
+        .y_desc(y_label)
+        .draw()
+        .map_err(|e| err(&e))?;
+    for (i, s) in series.iter().enumerate() {
+        let color = COLORS[i % COLORS.len()];
+        chart
+            .draw_series(LineSeries::new(
+                s.points.iter().filter(finite).copied(),
+                color.stroke_width(2),
+            ))
+            .map_err(|e| err(&e))?
+            .label(s.name.clone())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| err(&e))?;
+    root.present().map_err(|e| err(&e))?;
+    Ok(())
+}
+
+/// `RUN/loss.png` from `RUN/metrics.jsonl`: total, action CE and segmentation loss per step.
+pub fn plot_run(run_dir: &Path) -> Result<(), PlotError> {
+    let records = read_metrics(&run_dir.join(METRICS_FILE))?;
+    let pick = |f: fn(&crate::metrics::MetricsRecord) -> f64| records.iter().map(|r| (r.step as f64, f(r))).collect();
+    let series = vec![
+        Series {
+            name: "total".into(),
+            points: pick(|r| r.loss),
+        },
+        Series {
+            name: "action CE".into(),
+            points: pick(|r| r.ce),
+        },
+        Series {
+            name: "map seg CE".into(),
+            points: pick(|r| r.seg),
+        },
+    ];
+    plot(&run_dir.join(LOSS_CURVE_FILE), "training loss", "step", "loss", &series)
+}

@@ -1,0 +1,104 @@
+//! The imitation objective: cross-entropy of the 8192-way head on the inferred action labels
+//! (teacher forcing), plus the map-segmentation cross-entropy on the BEV features.
+//!
+//! Losses are sums divided by a normaliser given by the caller, so that a batch split over
+//! several threads adds up to exactly the mean over the whole batch.
+
+use crate::batch::Batch;
+use crate::model::TisaPlanner;
+use burn::tensor::activation::log_softmax;
+use burn::tensor::{Int, Tensor};
+use tisa_core::actions::JOINT_ACTIONS;
+
+/// Denominators of the losses over the whole batch.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LossNorm {
+    /// Action tokens (examples × T).
+    pub tokens: f64,
+    /// Segmentation cells with weight 1.
+    pub seg_cells: f64,
+}
+
+#[derive(Debug, Clone)]
+pub struct Losses {
+    /// `ce + seg_weight · seg`, the quantity minimised.
+    pub total: Tensor<1>,
+    pub ce: Tensor<1>,
+    pub seg: Option<Tensor<1>>,
+    /// Tokens whose argmax is the label (a count, not normalised).
+    pub correct: Tensor<1, Int>,
+}
+
+/// Σ −log softmax(logits)[target] / `norm` over the rows of `logits` [N, K].
+pub fn cross_entropy_sum(
+    logits: Tensor<2>,
+    targets: Tensor<1, Int>,
+    weights: Option<Tensor<1>>,
+    norm: f64,
+) -> Tensor<1> {
+    let [n, _] = logits.dims();
+    let picked = log_softmax(logits, 1).gather(1, targets.reshape([n, 1])).reshape([n]);
+    let picked = match weights {
+        Some(w) => picked * w,
+        None => picked,
+    };
+    picked.sum().neg().div_scalar(norm.max(1e-12))
+}
+
+impl TisaPlanner {
+    /// Teacher-forced forward pass and losses of `batch` (or of one thread's share of it).
+    pub fn forward_train(&self, batch: &Batch, norm: LossNorm, seg_weight: f64) -> Losses {
+        let (enc, features) = self.encode_with_features(batch.bev.clone(), batch.status.clone(), batch.camera.clone());
+        let logits = self.decode_full(enc.ego_token, batch.states.clone(), &enc.memory);
+        let [b, t, _] = logits.dims();
+        let logits = logits.reshape([b * t, JOINT_ACTIONS]);
+        let correct = logits
+            .clone()
+            .argmax(1)
+            .reshape([b * t])
+            .equal(batch.targets.clone())
+            .int()
+            .sum();
+        let ce = cross_entropy_sum(logits, batch.targets.clone(), None, norm.tokens);
+        let seg = match (self.segmentation(features), &batch.seg) {
+            (Some(seg_logits), Some((classes, weights))) if norm.seg_cells > 0.0 => {
+                let [sb, k, h, w] = seg_logits.dims();
+                let rows = seg_logits.permute([0, 2, 3, 1]).reshape([sb * h * w, k]);
+                Some(cross_entropy_sum(
+                    rows,
+                    classes.clone(),
+                    Some(weights.clone()),
+                    norm.seg_cells,
+                ))
+            }
+            _ => None,
+        };
+        let total = match &seg {
+            Some(s) => ce.clone() + s.clone().mul_scalar(seg_weight),
+            None => ce.clone(),
+        };
+        Losses {
+            total,
+            ce,
+            seg,
+            correct,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::tensor::{Device, TensorData};
+
+    #[test]
+    fn cross_entropy_matches_a_hand_computation() {
+        let device = Device::flex();
+        let logits = Tensor::<2>::from_floats([[1.0, 2.0, 3.0], [0.0, 0.0, 0.0]], &device);
+        let targets = Tensor::<1, Int>::from_data(TensorData::from([2i64, 0]), &device);
+        let got: f32 = cross_entropy_sum(logits, targets, None, 2.0).into_scalar();
+        let lse = (1f64.exp() + 2f64.exp() + 3f64.exp()).ln();
+        let expected = ((lse - 3.0) + 3f64.ln()) / 2.0;
+        assert!((got as f64 - expected).abs() < 1e-6, "{got} vs {expected}");
+    }
+}

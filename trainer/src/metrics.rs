@@ -1,0 +1,71 @@
+//! Metrics as JSON lines (`metrics.jsonl`), one object per logged step.
+
+use crate::checkpoint::CheckpointError;
+use serde::{Deserialize, Serialize};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MetricsRecord {
+    pub step: usize,
+    pub epoch: u64,
+    pub lr: f64,
+    /// Mean total loss over the steps since the previous record.
+    pub loss: f64,
+    pub ce: f64,
+    pub seg: f64,
+    /// Teacher-forced tokens whose argmax is the label.
+    pub token_accuracy: f64,
+    pub samples_per_s: f64,
+    pub elapsed_s: f64,
+}
+
+pub struct MetricsWriter {
+    path: PathBuf,
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
+    move |source| CheckpointError::Io {
+        path: path.display().to_string(),
+        source,
+    }
+}
+
+/// The records of a metrics file; lines that do not parse (a line cut by a kill) are skipped.
+pub fn read_metrics(path: &Path) -> Result<Vec<MetricsRecord>, CheckpointError> {
+    if !path.exists() {
+        return Ok(Vec::new());
+    }
+    let text = std::fs::read_to_string(path).map_err(io(path))?;
+    Ok(text.lines().filter_map(|l| serde_json::from_str(l).ok()).collect())
+}
+
+impl MetricsWriter {
+    /// Opens `path` for a run at `step`: records past `step` (written after the checkpoint a
+    /// killed run resumes from) are dropped, so the file never holds a step twice.
+    pub fn open(path: &Path, step: usize) -> Result<MetricsWriter, CheckpointError> {
+        let kept: Vec<MetricsRecord> = read_metrics(path)?.into_iter().filter(|r| r.step <= step).collect();
+        let mut text = String::new();
+        for r in &kept {
+            text.push_str(&serde_json::to_string(r).unwrap_or_default());
+            text.push('\n');
+        }
+        std::fs::write(path, text).map_err(io(path))?;
+        Ok(MetricsWriter {
+            path: path.to_path_buf(),
+        })
+    }
+
+    pub fn write(&mut self, record: &MetricsRecord) -> Result<(), CheckpointError> {
+        let line = serde_json::to_string(record).map_err(|e| CheckpointError::Corrupt {
+            path: self.path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        let mut f = std::fs::OpenOptions::new()
+            .append(true)
+            .create(true)
+            .open(&self.path)
+            .map_err(io(&self.path))?;
+        writeln!(f, "{line}").map_err(io(&self.path))
+    }
+}

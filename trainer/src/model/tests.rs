@@ -1,0 +1,212 @@
+use super::*;
+use crate::config::Preset;
+use burn::store::ModuleSnapshot;
+use burn::tensor::{Distribution, Tolerance};
+
+fn tiny() -> ModelConfig {
+    Preset::builtin("tiny").unwrap().model
+}
+
+fn inputs(cfg: &ModelConfig, b: usize, device: &Device) -> (Tensor<4>, Tensor<2>, Tensor<3>) {
+    let c = cfg.bev.channels();
+    let bev = Tensor::<4>::random(
+        [b, c, cfg.bev.size, cfg.bev.size],
+        Distribution::Uniform(0.0, 1.0),
+        device,
+    );
+    let status = Tensor::<2>::random([b, 8], Distribution::Uniform(-2.0, 8.0), device);
+    let states = Tensor::<3>::random([b, cfg.horizon.steps, 4], Distribution::Uniform(-3.0, 20.0), device);
+    (bev, status, states)
+}
+
+fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.into_data().try_to_vec::<f32>().unwrap()
+}
+
+#[test]
+fn shapes() {
+    let cfg = tiny();
+    let device = Device::flex();
+    let model = TisaPlanner::new(&cfg, &device, 1).unwrap();
+    let (b, t, d, h) = (3, cfg.horizon.steps, cfg.d_model, cfg.n_heads);
+    let (bev, status, states) = inputs(&cfg, b, &device);
+    let (enc, features) = model.encode_with_features(bev, status, None);
+    assert_eq!(enc.ego_token.dims(), [b, d]);
+    assert_eq!(enc.env.dims(), [b, cfg.env_tokens(), d]);
+    assert_eq!(enc.memory.len(), cfg.decoder_layers);
+    for (k, v) in &enc.memory {
+        assert_eq!(k.dims(), [b, h, cfg.env_tokens(), d / h]);
+        assert_eq!(v.dims(), [b, h, cfg.env_tokens(), d / h]);
+    }
+    assert_eq!(
+        model.segmentation(features).map(|s| s.dims()),
+        Some([b, cfg.seg_classes, 8, 8])
+    );
+    let logits = model.decode_full(enc.ego_token.clone(), states.clone(), &enc.memory);
+    assert_eq!(logits.dims(), [b, t, JOINT_ACTIONS]);
+    let state0 = states.slice([0..b, 0..1, 0..4]).reshape([b, 4]);
+    let (step, cache) = model.step(enc.ego_token, &enc.memory, state0, &KvCache::new());
+    assert_eq!(step.dims(), [b, JOINT_ACTIONS]);
+    assert_eq!(cache.layers.len(), cfg.decoder_layers);
+    assert_eq!(cache.len(), 1);
+    assert_eq!(cache.layers[0].0.dims(), [b, h, 1, d / h]);
+}
+
+#[test]
+fn the_causal_mask_hides_later_steps_bit_for_bit() {
+    let cfg = tiny();
+    let device = Device::flex();
+    let model = TisaPlanner::new(&cfg, &device, 2).unwrap();
+    let (b, t) = (2, cfg.horizon.steps);
+    let (bev, status, states) = inputs(&cfg, b, &device);
+    let enc = model.encode(bev, status, None);
+    let base = model.decode_full(enc.ego_token.clone(), states.clone(), &enc.memory);
+    for k in 0..t - 1 {
+        // Change every step after k.
+        let noise = Tensor::<3>::random([b, t - k - 1, 4], Distribution::Uniform(1.0, 5.0), &device);
+        let changed = states.clone().slice_assign(
+            [0..b, k + 1..t, 0..4],
+            states.clone().slice([0..b, k + 1..t, 0..4]) + noise,
+        );
+        let other = model.decode_full(enc.ego_token.clone(), changed, &enc.memory);
+        let a = to_vec(base.clone().slice([0..b, 0..k + 1, 0..JOINT_ACTIONS]));
+        let c = to_vec(other.clone().slice([0..b, 0..k + 1, 0..JOINT_ACTIONS]));
+        assert!(
+            a.iter().zip(&c).all(|(x, y)| x.to_bits() == y.to_bits()),
+            "steps ≤ {k} changed"
+        );
+        let later_a = to_vec(base.clone().slice([0..b, k + 1..k + 2, 0..JOINT_ACTIONS]));
+        let later_c = to_vec(other.slice([0..b, k + 1..k + 2, 0..JOINT_ACTIONS]));
+        assert_ne!(later_a, later_c, "step {} must see its own input", k + 1);
+    }
+}
+
+#[test]
+fn stepping_with_the_cache_equals_decode_full() {
+    for cross in [true, false] {
+        let mut cfg = tiny();
+        cfg.cross_attention = cross;
+        let device = Device::flex();
+        let model = TisaPlanner::new(&cfg, &device, 3).unwrap();
+        let (b, t) = (2, cfg.horizon.steps);
+        let (bev, status, states) = inputs(&cfg, b, &device);
+        let enc = model.encode(bev, status, None);
+        assert_eq!(enc.memory.len(), if cross { cfg.decoder_layers } else { 0 });
+        let full = model.decode_full(enc.ego_token.clone(), states.clone(), &enc.memory);
+        let mut cache = KvCache::new();
+        for k in 0..t {
+            let state = states.clone().slice([0..b, k..k + 1, 0..4]).reshape([b, 4]);
+            let (logits, present) = model.step(enc.ego_token.clone(), &enc.memory, state, &cache);
+            assert_eq!(present.len(), k + 1);
+            cache = present;
+            let expected = full
+                .clone()
+                .slice([0..b, k..k + 1, 0..JOINT_ACTIONS])
+                .reshape([b, JOINT_ACTIONS]);
+            logits
+                .into_data()
+                .assert_approx_eq::<f32>(&expected.into_data(), Tolerance::absolute(1e-5));
+        }
+    }
+}
+
+#[test]
+fn tisa_off_is_exactly_the_prospective_token() {
+    let mut cfg = tiny();
+    cfg.tisa = false;
+    let device = Device::flex();
+    let model = TisaPlanner::new(&cfg, &device, 4).unwrap();
+    assert!(model.tisa.is_none());
+    let (b, t, d) = (2, cfg.horizon.steps, cfg.d_model);
+    let (bev, status, states) = inputs(&cfg, b, &device);
+    let enc = model.encode(bev, status, None);
+    let aligned = model.aligned_tokens(enc.ego_token.clone(), states.clone());
+    // p_k = Ego_t + S_{t+k}, computed here without the model's helper.
+    let scale = Tensor::<3>::from_data(TensorData::new(cfg.state_scale.to_vec(), [1, 1, 4]), &device);
+    let s = model.state_embed.forward(states.clone().div(scale));
+    let p = enc.ego_token.clone().reshape([b, 1, d]).expand([b, t, d]) + s;
+    assert_eq!(to_vec(aligned), to_vec(p.clone()));
+    // With TISA on (same weights elsewhere) the tokens are the slot attention's output instead.
+    cfg.tisa = true;
+    let with = TisaPlanner::new(&cfg, &device, 4).unwrap();
+    let aligned_on = with.aligned_tokens(enc.ego_token, states);
+    let direct = with.tisa.as_ref().unwrap().forward(p);
+    assert_eq!(to_vec(aligned_on), to_vec(direct));
+}
+
+#[test]
+fn same_seed_same_weights_and_the_contract_paths() {
+    let cfg = tiny();
+    let device = Device::flex();
+    let a = TisaPlanner::new(&cfg, &device, 7).unwrap();
+    let b = TisaPlanner::new(&cfg, &device, 7).unwrap();
+    let c = TisaPlanner::new(&cfg, &device, 8).unwrap();
+    let flat = |m: &TisaPlanner| to_vec(m.head.weight.val());
+    assert_eq!(flat(&a), flat(&b));
+    assert_ne!(flat(&a), flat(&c));
+    let names: Vec<String> = a
+        .collect(None, None, false)
+        .into_iter()
+        .map(|t| t.name.clone())
+        .collect();
+    for expected in [
+        "bev_backbone.stem.conv.weight",
+        "bev_backbone.stem.bn.gamma",
+        "bev_backbone.stem.bn.running_var",
+        "bev_backbone.stages.0.0.conv1.conv.weight",
+        "bev_backbone.stages.1.0.downsample.conv.weight",
+        "bev_proj.weight",
+        "bev_proj.bias",
+        "bev_pos",
+        "cmd_embed.weight",
+        "ego_status_embed.bias",
+        "ego_query",
+        "ego_attn.norm_q.gamma",
+        "ego_attn.attn.query.weight",
+        "ego_attn.ffn.fc1.weight",
+        "state_embed.fc2.weight",
+        "tisa.norm.beta",
+        "tisa.query.weight",
+        "tisa.out.bias",
+        "tisa.keys",
+        "tisa.values",
+        "decoder.0.norm_self.gamma",
+        "decoder.1.self_attn.value.weight",
+        "decoder.1.cross_attn.key.bias",
+        "decoder.0.norm_cross.gamma",
+        "decoder.1.ffn.fc2.bias",
+        "final_norm.gamma",
+        "head.weight",
+        "seg_head.weight",
+    ] {
+        assert!(
+            names.iter().any(|n| n == expected),
+            "missing parameter path {expected}; have {names:?}"
+        );
+    }
+    assert!(!names.iter().any(|n| n.starts_with("camera")));
+}
+
+#[test]
+fn a_camera_appends_its_tokens_and_bad_configs_are_refused() {
+    let mut cfg = tiny();
+    cfg.camera = Some(tisa_core::CameraConfig {
+        width: 64,
+        height: 16,
+        backbone: cfg.backbone.clone(),
+    });
+    let device = Device::flex();
+    let model = TisaPlanner::new(&cfg, &device, 5).unwrap();
+    let (bev, status, _) = inputs(&cfg, 2, &device);
+    let cam = Tensor::<4>::random([2, 3, 16, 64], Distribution::Uniform(0.0, 1.0), &device);
+    let enc = model.encode(bev, status, Some(cam));
+    assert_eq!(enc.env.dims(), [2, 64 + 8 * 2, cfg.d_model]);
+    cfg.detection = true;
+    assert_eq!(
+        TisaPlanner::new(&cfg, &device, 5).err(),
+        Some(ModelError::DetectionUnsupported)
+    );
+    cfg.detection = false;
+    cfg.n_heads = 3;
+    assert!(matches!(TisaPlanner::new(&cfg, &device, 5), Err(ModelError::Config(_))));
+}

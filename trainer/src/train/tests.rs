@@ -1,0 +1,97 @@
+use super::*;
+use crate::checkpoint::load_model;
+use crate::data::InMemory;
+use crate::metrics::read_metrics;
+use crate::synthetic;
+use burn::store::ModuleSnapshot;
+
+fn tiny(steps: usize, checkpoint_every: usize, threads: usize) -> Preset {
+    let mut p = Preset::builtin("tiny").unwrap();
+    p.train.steps = steps;
+    p.train.checkpoint_every = checkpoint_every;
+    p.train.log_every = 1;
+    p.train.batch_size = 8;
+    p.train.threads = threads;
+    p
+}
+
+fn source(p: &Preset, n: usize) -> Arc<dyn ExampleSource> {
+    Arc::new(InMemory(synthetic::examples(&p.model, 11, n)))
+}
+
+fn weights(run: &Path) -> Vec<(String, Vec<u8>)> {
+    let (_, model) = load_model(run).unwrap();
+    let mut out: Vec<(String, Vec<u8>)> = model
+        .collect(None, None, false)
+        .into_iter()
+        .map(|t| (t.name.clone(), t.to_bytes().unwrap().to_vec()))
+        .collect();
+    out.sort();
+    out
+}
+
+#[test]
+fn tiny_trains_and_its_loss_falls() {
+    let dir = std::env::temp_dir().join(format!("tisa-train-falls-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut p = tiny(60, 60, 2);
+    p.train.lr = 3e-3;
+    let report = train(&dir, &p, "synthetic", source(&p, 64), &TrainOptions::default()).unwrap();
+    assert_eq!(report.steps_done, 60);
+    let m = read_metrics(&dir.join(checkpoint::METRICS_FILE)).unwrap();
+    assert_eq!(m.len(), 60);
+    let first: f64 = m[..5].iter().map(|r| r.ce).sum::<f64>() / 5.0;
+    let last: f64 = m[55..].iter().map(|r| r.ce).sum::<f64>() / 5.0;
+    assert!(last < 0.6 * first, "action CE went from {first} to {last}");
+    assert!(
+        first > 7.0,
+        "an untrained 8192-way head starts near ln 8192 = 9.0, got {first}"
+    );
+    assert!(dir.join(checkpoint::LOSS_CURVE_FILE).exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn killed_and_resumed_equals_uninterrupted() {
+    let base = std::env::temp_dir().join(format!("tisa-train-resume-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&base);
+    let p = tiny(12, 4, 2);
+    let (a, b) = (base.join("a"), base.join("b"));
+    train(&a, &p, "synthetic", source(&p, 20), &TrainOptions::default()).unwrap();
+    // Killed after step 6: the last checkpoint is step 4, steps 5 and 6 are lost.
+    let killed = train(
+        &b,
+        &p,
+        "synthetic",
+        source(&p, 20),
+        &TrainOptions {
+            stop_after: Some(6),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(killed.steps_done, 6);
+    let resumed = train(&b, &p, "synthetic", source(&p, 20), &TrainOptions::default()).unwrap();
+    assert_eq!(resumed.resumed_from, Some(4));
+    assert_eq!(resumed.steps_done, 8);
+    let (wa, wb) = (weights(&a), weights(&b));
+    assert_eq!(wa.len(), wb.len());
+    for ((na, va), (nb, vb)) in wa.iter().zip(&wb) {
+        assert_eq!(na, nb);
+        assert!(va == vb, "{na} differs after resume");
+    }
+    let steps: Vec<usize> = read_metrics(&b.join(checkpoint::METRICS_FILE))
+        .unwrap()
+        .iter()
+        .map(|r| r.step)
+        .collect();
+    assert_eq!(steps, (1..=12).collect::<Vec<_>>(), "metrics hold each step once");
+    // A different config is refused with what differs.
+    let mut other = p.clone();
+    other.model.d_model = 64;
+    let err = train(&b, &other, "synthetic", source(&p, 20), &TrainOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("d_model: 32 ≠ 64"), "{err}");
+    let _ = std::fs::remove_dir_all(&base);
+}
