@@ -1,0 +1,83 @@
+//! The measurements: one decoder step at a given batch and past length, T steps with the cache
+//! against recomputing the sequence with `decoder_full`, the encoder, a whole plan.
+
+use std::time::{Duration, Instant};
+use tisa_server::planner::{PlanSpec, Planner};
+use tisa_server::runtime::{Encoded, EncoderInput, Runtime, RuntimeError};
+use tisa_server::tensor::Tensor;
+
+/// The encoding of `input`, repeated to `batch` rows.
+pub fn encode_batch(rt: &dyn Runtime, input: &EncoderInput, batch: usize) -> Result<Encoded, RuntimeError> {
+    let e = rt.encode(input)?;
+    Ok(if batch > 1 { e.repeat_batch(batch) } else { e })
+}
+
+fn straight(batch: usize, k: usize) -> Vec<[f32; 4]> {
+    vec![[4.0 * k as f32, 0.0, 8.0, 0.0]; batch]
+}
+
+/// The time of the step that sees a past of `past_len` (the cache built by real steps first).
+pub fn one_step(rt: &dyn Runtime, encoded: &Encoded, past_len: usize) -> Result<Duration, RuntimeError> {
+    let batch = encoded.batch();
+    let mut dec = rt.decoder(encoded)?;
+    for k in 0..past_len {
+        dec.step(&straight(batch, k))?;
+    }
+    let t = Instant::now();
+    let logits = dec.step(&straight(batch, past_len))?;
+    let d = t.elapsed();
+    std::hint::black_box(logits);
+    Ok(d)
+}
+
+/// T steps with the KV cache (the decoder work of one plan, without the encoder).
+pub fn cached_decode(rt: &dyn Runtime, encoded: &Encoded, steps: usize) -> Result<Duration, RuntimeError> {
+    let batch = encoded.batch();
+    let t = Instant::now();
+    let mut dec = rt.decoder(encoded)?;
+    for k in 0..steps {
+        std::hint::black_box(dec.step(&straight(batch, k))?);
+    }
+    Ok(t.elapsed())
+}
+
+/// The same T steps without a cache: step k reruns `decoder_full` over the k+1 states so far.
+pub fn recomputed_decode(rt: &dyn Runtime, encoded: &Encoded, steps: usize) -> Result<Duration, RuntimeError> {
+    let batch = encoded.batch();
+    let t = Instant::now();
+    for k in 1..=steps {
+        let mut data = Vec::with_capacity(batch * k * 4);
+        for _ in 0..batch {
+            for j in 0..k {
+                data.extend(straight(1, j)[0]);
+            }
+        }
+        let states = Tensor {
+            shape: vec![batch, k, 4],
+            data,
+        };
+        std::hint::black_box(rt.decode_full(encoded, &states)?);
+    }
+    Ok(t.elapsed())
+}
+
+pub fn encoder(rt: &dyn Runtime, input: &EncoderInput) -> Result<Duration, RuntimeError> {
+    let t = Instant::now();
+    std::hint::black_box(rt.encode(input)?);
+    Ok(t.elapsed())
+}
+
+/// One whole plan (encoder + T steps + sampling + kinematics).
+pub fn plan(rt: &dyn Runtime, planner: &Planner, spec: &PlanSpec) -> Result<Duration, String> {
+    let t = Instant::now();
+    std::hint::black_box(planner.plan(rt, spec, &|| false).map_err(|e| e.to_string())?);
+    Ok(t.elapsed())
+}
+
+/// The median of `n` runs of `f`, after one warm-up run.
+pub fn median_of<E>(n: usize, mut f: impl FnMut() -> Result<Duration, E>) -> Result<Duration, E> {
+    f()?;
+    let mut v: Vec<Duration> = (0..n.max(1)).map(|_| f()).collect::<Result<_, _>>()?;
+    v.sort();
+    Ok(v[v.len() / 2])
+}
