@@ -12,5 +12,10 @@ pub mod runtime;
 pub mod weights;
 
 pub use error::ExportError;
+pub mod export;
+pub mod manifest;
 pub mod parity;
 pub mod plan;
+pub mod scenes;
+
+pub use export::{export, export_model, ExportOptions, ExportReport, FileReport, Timings};

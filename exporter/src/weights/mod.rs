@@ -106,6 +106,22 @@ impl Weights {
         }
     }
 
+    /// SHA-256 over every parameter (path, shape, little-endian values), in path order.
+    pub fn sha256(&self) -> String {
+        let mut bytes = Vec::with_capacity(self.numel() * 4);
+        for (path, p) in &self.params {
+            bytes.extend(path.as_bytes());
+            bytes.push(0);
+            for &d in &p.shape {
+                bytes.extend((d as u64).to_le_bytes());
+            }
+            for v in &p.data {
+                bytes.extend(v.to_le_bytes());
+            }
+        }
+        tisa_core::manifest::sha256_hex(&bytes)
+    }
+
     /// Forgets which parameters were taken (before building the graphs again).
     pub fn reset_usage(&mut self) {
         self.used.clear();
