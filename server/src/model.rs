@@ -245,6 +245,118 @@ mod tests {
         assert_eq!(no_cross.encoder_inputs(), ["lidar_bev", "camera", "status"]);
     }
 
+    use tisa_core::manifest::{config_hash, sha256_hex, Graphs, KinematicsSpec, Parity, TensorSpec, KINEMATIC_MODEL};
+    use tisa_core::{
+        ActionBins, BackboneConfig, BevConfig, Horizon, ModelConfig, VehicleParams, MANIFEST_FORMAT_VERSION,
+    };
+
+    fn spec(names: &[String]) -> Vec<TensorSpec> {
+        names
+            .iter()
+            .map(|n| TensorSpec {
+                name: n.clone(),
+                shape: vec![Dim::Symbol("batch".into())],
+                dtype: "f32".into(),
+                normalization: None,
+            })
+            .collect()
+    }
+
+    /// A model directory whose graph files are arbitrary bytes with their true hashes.
+    fn write_dir(dir: &Path) -> Manifest {
+        let config = ModelConfig {
+            preset: "unit".into(),
+            d_model: 8,
+            n_heads: 2,
+            d_ffn: 16,
+            bev: BevConfig {
+                size: 8,
+                resolution: 1.0,
+                ..Default::default()
+            },
+            backbone: BackboneConfig {
+                stem_channels: 4,
+                stem_kernel: 3,
+                stem_max_pool: false,
+                stage_channels: vec![4],
+                blocks_per_stage: vec![1],
+            },
+            camera: None,
+            tisa: true,
+            tisa_slots: 4,
+            decoder_layers: 1,
+            cross_attention: true,
+            map_segmentation: false,
+            seg_classes: 4,
+            detection: false,
+            detection_queries: 0,
+            horizon: Horizon::default(),
+            state_scale: [1.0; 4],
+            status_scale: [1.0; 8],
+        };
+        let names = GraphNames {
+            layers: 1,
+            cross_attention: true,
+            camera: false,
+        };
+        std::fs::create_dir_all(dir).unwrap();
+        let graph = |file: &str, inputs: Vec<String>, outputs: Vec<String>| {
+            let bytes = format!("not really onnx: {file}").into_bytes();
+            std::fs::write(dir.join(file), &bytes).unwrap();
+            GraphFile {
+                file: file.into(),
+                sha256: sha256_hex(&bytes),
+                inputs: spec(&inputs),
+                outputs: spec(&outputs),
+            }
+        };
+        let manifest = Manifest {
+            format_version: MANIFEST_FORMAT_VERSION,
+            model_id: "unit-model".into(),
+            producer: "model.rs tests".into(),
+            config_hash: config_hash(&config),
+            horizon: config.horizon,
+            config,
+            actions: ActionBins::default(),
+            kinematics: KinematicsSpec {
+                model: KINEMATIC_MODEL.into(),
+                vehicle: VehicleParams::default(),
+            },
+            opset: 17,
+            graphs: Graphs {
+                encoder: graph("encoder.onnx", names.encoder_inputs(), names.encoder_outputs()),
+                step: graph("step.onnx", names.step_inputs(), names.step_outputs()),
+                decoder_full: graph("decoder_full.onnx", names.full_inputs(), names.full_outputs()),
+            },
+            parity: Parity::default(),
+        };
+        std::fs::write(
+            dir.join("manifest.json"),
+            serde_json::to_string_pretty(&manifest).unwrap(),
+        )
+        .unwrap();
+        manifest
+    }
+
+    #[test]
+    fn files_are_checked_against_the_manifest_hashes() {
+        let dir = std::env::temp_dir().join(format!("tisa-server-model-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let mut manifest = write_dir(&dir);
+        let m = ModelFiles::load(&dir).unwrap();
+        assert_eq!(m.model_id(), "unit-model");
+        assert_eq!(m.manifest_json["model_id"], "unit-model");
+        std::fs::write(dir.join("step.onnx"), b"tampered").unwrap();
+        let e = ModelFiles::load(&dir).unwrap_err().to_string();
+        assert!(e.contains("step.onnx") && e.contains("does not match"), "{e}");
+        // A manifest that lacks a tensor of the contract is refused, naming the graph.
+        manifest.graphs.step.outputs.retain(|s| s.name != "present.0.value");
+        std::fs::write(dir.join("manifest.json"), serde_json::to_string(&manifest).unwrap()).unwrap();
+        let e = ModelFiles::load(&dir).unwrap_err().to_string();
+        assert!(e.contains("step.onnx") && e.contains("present.0.value"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
     #[test]
     fn missing_dir_is_named() {
         let e = ModelFiles::load(Path::new("/nonexistent/model")).unwrap_err();
