@@ -19,3 +19,4 @@ pub mod plan;
 pub mod scenes;
 
 pub use export::{export, export_model, ExportOptions, ExportReport, FileReport, Timings};
+pub mod plan_dump;
