@@ -1,0 +1,300 @@
+//! `tisa-bench-report [--model DIR] [--out bench/RESULTS.md] [--reps N] [--load-seconds S]`:
+//! measures, side by side in one run, per-step latency (tract and ORT, batch 1/16/128, past
+//! 0…T-1) against the step's floor, the KV cache against `decoder_full` recompute, the encoder,
+//! whole plans at 1/16/128 samples, and `/v1/plan` throughput at 16 loopback clients; writes a
+//! Markdown report with the machine and the date.
+
+use clap::Parser;
+use std::fmt::Write as _;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+use tisa_bench::floor::{floor_seconds, matmul_rate, memory_bandwidth, step_cost};
+use tisa_bench::latency::{cached_decode, encode_batch, encoder, median_of, one_step, plan, recomputed_decode};
+use tisa_bench::load::{percentile, run, LoadConfig};
+use tisa_core::sampling::Sampling;
+use tisa_server::app::App;
+use tisa_server::config::ServerConfig;
+use tisa_server::model::ModelFiles;
+use tisa_server::planner::{PlanSpec, Planner};
+use tisa_server::runtime::{self, Runtime, RuntimeKind, RuntimeOptions};
+use tisa_server::serve::RunningServer;
+
+#[derive(Debug, Parser)]
+#[command(name = "tisa-bench-report")]
+struct Cli {
+    /// The model directory (default: TISA_BENCH_MODEL, else models/default).
+    #[arg(long)]
+    model: Option<PathBuf>,
+    #[arg(long, default_value = "bench/RESULTS.md")]
+    out: PathBuf,
+    /// Repetitions per measurement (the median is reported).
+    #[arg(long, default_value_t = 15)]
+    reps: usize,
+    /// Seconds of the HTTP load per runtime (0: skip).
+    #[arg(long, default_value_t = 5.0)]
+    load_seconds: f64,
+}
+
+fn us(d: Duration) -> f64 {
+    d.as_secs_f64() * 1e6
+}
+
+fn machine() -> String {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|s| s.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".into());
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    format!(
+        "{cpu}, {cores} logical cores available, {} {}",
+        std::env::consts::OS,
+        std::env::consts::ARCH
+    )
+}
+
+/// Today's date (UTC) from the system clock.
+fn today() -> String {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0) as i64;
+    let days = secs.div_euclid(86_400);
+    // Civil from days (H. Hinnant).
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    let hms = secs.rem_euclid(86_400);
+    format!("{y:04}-{m:02}-{d:02} {:02}:{:02} UTC", hms / 3600, hms % 3600 / 60)
+}
+
+fn load_runtime(model: &ModelFiles, kind: RuntimeKind, prepared: usize) -> Option<Box<dyn Runtime>> {
+    match runtime::load(
+        model,
+        &RuntimeOptions {
+            kind,
+            prepared,
+            ..Default::default()
+        },
+    ) {
+        Ok(r) => Some(r),
+        Err(e) => {
+            eprintln!("{}: {e}", kind.name());
+            None
+        }
+    }
+}
+
+fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    let dir = cli.model.clone().unwrap_or_else(tisa_bench::model_dir);
+    let model = ModelFiles::load(&dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
+    let cfg = model.manifest.config.clone();
+    let steps = model.manifest.horizon.steps;
+    let (input, status) = tisa_bench::inputs::encoder_input(&model, 0);
+    let rts: Vec<Box<dyn Runtime>> = [RuntimeKind::Tract, RuntimeKind::Ort]
+        .into_iter()
+        .filter_map(|k| load_runtime(&model, k, 1))
+        .collect();
+    let names: Vec<&str> = rts.iter().map(|r| r.kind().name()).collect();
+    eprintln!("measuring {} ({}) in {:?}", model.model_id(), cfg.preset, names);
+
+    let bw = memory_bandwidth();
+    let rate = matmul_rate();
+    let mut md = String::new();
+    writeln!(md, "# tisa-bench results\n")?;
+    writeln!(md, "- date: {}\n- machine: {}\n- model: `{}` (preset `{}`, d = {}, {} layers, cross-attention {}, TISA {}, {} env tokens) from `{}`", today(), machine(), model.model_id(), cfg.preset, cfg.d_model, cfg.decoder_layers, cfg.cross_attention, cfg.tisa, cfg.env_tokens(), dir.display())?;
+    writeln!(
+        md,
+        "- command: `cargo run --release -p tisa-bench --bin tisa-bench-report -- --model {} --reps {}`",
+        dir.display(),
+        cli.reps
+    )?;
+    writeln!(md, "- medians of {} runs after a warm-up; one thread per graph run (tract is built single-threaded; ORT with 1 intra-op thread)", cli.reps)?;
+    writeln!(
+        md,
+        "- probes: streaming read {:.1} GB/s; f32 multiply-add kernel (baseline target, one thread) {:.1} GFLOP/s\n",
+        bw / 1e9,
+        rate / 1e9
+    )?;
+
+    // 1. Per-step latency.
+    writeln!(md, "## Per-step latency of step.onnx (µs), KV cache\n")?;
+    let mut head = String::from("| batch | past |");
+    let mut rule = String::from("|---|---|");
+    for n in &names {
+        head += &format!(" {n} |");
+        rule += "---|";
+    }
+    head += " floor | tract/ORT | tract/floor |";
+    rule += "---|---|---|";
+    writeln!(md, "{head}\n{rule}")?;
+    let mut batch1: Vec<(f64, f64)> = Vec::new();
+    for batch in [1usize, 16, 128] {
+        let encoded: Vec<_> = rts
+            .iter()
+            .map(|r| encode_batch(&**r, &input, batch))
+            .collect::<Result<_, _>>()?;
+        for past in 0..steps {
+            let t: Vec<f64> = rts
+                .iter()
+                .zip(&encoded)
+                .map(|(r, e)| median_of(cli.reps, || one_step(&**r, e, past)).map(us))
+                .collect::<Result<_, _>>()?;
+            let floor = floor_seconds(step_cost(&cfg, batch, past), rate, bw) * 1e6;
+            let mut row = format!("| {batch} | {past} |");
+            for x in &t {
+                row += &format!(" {x:.1} |");
+            }
+            let ratio = if t.len() == 2 {
+                format!("{:.2}", t[0] / t[1])
+            } else {
+                "–".into()
+            };
+            row += &format!(" {floor:.1} | {ratio} | {:.1} |", t[0] / floor);
+            writeln!(md, "{row}")?;
+            if batch == 1 && t.len() == 2 {
+                batch1.push((t[0], t[1]));
+            }
+        }
+    }
+    if !batch1.is_empty() {
+        let (a, b): (f64, f64) = batch1.iter().fold((0.0, 0.0), |(x, y), (p, q)| (x + p, y + q));
+        writeln!(
+            md,
+            "\nBatch 1, mean over past 0…{}: tract {:.1} µs, ORT {:.1} µs, tract/ORT = {:.2} (goal ≤ 1.0).",
+            steps - 1,
+            a / batch1.len() as f64,
+            b / batch1.len() as f64,
+            a / b
+        )?;
+    }
+
+    // 2. Cache vs recompute.
+    writeln!(
+        md,
+        "\n## The decoder work of a plan: KV cache vs recomputing with decoder_full (µs)\n"
+    )?;
+    writeln!(md, "| runtime | batch | cache ({steps} steps) | recompute ({steps} decoder_full runs) | cache/recompute |\n|---|---|---|---|---|")?;
+    for r in &rts {
+        for batch in [1usize, 16] {
+            let e = encode_batch(&**r, &input, batch)?;
+            let c = us(median_of(cli.reps, || cached_decode(&**r, &e, steps))?);
+            let f = us(median_of(cli.reps, || recomputed_decode(&**r, &e, steps))?);
+            writeln!(
+                md,
+                "| {} | {batch} | {c:.0} | {f:.0} | {:.2} (goal ≤ 0.5) |",
+                r.kind().name(),
+                c / f
+            )?;
+        }
+    }
+
+    // 3. Encoder and whole plans.
+    writeln!(md, "\n## Encoder and whole plans (ms)\n")?;
+    writeln!(md, "| runtime | encoder | plan, 1 sample (greedy) | plan, 16 samples | plan, 128 samples | 128 / 1 |\n|---|---|---|---|---|---|")?;
+    let planner = Planner {
+        bins: model.manifest.actions.clone(),
+        horizon: model.manifest.horizon,
+    };
+    for r in &rts {
+        let enc = median_of(cli.reps, || encoder(&**r, &input))?.as_secs_f64() * 1e3;
+        let mut row = format!("| {} | {enc:.2} |", r.kind().name());
+        let mut plans = Vec::new();
+        for samples in [1usize, 16, 128] {
+            let sampling = if samples == 1 {
+                Sampling::Greedy
+            } else {
+                Sampling::Sample {
+                    temperature: 1.0,
+                    top_k: 0,
+                }
+            };
+            let spec = PlanSpec {
+                input: input.clone(),
+                initial_speed: status.speed(),
+                samples,
+                sampling,
+                seed: 0,
+            };
+            let p = median_of(cli.reps.min(7), || plan(&**r, &planner, &spec))
+                .map_err(|e| anyhow::anyhow!(e))?
+                .as_secs_f64()
+                * 1e3;
+            plans.push(p);
+            row += &format!(" {p:.2} |");
+        }
+        writeln!(md, "{row} {:.1} (goal ≤ 8) |", plans[2] / plans[0])?;
+    }
+
+    // 4. HTTP throughput.
+    if cli.load_seconds > 0.0 {
+        writeln!(
+            md,
+            "\n## `POST /v1/plan` at 16 concurrent loopback clients ({:.0} s each, features input, greedy)\n",
+            cli.load_seconds
+        )?;
+        writeln!(
+            md,
+            "| runtime | workers | plans/s | p50 ms | p95 ms | p99 ms | errors |\n|---|---|---|---|---|---|---|"
+        )?;
+        let tokio_rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
+        for kind in [RuntimeKind::Tract, RuntimeKind::Ort] {
+            let config = ServerConfig {
+                addr: "127.0.0.1:0".parse()?,
+                ..ServerConfig::default()
+            };
+            let Some(rt) = load_runtime(&model, kind, config.workers) else {
+                continue;
+            };
+            let app = App::new(model.clone(), rt, config.clone());
+            let server = tokio_rt.block_on(RunningServer::start(Arc::clone(&app), config.addr))?;
+            let body = serde_json::to_vec(&tisa_bench::inputs::features_request(&model.manifest, 1, 0))?;
+            let load = LoadConfig {
+                addr: server.addr,
+                path: "/v1/plan".into(),
+                concurrency: 16,
+                duration: Duration::from_secs_f64(cli.load_seconds),
+                max_requests: 1_000_000,
+                bodies: vec![body],
+            }
+            .checked()
+            .map_err(|e| anyhow::anyhow!(e))?;
+            let rep = run(&load);
+            let mut l = rep.latencies.clone();
+            l.sort();
+            let ms = |p| percentile(&l, p).as_secs_f64() * 1e3;
+            writeln!(
+                md,
+                "| {} | {} | {:.1} | {:.2} | {:.2} | {:.2} | {} |",
+                kind.name(),
+                config.workers,
+                rep.throughput(),
+                ms(50.0),
+                ms(95.0),
+                ms(99.0),
+                rep.failed()
+            )?;
+            tokio_rt.block_on(server.shutdown())?;
+        }
+    }
+    writeln!(md, "\n## Not measured here\n\n- burn's step latency (the bench links no burn); TISA on vs off (needs a second export with `tisa: false`); dynamic batching (not built).")?;
+    if let Some(parent) = cli.out.parent() {
+        std::fs::create_dir_all(parent)?;
+    }
+    std::fs::write(&cli.out, &md)?;
+    println!("{md}");
+    eprintln!("wrote {}", cli.out.display());
+    Ok(())
+}
