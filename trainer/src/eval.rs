@@ -1,0 +1,229 @@
+//! `trainer eval`: greedy closed-form plans of a run's latest checkpoint on a scenes split,
+//! compared with the GT future (L2 at each second, ADE, FDE), the imitation metrics
+//! (teacher-forced CE and accuracy on the unfiltered examples), and timing.
+
+use crate::batch::HostBatch;
+use crate::checkpoint::{self, latest_checkpoint, read_state, CheckpointError};
+use crate::data::{DataError, ExampleSource};
+use crate::infer::{plan_greedy, InferError, Plan};
+use crate::loss::LossNorm;
+use crate::model::TisaPlanner;
+use indicatif::ProgressBar;
+use serde::Serialize;
+use std::path::Path;
+use std::time::Instant;
+use tisa_core::example::Example;
+use tisa_core::Pose2;
+
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
+    #[error(transparent)]
+    Data(#[from] DataError),
+    #[error(transparent)]
+    Infer(#[from] InferError),
+    #[error("{0}")]
+    Input(String),
+}
+
+#[derive(Debug, Clone)]
+pub struct EvalOptions {
+    pub limit: Option<usize>,
+    pub batch: usize,
+    pub progress: bool,
+}
+
+impl Default for EvalOptions {
+    fn default() -> Self {
+        Self {
+            limit: None,
+            batch: 32,
+            progress: false,
+        }
+    }
+}
+
+/// Displacement of a plan from the GT future, per step (m).
+pub fn displacements(plan: &Plan, gt: &[Pose2]) -> Vec<f64> {
+    plan.states
+        .iter()
+        .zip(gt)
+        .map(|(s, g)| (s.x - g.x).hypot(s.y - g.y))
+        .collect()
+}
+
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct EvalReport {
+    pub checkpoint: String,
+    pub step: usize,
+    pub scenes: usize,
+    pub filtered: usize,
+    /// Mean L2 (m) between plan and GT at 1, 2, 3, 4 s (the steps at those times).
+    pub l2_at_s: Vec<(f64, f64)>,
+    pub ade: f64,
+    pub fde: f64,
+    /// Greedy first action equal to the label's.
+    pub first_action_accuracy: f64,
+    /// Teacher-forced action CE and token accuracy on the unfiltered examples.
+    pub ce: f64,
+    pub token_accuracy: f64,
+    pub plans_per_s: f64,
+}
+
+impl EvalReport {
+    pub fn table(&self) -> String {
+        let mut s = format!(
+            "checkpoint {} (step {}), {} scenes ({} with filtered labels)\n\n| metric | value |\n| --- | --- |\n",
+            self.checkpoint, self.step, self.scenes, self.filtered
+        );
+        for (t, l2) in &self.l2_at_s {
+            s.push_str(&format!("| L2 @ {t:.0} s (m) | {l2:.3} |\n"));
+        }
+        s.push_str(&format!(
+            "| ADE (m) | {:.3} |\n| FDE (m) | {:.3} |\n",
+            self.ade, self.fde
+        ));
+        s.push_str(&format!(
+            "| first action = label | {:.3} |\n",
+            self.first_action_accuracy
+        ));
+        s.push_str(&format!(
+            "| teacher-forced CE | {:.3} |\n| token accuracy | {:.3} |\n",
+            self.ce, self.token_accuracy
+        ));
+        s.push_str(&format!("| plans/s | {:.1} |\n", self.plans_per_s));
+        s
+    }
+}
+
+/// Evaluates the latest checkpoint of `run_dir` on `source`.
+pub fn evaluate(run_dir: &Path, source: &dyn ExampleSource, opts: &EvalOptions) -> Result<EvalReport, EvalError> {
+    let (config, model) = checkpoint::load_model(run_dir)?;
+    let ckpt =
+        latest_checkpoint(run_dir)?.ok_or_else(|| CheckpointError::NoCheckpoint(run_dir.display().to_string()))?;
+    let step = read_state(&ckpt)?.step;
+    let n = opts.limit.unwrap_or(source.len()).min(source.len());
+    if n == 0 || opts.batch == 0 {
+        return Err(EvalError::Input(
+            "nothing to evaluate (empty data, --limit 0 or --batch 0)".into(),
+        ));
+    }
+    let t = config.horizon.steps;
+    let dt = config.horizon.dt;
+    let seconds: Vec<(f64, usize)> = (1..=4)
+        .map(|s| s as f64)
+        .filter_map(|s| {
+            let k = (s / dt).round() as usize;
+            (k >= 1 && k <= t).then_some((s, k - 1))
+        })
+        .collect();
+    let bar = if opts.progress {
+        ProgressBar::new(n as u64)
+    } else {
+        ProgressBar::hidden()
+    };
+    let device = model.device();
+    let mut sums = Sums {
+        l2: vec![0.0; seconds.len()],
+        ..Default::default()
+    };
+    let started = Instant::now();
+    let mut plan_time = 0.0;
+    let mut start = 0;
+    while start < n {
+        let end = (start + opts.batch).min(n);
+        let examples: Vec<Example> = (start..end).map(|i| source.example(i)).collect::<Result<_, _>>()?;
+        let refs: Vec<&Example> = examples.iter().collect();
+        let host = HostBatch::from_examples(&refs, &config).map_err(DataError::from)?;
+        let batch = host.to_device(0..host.size, &device);
+        let speeds: Vec<f64> = examples.iter().map(|e| e.status.speed()).collect();
+        let t0 = Instant::now();
+        let plans = plan_greedy(
+            &model,
+            batch.bev.clone(),
+            batch.status.clone(),
+            batch.camera.clone(),
+            &speeds,
+        )?;
+        plan_time += t0.elapsed().as_secs_f64();
+        for (ex, plan) in examples.iter().zip(&plans) {
+            let d = displacements(plan, &ex.gt_future);
+            sums.scenes += 1;
+            sums.ade += d.iter().sum::<f64>() / d.len().max(1) as f64;
+            sums.fde += d.last().copied().unwrap_or(0.0);
+            for (j, &(_, k)) in seconds.iter().enumerate() {
+                sums.l2[j] += d.get(k).copied().unwrap_or(0.0);
+            }
+            if ex.labels.is_filtered() {
+                sums.filtered += 1;
+            } else if plan.actions.first() == ex.labels.actions.first() {
+                sums.first_correct += 1;
+            }
+        }
+        teacher_forced(&model, &examples, &config, &mut sums)?;
+        bar.inc((end - start) as u64);
+        start = end;
+    }
+    bar.finish_and_clear();
+    let _ = started;
+    let scenes = sums.scenes.max(1) as f64;
+    let usable = (sums.scenes - sums.filtered).max(1) as f64;
+    Ok(EvalReport {
+        checkpoint: run_dir.display().to_string(),
+        step,
+        scenes: sums.scenes,
+        filtered: sums.filtered,
+        l2_at_s: seconds
+            .iter()
+            .zip(&sums.l2)
+            .map(|(&(s, _), &v)| (s, v / scenes))
+            .collect(),
+        ade: sums.ade / scenes,
+        fde: sums.fde / scenes,
+        first_action_accuracy: sums.first_correct as f64 / usable,
+        ce: sums.ce_sum / sums.tokens.max(1) as f64,
+        token_accuracy: sums.correct as f64 / sums.tokens.max(1) as f64,
+        plans_per_s: sums.scenes as f64 / plan_time.max(1e-9),
+    })
+}
+
+#[derive(Default)]
+struct Sums {
+    scenes: usize,
+    filtered: usize,
+    first_correct: usize,
+    ade: f64,
+    fde: f64,
+    l2: Vec<f64>,
+    ce_sum: f64,
+    correct: i64,
+    tokens: usize,
+}
+
+fn teacher_forced(
+    model: &TisaPlanner,
+    examples: &[Example],
+    config: &tisa_core::ModelConfig,
+    sums: &mut Sums,
+) -> Result<(), EvalError> {
+    let usable: Vec<&Example> = examples.iter().filter(|e| !e.labels.is_filtered()).collect();
+    if usable.is_empty() {
+        return Ok(());
+    }
+    let host = HostBatch::from_examples(&usable, config).map_err(DataError::from)?;
+    let batch = host.to_device(0..host.size, &model.device());
+    // Normalised by 1: the sums come back and are averaged over all tokens at the end.
+    let losses = model.forward_train(
+        &batch,
+        LossNorm {
+            tokens: 1.0,
+            seg_cells: 1.0,
+        },
+        0.0,
+    );
+    sums.ce_sum += losses.ce.into_scalar::<f32>() as f64;
+    sums.correct += losses.correct.into_scalar::<i64>();
+    sums.tokens += host.size * host.steps;
+    Ok(())
+}
