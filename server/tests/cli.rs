@@ -8,7 +8,10 @@ fn server() -> Command {
 
 #[test]
 fn a_missing_model_dir_is_refused_with_its_path() {
-    let out = server().args(["--model", "/no/such/model", "--addr", "127.0.0.1:0"]).output().unwrap();
+    let out = server()
+        .args(["--model", "/no/such/model", "--addr", "127.0.0.1:0"])
+        .output()
+        .unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("/no/such/model"), "{err}");
@@ -25,7 +28,14 @@ fn an_unknown_runtime_is_refused() {
 fn help_lists_the_flags() {
     let out = server().arg("--help").output().unwrap();
     let text = String::from_utf8_lossy(&out.stdout);
-    for flag in ["--model", "--runtime", "--addr", "--ort-lib", "--max-in-flight", "--timeout-ms"] {
+    for flag in [
+        "--model",
+        "--runtime",
+        "--addr",
+        "--ort-lib",
+        "--max-in-flight",
+        "--timeout-ms",
+    ] {
         assert!(text.contains(flag), "{flag}");
     }
 }

@@ -1,0 +1,63 @@
+//! `tisa-requests --out examples [--seed 3] [--model DIR]`: writes example `POST /v1/plan`
+//! bodies for a generated scene of the world: `plan_scene.json` (structured scene, any model),
+//! `plan_sensors.json` (its LiDAR sweep as points, any model), `plan_sampled.json` (the scene,
+//! 8 samples) and, with `--model`, `plan_features.json` (its BEV at that model's raster).
+
+use clap::Parser;
+use serde_json::json;
+use std::path::PathBuf;
+use tisa_server::json_fields::encode_f32;
+
+#[derive(Debug, Parser)]
+#[command(name = "tisa-requests")]
+struct Cli {
+    #[arg(long, default_value = "examples")]
+    out: PathBuf,
+    /// The generator seed of the scene.
+    #[arg(long, default_value_t = 3)]
+    seed: u64,
+    /// A model directory, for the features request (BEV at its raster).
+    #[arg(long)]
+    model: Option<PathBuf>,
+}
+
+fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    std::fs::create_dir_all(&cli.out)?;
+    let mut scene = tisa_scenes::generate(cli.seed);
+    // What a caller has at serving time: no futures.
+    scene.ego.future.clear();
+    for a in &mut scene.agents {
+        a.future.clear();
+    }
+    let status = tisa_scenes::example::status(&scene);
+    let ego =
+        json!({"velocity": status.velocity, "acceleration": status.acceleration, "command": status.command.name()});
+    let write = |name: &str, v: &serde_json::Value| -> anyhow::Result<()> {
+        let p = cli.out.join(name);
+        std::fs::write(&p, serde_json::to_string_pretty(v)? + "\n")?;
+        eprintln!("wrote {}", p.display());
+        Ok(())
+    };
+    write("plan_scene.json", &json!({"scene": scene}))?;
+    write(
+        "plan_sampled.json",
+        &json!({"scene": scene, "samples": 8, "temperature": 1.0, "top_k": 64, "seed": 7}),
+    )?;
+    let lidar = tisa_scenes::lidar::render(&scene, &tisa_scenes::lidar::LidarConfig::default());
+    let flat: Vec<f32> = lidar.iter().flat_map(|p| [p.x, p.y, p.z, p.intensity]).collect();
+    write(
+        "plan_sensors.json",
+        &json!({"sensors": {"lidar": {"shape": [lidar.len(), 4], "points": encode_f32(&flat)}}, "ego": ego}),
+    )?;
+    if let Some(dir) = &cli.model {
+        let model = tisa_server::model::ModelFiles::load(dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
+        let cfg = tisa_server::scene::example_config(&model);
+        let bev = tisa_scenes::example::lidar_bev(&scene, &cfg);
+        write(
+            "plan_features.json",
+            &json!({"features": {"lidar_bev": {"shape": [bev.channels, bev.size, bev.size], "data": encode_f32(&bev.data)}}, "ego": ego}),
+        )?;
+    }
+    Ok(())
+}

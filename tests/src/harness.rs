@@ -1,0 +1,86 @@
+//! A server on an ephemeral 127.0.0.1 port, in its own tokio runtime, driven by the blocking
+//! loopback client of `tisa_server::client` from the test thread.
+
+use serde_json::Value;
+use std::net::SocketAddr;
+use std::path::Path;
+use std::sync::Arc;
+use std::time::Duration;
+use tisa_server::app::App;
+use tisa_server::client::{self, HttpResponse};
+use tisa_server::config::ServerConfig;
+use tisa_server::model::ModelFiles;
+use tisa_server::runtime::{self, RuntimeKind, RuntimeOptions};
+use tisa_server::serve::RunningServer;
+
+pub struct TestServer {
+    pub addr: SocketAddr,
+    pub app: Arc<App>,
+    server: Option<RunningServer>,
+    rt: tokio::runtime::Runtime,
+}
+
+/// A config for tests: loopback, ephemeral port.
+pub fn test_config() -> ServerConfig {
+    ServerConfig {
+        addr: SocketAddr::from(([127, 0, 0, 1], 0)),
+        workers: 2,
+        ..ServerConfig::default()
+    }
+}
+
+impl TestServer {
+    pub fn start(model_dir: &Path, kind: RuntimeKind, config: ServerConfig) -> TestServer {
+        let model = ModelFiles::load(model_dir).unwrap_or_else(|e| panic!("model {}: {e}", model_dir.display()));
+        let opts = RuntimeOptions {
+            kind,
+            prepared: config.workers,
+            ..Default::default()
+        };
+        let rt_model = runtime::load(&model, &opts).unwrap_or_else(|e| panic!("runtime {}: {e}", kind.name()));
+        let app = App::new(model, rt_model, config.clone());
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(2)
+            .enable_all()
+            .build()
+            .expect("tokio runtime");
+        let server = rt
+            .block_on(RunningServer::start(app.clone(), config.addr))
+            .expect("bind 127.0.0.1:0");
+        TestServer {
+            addr: server.addr,
+            app,
+            server: Some(server),
+            rt,
+        }
+    }
+
+    pub fn post(&self, body: &Value) -> HttpResponse {
+        self.post_raw("/v1/plan", Some("application/json"), body.to_string().as_bytes())
+    }
+
+    pub fn post_raw(&self, path: &str, content_type: Option<&str>, body: &[u8]) -> HttpResponse {
+        client::request(self.addr, "POST", path, content_type, body, Duration::from_secs(120))
+            .unwrap_or_else(|e| panic!("POST {path}: {e}"))
+    }
+
+    pub fn get(&self, path: &str) -> HttpResponse {
+        client::get(self.addr, path).unwrap_or_else(|e| panic!("GET {path}: {e}"))
+    }
+
+    /// Graceful shutdown: stops accepting and waits for the requests in flight.
+    pub fn shutdown(mut self) -> std::io::Result<()> {
+        match self.server.take() {
+            Some(s) => self.rt.block_on(s.shutdown()),
+            None => Ok(()),
+        }
+    }
+}
+
+impl Drop for TestServer {
+    fn drop(&mut self) {
+        if let Some(s) = self.server.take() {
+            let _ = self.rt.block_on(s.shutdown());
+        }
+    }
+}
