@@ -56,6 +56,7 @@ fn agent_colour(id: u32, class: AgentClass) -> [f32; 3] {
     match class {
         AgentClass::Pedestrian => [0.95, 0.55, 0.1],
         AgentClass::Cyclist => [0.6, 0.2, 0.8],
+        AgentClass::StaticObject => [1.0, 0.45, 0.0],
         AgentClass::Vehicle => {
             const PALETTE: [[f32; 3]; 6] = [
                 [0.7, 0.1, 0.1],

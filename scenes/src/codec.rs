@@ -90,7 +90,7 @@ pub fn encode(scene: &Scene) -> Vec<u8> {
         e.u8(l.right_line.index());
         e.u8(l.in_junction as u8);
     }
-    for polys in [&m.drivable, &m.crosswalks] {
+    for polys in [&m.drivable, &m.crosswalks, &m.intersections] {
         e.len(polys.len());
         polys.iter().for_each(|p| e.points(p));
     }
@@ -234,12 +234,12 @@ pub fn decode(bytes: &[u8]) -> Result<Scene, String> {
             in_junction,
         });
     }
-    let mut polys = [vec![], vec![]];
+    let mut polys = [vec![], vec![], vec![]];
     for p in &mut polys {
         let n = d.len(4)?;
         *p = (0..n).map(|_| d.points()).collect::<R<Vec<_>>>()?;
     }
-    let [drivable, crosswalks] = polys;
+    let [drivable, crosswalks, intersections] = polys;
     let n = d.len(4)?;
     let route = (0..n).map(|_| d.u32()).collect::<R<Vec<_>>>()?;
     if d.at != bytes.len() {
@@ -254,6 +254,7 @@ pub fn decode(bytes: &[u8]) -> Result<Scene, String> {
             lanes,
             drivable,
             crosswalks,
+            intersections,
         },
         route,
     })

@@ -307,6 +307,9 @@ fn junction(rng: &mut ChaCha8Rng, arms: &[usize]) -> BuiltMap {
     // but drop them for cleanliness.
     poly.dedup_by(|a, b| crate::geometry::dist(*a, *b) < 1e-9);
     b.map.drivable.push(poly);
+    b.map
+        .intersections
+        .push(vec![[d0, -d0], [d0, d0], [-d0, d0], [-d0, -d0]]);
     let ego_routes = routes
         .iter()
         .enumerate()
@@ -341,6 +344,7 @@ fn transform(built: &mut BuiltMap, pose: &Pose2) {
         .drivable
         .iter_mut()
         .chain(built.map.crosswalks.iter_mut())
+        .chain(built.map.intersections.iter_mut())
         .flatten()
         .for_each(f);
     built.parking.iter_mut().flatten().for_each(f);

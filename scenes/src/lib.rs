@@ -4,6 +4,7 @@
 //! shards ([`shard`]), and turned into training examples with simulated sensors
 //! ([`example::build_example`]).
 
+pub mod baselines;
 pub mod camera;
 pub mod codec;
 pub mod error;
@@ -12,9 +13,12 @@ pub mod generate;
 pub mod geometry;
 pub mod layouts;
 pub mod lidar;
+pub mod pdm_closed;
 pub mod picture;
 pub mod raster;
+pub mod savgol;
 pub mod scene;
+pub mod score;
 pub mod shard;
 pub mod stats;
 pub mod traffic;
@@ -23,4 +27,5 @@ pub use error::SceneError;
 pub use example::{build_example, ExampleConfig};
 pub use generate::{generate, generate_with, GenConfig};
 pub use scene::{Agent, AgentClass, Ego, Lane, Layout, LineType, Map, Scene, TrackState};
+pub use score::{PdmResult, PdmScorer, PdmSummary, SceneScorer};
 pub use shard::{Dataset, ShardReader, ShardWriter, Split};

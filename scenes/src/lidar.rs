@@ -102,6 +102,7 @@ pub(crate) fn boxes(scene: &Scene, mount: [f64; 3], max_range: f64) -> Vec<RayBo
                 AgentClass::Vehicle => 0.45,
                 AgentClass::Pedestrian => 0.3,
                 AgentClass::Cyclist => 0.35,
+                AgentClass::StaticObject => 0.6,
             };
             Some(RayBox {
                 cx: c.x,
@@ -271,7 +272,7 @@ mod tests {
         let map = Map {
             lanes: vec![],
             drivable: vec![vec![[-100.0, -5.0], [100.0, -5.0], [100.0, 5.0], [-100.0, 5.0]]],
-            crosswalks: vec![],
+            ..Default::default()
         };
         Scene {
             map,

@@ -43,6 +43,19 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// PDM score (NAVSIM v1.1) of a baseline planner over a dataset: NC, DAC, TTC, C, EP, PDMS.
+    Score {
+        #[arg(long)]
+        data: PathBuf,
+        #[arg(long, value_enum)]
+        planner: tisa_scenes::baselines::Planner,
+        /// Score only the first N scenes.
+        #[arg(long)]
+        limit: Option<usize>,
+        /// Print one JSON object as the last line.
+        #[arg(long)]
+        json: bool,
+    },
     /// Draw one scene: BEV map with agents and futures, LiDAR raster, camera image, side by side.
     Show {
         /// Dataset directory (shards); without it, `--seed` generates the scene on the fly.
@@ -148,6 +161,12 @@ fn main() -> Result<()> {
                 println!("{}", serde_json::to_string(&stats)?);
             }
         }
+        Cmd::Score {
+            data,
+            planner,
+            limit,
+            json,
+        } => score(&data, planner, limit, json)?,
         Cmd::Show { data, index, seed, out } => {
             let scene = load_scene(&data, index, seed)?;
             let cfg = tisa_scenes::ExampleConfig {
@@ -168,6 +187,58 @@ fn main() -> Result<()> {
                 out.display()
             );
         }
+    }
+    Ok(())
+}
+
+fn score(
+    data: &std::path::Path,
+    planner: tisa_scenes::baselines::Planner,
+    limit: Option<usize>,
+    json: bool,
+) -> Result<()> {
+    use rayon::prelude::*;
+    let ds = tisa_scenes::Dataset::open(data)?;
+    let n = limit.unwrap_or(ds.len()).min(ds.len());
+    let scorer = tisa_scenes::PdmScorer::default();
+    let bar = ProgressBar::new(n as u64);
+    let start = std::time::Instant::now();
+    let results: Vec<tisa_scenes::PdmResult> = (0..n)
+        .into_par_iter()
+        .map(|i| {
+            let scene = ds.get(i)?;
+            let prepared = scorer.prepare(&scene)?;
+            let plan = tisa_scenes::baselines::plan(planner, &scene, &prepared, scorer.config.horizon)?;
+            bar.inc(1);
+            Ok(prepared.score(&plan)?)
+        })
+        .collect::<Result<Vec<_>>>()?;
+    bar.finish_and_clear();
+    let s = tisa_scenes::PdmSummary::of(&results);
+    println!(
+        "{} on {} scenes of {} ({:.1} s)",
+        planner.name(),
+        s.scenes,
+        data.display(),
+        start.elapsed().as_secs_f64()
+    );
+    println!("| planner | NC | DAC | TTC | C | EP | PDMS |");
+    println!("| --- | --- | --- | --- | --- | --- | --- |");
+    println!(
+        "| {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} |",
+        planner.name(),
+        s.nc,
+        s.dac,
+        s.ttc,
+        s.c,
+        s.ep,
+        s.pdms
+    );
+    if json {
+        let obj = serde_json::json!({
+            "planner": planner.name(), "scenes": s.scenes, "nc": s.nc, "dac": s.dac, "ttc": s.ttc, "c": s.c, "ep": s.ep, "pdms": s.pdms
+        });
+        println!("{obj}");
     }
     Ok(())
 }

@@ -44,6 +44,7 @@ pub fn bev_picture(scene: &Scene, size: usize, range: f64) -> RgbImage {
             (AgentClass::Vehicle, _) => [60, 110, 230],
             (AgentClass::Pedestrian, _) => [240, 150, 30],
             (AgentClass::Cyclist, _) => [170, 60, 200],
+            (AgentClass::StaticObject, _) => [250, 120, 0],
         };
         fill_box(&mut img, &ego.relative(&a.state.pose), a.length, a.width, colour);
         for (k, s) in a.future.iter().enumerate().step_by(5) {

@@ -61,6 +61,9 @@ pub enum AgentClass {
     Vehicle,
     Pedestrian,
     Cyclist,
+    /// NAVSIM's static objects (cones, barriers, generic objects): not an agent, so hitting one
+    /// scores ½. Parked cars are vehicles.
+    StaticObject,
 }
 
 impl AgentClass {
@@ -70,6 +73,7 @@ impl AgentClass {
             AgentClass::Vehicle => 0,
             AgentClass::Pedestrian => 1,
             AgentClass::Cyclist => 2,
+            AgentClass::StaticObject => 3,
         }
     }
 
@@ -78,6 +82,7 @@ impl AgentClass {
             0 => Some(AgentClass::Vehicle),
             1 => Some(AgentClass::Pedestrian),
             2 => Some(AgentClass::Cyclist),
+            3 => Some(AgentClass::StaticObject),
             _ => None,
         }
     }
@@ -218,6 +223,9 @@ pub struct Map {
     /// Pedestrian crossings (painted zebras), polygons.
     #[serde(default)]
     pub crosswalks: Vec<Vec<[f64; 2]>>,
+    /// Junction areas (NAVSIM's intersection layer, used by the TTC rule), polygons.
+    #[serde(default)]
+    pub intersections: Vec<Vec<[f64; 2]>>,
 }
 
 impl Map {
@@ -338,7 +346,11 @@ impl Scene {
                 ));
             }
         }
-        for (name, polys) in [("drivable", &self.map.drivable), ("crosswalks", &self.map.crosswalks)] {
+        for (name, polys) in [
+            ("drivable", &self.map.drivable),
+            ("crosswalks", &self.map.crosswalks),
+            ("intersections", &self.map.intersections),
+        ] {
             for (i, p) in polys.iter().enumerate() {
                 if p.len() < 3 || p.iter().flatten().any(|v| !v.is_finite()) {
                     return Err(bad(
@@ -409,6 +421,7 @@ impl Scene {
             .drivable
             .iter_mut()
             .chain(self.map.crosswalks.iter_mut())
+            .chain(self.map.intersections.iter_mut())
             .flatten()
             .flatten()
             .for_each(q);

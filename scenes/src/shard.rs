@@ -19,7 +19,7 @@ use std::os::unix::fs::FileExt;
 use std::path::{Path, PathBuf};
 
 pub const MAGIC: &[u8; 8] = b"TISASHRD";
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
 pub const EXTENSION: &str = "tshard";
 const HEADER_LEN: u64 = 64;
 /// Scenes per shard file written by `generate`.

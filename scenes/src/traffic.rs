@@ -67,6 +67,9 @@ pub struct Vehicle {
     pub yaw_rate: f64,
     pub idm: Idm,
     pub is_static: bool,
+    /// When not empty, the vehicle is not simulated but replays these box-centre states, one
+    /// per step (the first is the initial state); the last is held after the end.
+    pub replay: Vec<TrackState>,
 }
 
 impl Vehicle {
@@ -111,7 +114,27 @@ impl Vehicle {
             yaw_rate: 0.0,
             idm,
             is_static: false,
+            replay: vec![],
         }
+    }
+
+    /// A vehicle that replays a recorded track (box-centre states at 0.1 s).
+    pub fn replaying(id: u32, class: AgentClass, dims: (f64, f64, f64), track: Vec<TrackState>) -> Vehicle {
+        let first = track.first().copied().unwrap_or_default();
+        let mut v = Vehicle::on_path(
+            id,
+            class,
+            dims,
+            Path::new(&[]),
+            &[],
+            vec![],
+            0.0,
+            first.speed(),
+            Idm::default(),
+        );
+        v.pose = first.pose;
+        v.replay = track;
+        v
     }
 
     pub fn center(&self) -> Pose2 {
@@ -223,12 +246,18 @@ fn segments(p: &Path, s0: f64, s1: f64) -> impl Iterator<Item = Seg> + '_ {
 pub struct Simulation {
     pub vehicles: Vec<Vehicle>,
     conflicts: Vec<Vec<Conflict>>,
+    /// Steps taken so far.
+    pub steps: usize,
 }
 
 impl Simulation {
     pub fn new(vehicles: Vec<Vehicle>) -> Simulation {
         let conflicts = conflicts_of(&vehicles);
-        Simulation { vehicles, conflicts }
+        Simulation {
+            vehicles,
+            conflicts,
+            steps: 0,
+        }
     }
 
     /// The gap (bumper to bumper along `i`'s path) and the along-path speed of the nearest
@@ -349,14 +378,20 @@ impl Simulation {
     pub fn step(&mut self) {
         let controls: Vec<(f64, f64)> = (0..self.vehicles.len())
             .map(|i| {
-                if self.vehicles[i].is_static {
+                if self.vehicles[i].is_static || !self.vehicles[i].replay.is_empty() {
                     (0.0, 0.0)
                 } else {
                     (self.accel(i), self.yaw_rate(i))
                 }
             })
             .collect();
+        self.steps += 1;
         for (v, (a, w)) in self.vehicles.iter_mut().zip(controls) {
+            if let Some(s) = v.replay.get(self.steps.min(v.replay.len().saturating_sub(1))) {
+                v.pose = s.pose;
+                v.v = s.speed();
+                continue;
+            }
             if v.is_static {
                 continue;
             }

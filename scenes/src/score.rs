@@ -1,0 +1,901 @@
+//! The PDM score of NAVSIM v1.1, re-implemented from its rules
+//! (`navsim/planning/simulation/planner/pdm_planner/scoring/pdm_scorer.py`):
+//!
+//! PDMS = NC · DAC · (5·TTC + 5·EP + 2·C) / 12 on the plan at 0.1 s over 4 s (41 states).
+//!
+//! - NC: collisions with the agents' boxes at each state. Not at fault (and the track ignored
+//!   from then on): ego stopped (≤ 0.05 m/s), the track hit from behind, a lateral hit while
+//!   the ego is inside one lane and on the drivable area. At fault: a stopped track (static
+//!   objects always count as stopped), the ego's front bumper, a lateral hit when the ego spans
+//!   several lanes or leaves the drivable area. At fault with an agent → 0, with a static
+//!   object → ½.
+//! - DAC: every footprint corner in some drivable polygon at every state.
+//! - TTC: the footprint pushed forward at its speed for 0, 0.3, 0.6, 0.9 s against the agents
+//!   at those later times; a hit counts when the track is ahead (within 30°), or, when the ego
+//!   spans lanes, is off-road or in a junction, when the track is not behind (beyond 150°);
+//!   other hits ignore the track from then on. Ego slower than 5 mm/s is skipped.
+//! - EP: centreline progress of the box centre × NC·DAC, divided by the larger of itself and
+//!   PDM-Closed's; 1 when that maximum is ≤ 5 m (0 if the multiplier is 0).
+//! - C: the six comfort limits on Savitzky–Golay-filtered signals, windows and orders as NAVSIM.
+//!
+//! Differences from NAVSIM, because the world lacks the thing: no traffic lights (no red-light
+//! polygons); the driving-direction metric has weight 0 in v1.1 and is not computed; the plan is
+//! interpolated to 0.1 s instead of being tracked by NAVSIM's LQR controller and bicycle model
+//! (accelerations are the plan's own finite differences).
+
+use crate::error::SceneError;
+use crate::geometry::{box_corners, point_in_polygon, quads_overlap, segment_intersection, Path, P2};
+use crate::raster::to_ego;
+use crate::savgol::{round8, savgol_filter};
+use crate::scene::{AgentClass, Scene, SCENE_DT};
+use serde::{Deserialize, Serialize};
+use tisa_core::{Pose2, Trajectory, VehicleParams};
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PdmConfig {
+    pub progress_weight: f64,
+    pub ttc_weight: f64,
+    pub comfort_weight: f64,
+    pub progress_distance_threshold: f64,
+    /// Ego speed under which TTC is not checked (m/s).
+    pub ttc_stopped_speed: f64,
+    /// Ego and track speed under which a collision counts as "stopped" (m/s).
+    pub collision_stopped_speed: f64,
+    /// Plan horizon (s) and spacing (s): 4 s at 0.1 s gives 41 states.
+    pub horizon: f64,
+    pub dt: f64,
+}
+
+impl Default for PdmConfig {
+    fn default() -> Self {
+        PdmConfig {
+            progress_weight: 5.0,
+            ttc_weight: 5.0,
+            comfort_weight: 2.0,
+            progress_distance_threshold: 5.0,
+            ttc_stopped_speed: 5e-3,
+            collision_stopped_speed: 5e-2,
+            horizon: 4.0,
+            dt: SCENE_DT,
+        }
+    }
+}
+
+/// NAVSIM's comfort limits.
+pub const MAX_ABS_JERK: f64 = 8.37;
+pub const MAX_ABS_LAT_ACCEL: f64 = 4.89;
+pub const MAX_LON_ACCEL: f64 = 2.40;
+pub const MIN_LON_ACCEL: f64 = -4.05;
+pub const MAX_ABS_YAW_ACCEL: f64 = 1.93;
+pub const MAX_ABS_LON_JERK: f64 = 4.13;
+pub const MAX_ABS_YAW_RATE: f64 = 0.95;
+
+/// The per-scene result of one plan.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PdmResult {
+    pub nc: f64,
+    pub dac: f64,
+    pub ttc: f64,
+    pub ep: f64,
+    pub comfort: f64,
+    pub pdms: f64,
+    /// Raw centreline progress (m) and PDM-Closed's (× its multiplier), the EP normaliser.
+    pub progress: f64,
+    pub reference_progress: f64,
+    /// Time of the first at-fault collision and the first TTC infraction (s), if any.
+    pub collision_time: Option<f64>,
+    pub ttc_time: Option<f64>,
+    /// Which comfort limits held: lon accel, lat accel, jerk, lon jerk, yaw accel, yaw rate.
+    pub comfort_checks: [bool; 6],
+}
+
+/// Sub-metrics before EP normalisation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RawMetrics {
+    pub nc: f64,
+    pub dac: f64,
+    pub ttc: f64,
+    pub comfort_checks: [bool; 6],
+    pub progress: f64,
+    pub collision_time: Option<f64>,
+    pub ttc_time: Option<f64>,
+}
+
+impl RawMetrics {
+    pub fn multiplier(&self) -> f64 {
+        self.nc * self.dac
+    }
+    pub fn comfort(&self) -> f64 {
+        if self.comfort_checks.iter().all(|&c| c) {
+            1.0
+        } else {
+            0.0
+        }
+    }
+}
+
+#[derive(Debug, Clone)]
+struct Poly {
+    pts: Vec<P2>,
+    lo: P2,
+    hi: P2,
+}
+
+impl Poly {
+    fn new(pts: Vec<P2>) -> Poly {
+        let mut lo = [f64::INFINITY; 2];
+        let mut hi = [f64::NEG_INFINITY; 2];
+        for p in &pts {
+            for k in 0..2 {
+                lo[k] = lo[k].min(p[k]);
+                hi[k] = hi[k].max(p[k]);
+            }
+        }
+        Poly { pts, lo, hi }
+    }
+    fn contains(&self, p: P2) -> bool {
+        p[0] >= self.lo[0]
+            && p[0] <= self.hi[0]
+            && p[1] >= self.lo[1]
+            && p[1] <= self.hi[1]
+            && point_in_polygon(p, &self.pts)
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Frame {
+    quad: [P2; 4],
+    center: P2,
+    lo: P2,
+    hi: P2,
+}
+
+fn frame(quad: [P2; 4]) -> Frame {
+    let mut lo = [f64::INFINITY; 2];
+    let mut hi = [f64::NEG_INFINITY; 2];
+    for p in &quad {
+        for k in 0..2 {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+    }
+    let center = [
+        0.25 * quad.iter().map(|p| p[0]).sum::<f64>(),
+        0.25 * quad.iter().map(|p| p[1]).sum::<f64>(),
+    ];
+    Frame { quad, center, lo, hi }
+}
+
+fn boxes_touch(a: &Frame, b: &Frame) -> bool {
+    a.lo[0] <= b.hi[0]
+        && b.lo[0] <= a.hi[0]
+        && a.lo[1] <= b.hi[1]
+        && b.lo[1] <= a.hi[1]
+        && quads_overlap(&a.quad, &b.quad)
+}
+
+#[derive(Debug, Clone)]
+struct Track {
+    /// An agent (vehicle, pedestrian, cyclist) rather than a static object.
+    agent: bool,
+    /// NAVSIM's `is_track_stopped` on the state at t.
+    stopped: bool,
+    /// The box heading at t (NAVSIM uses the first-seen state's heading).
+    heading: f64,
+    frames: Vec<Frame>,
+}
+
+/// One ego state of the plan, in the frame of t.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct PlanState {
+    pub pose: Pose2,
+    pub speed: f64,
+    pub accel_x: f64,
+    pub accel_y: f64,
+}
+
+/// A scene prepared for scoring many plans: agents' boxes over time, map polygons and the
+/// route centreline in the frame of t, and PDM-Closed's progress.
+#[derive(Debug, Clone)]
+pub struct SceneScorer {
+    cfg: PdmConfig,
+    vehicle: VehicleParams,
+    ego_speed: f64,
+    tracks: Vec<Track>,
+    drivable: Vec<Poly>,
+    lanes: Vec<(u32, Poly)>,
+    intersections: Vec<Poly>,
+    centerline: Path,
+    /// PDM-Closed's progress × multiplier; `None` while scoring PDM-Closed's own proposals.
+    reference_progress: Option<f64>,
+    reference: Option<Trajectory>,
+}
+
+fn lane_polygon(center: &[P2], width: f64) -> Vec<P2> {
+    let mut left = crate::geometry::offset_polyline(center, width / 2.0);
+    let mut right = crate::geometry::offset_polyline(center, -width / 2.0);
+    right.reverse();
+    left.append(&mut right);
+    left
+}
+
+/// The angle between the ego heading and the direction to `p` (NaN when `p` is at the ego).
+fn relative_angle(ego: &Pose2, p: P2) -> f64 {
+    let (dx, dy) = (p[0] - ego.x, p[1] - ego.y);
+    let n = dx.hypot(dy);
+    let dot = (ego.heading.cos() * dx + ego.heading.sin() * dy) / n;
+    dot.clamp(-1.0, 1.0).acos()
+}
+
+fn is_ahead(ego: &Pose2, p: P2) -> bool {
+    relative_angle(ego, p) < 30f64.to_radians()
+}
+
+fn is_behind(ego: &Pose2, p: P2) -> bool {
+    relative_angle(ego, p) > 150f64.to_radians()
+}
+
+fn segment_hits_quad(a: P2, b: P2, q: &[P2; 4]) -> bool {
+    point_in_polygon(a, q)
+        || point_in_polygon(b, q)
+        || (0..4).any(|i| segment_intersection(a, b, q[i], q[(i + 1) % 4]).is_some())
+}
+
+impl SceneScorer {
+    /// Prepares `scene` and plans PDM-Closed, the EP normaliser.
+    pub fn new(scene: &Scene, cfg: &PdmConfig) -> Result<SceneScorer, SceneError> {
+        let mut s = SceneScorer::without_reference(scene, cfg)?;
+        let plan = crate::pdm_closed::plan_with(scene, &s, &crate::pdm_closed::PdmClosedConfig::default());
+        let raw = s.raw(&plan)?;
+        s.reference_progress = Some(raw.progress * raw.multiplier());
+        s.reference = Some(plan);
+        Ok(s)
+    }
+
+    /// Prepares `scene` without a PDM-Closed reference (EP is then normalised by the plan's
+    /// own progress alone).
+    pub fn without_reference(scene: &Scene, cfg: &PdmConfig) -> Result<SceneScorer, SceneError> {
+        scene.validate()?;
+        if !(cfg.dt > 0.0 && cfg.horizon >= cfg.dt) {
+            return Err(SceneError::Config("PDM horizon and dt must be positive".into()));
+        }
+        let ego = scene.ego.pose;
+        let n_obs = ((cfg.horizon + 1.0) / cfg.dt).round() as usize + 1;
+        let stride = (cfg.dt / SCENE_DT).round().max(1.0) as i64;
+        let mut tracks = vec![];
+        for a in &scene.agents {
+            let first = ego.relative(&a.state.pose);
+            if first.x.hypot(first.y) > 150.0 {
+                continue;
+            }
+            let frames = (0..n_obs)
+                .map(|k| {
+                    let p = ego.relative(&a.state_at(k as i64 * stride).pose);
+                    frame(box_corners(&p, a.length, a.width))
+                })
+                .collect();
+            let agent = a.class != AgentClass::StaticObject;
+            let stopped = !agent || a.state.speed() <= cfg.collision_stopped_speed;
+            tracks.push(Track {
+                agent,
+                stopped,
+                heading: first.heading,
+                frames,
+            });
+        }
+        let drivable = scene.map.drivable.iter().map(|p| Poly::new(to_ego(&ego, p))).collect();
+        let intersections = scene
+            .map
+            .intersections
+            .iter()
+            .map(|p| Poly::new(to_ego(&ego, p)))
+            .collect();
+        let lanes = scene
+            .map
+            .lanes
+            .iter()
+            .map(|l| (l.id, Poly::new(lane_polygon(&to_ego(&ego, &l.centerline), l.width))))
+            .collect();
+        let route = scene.route_centerline();
+        let centerline = if route.len() >= 2 {
+            Path::new(&to_ego(&ego, &route))
+        } else {
+            Path::new(&[[0.0, 0.0], [1000.0, 0.0]])
+        };
+        Ok(SceneScorer {
+            cfg: cfg.clone(),
+            vehicle: scene.ego.vehicle,
+            ego_speed: scene.ego.velocity[0].hypot(scene.ego.velocity[1]),
+            tracks,
+            drivable,
+            lanes,
+            intersections,
+            centerline,
+            reference_progress: None,
+            reference: None,
+        })
+    }
+
+    /// PDM-Closed's plan, when prepared with [`SceneScorer::new`].
+    pub fn reference(&self) -> Option<&Trajectory> {
+        self.reference.as_ref()
+    }
+
+    pub fn centerline(&self) -> &Path {
+        &self.centerline
+    }
+
+    pub fn ego_speed(&self) -> f64 {
+        self.ego_speed
+    }
+
+    pub fn vehicle(&self) -> VehicleParams {
+        self.vehicle
+    }
+
+    fn steps(&self) -> usize {
+        (self.cfg.horizon / self.cfg.dt).round() as usize
+    }
+
+    /// The plan at 0.1 s from the ego's state at t (prepended when the plan starts after t,
+    /// replacing its first state otherwise); times past the plan's end hold its last state.
+    pub fn plan_states(&self, traj: &Trajectory) -> Result<Vec<PlanState>, SceneError> {
+        traj.validate().map_err(|reason| SceneError::Invalid {
+            field: "trajectory".into(),
+            reason,
+        })?;
+        if traj.is_empty() {
+            return Err(SceneError::Invalid {
+                field: "trajectory".into(),
+                reason: "has no poses".into(),
+            });
+        }
+        let mut t = traj.clone();
+        t.actions.clear();
+        if t.timestamps[0] < -1e-9 {
+            return Err(SceneError::Invalid {
+                field: "trajectory.timestamps".into(),
+                reason: "must start at or after 0".into(),
+            });
+        }
+        // The plan starts from the ego's actual state at t, as NAVSIM prepends it.
+        if t.timestamps[0] > 1e-9 {
+            t.timestamps.insert(0, 0.0);
+            t.poses.insert(0, Pose2::default());
+            t.speeds.insert(0, self.ego_speed);
+        } else {
+            t.poses[0] = Pose2::default();
+            t.speeds[0] = self.ego_speed;
+        }
+        let r = t.resample(self.cfg.dt);
+        let n = self.steps() + 1;
+        let mut poses = r.poses;
+        let mut speeds = r.speeds;
+        poses.resize(n, *poses.last().unwrap_or(&Pose2::default()));
+        speeds.resize(n, *speeds.last().unwrap_or(&0.0));
+        poses.truncate(n);
+        speeds.truncate(n);
+        let dt = self.cfg.dt;
+        let states = (0..n)
+            .map(|i| {
+                let j = if i + 1 < n { i } else { i.saturating_sub(1) };
+                let (a, b) = (j, (j + 1).min(n - 1));
+                let ax = (speeds[b] - speeds[a]) / dt;
+                let yaw_rate = tisa_core::se2::wrap_angle(poses[b].heading - poses[a].heading) / dt;
+                PlanState {
+                    pose: poses[i],
+                    speed: speeds[i],
+                    accel_x: ax,
+                    accel_y: speeds[i] * yaw_rate,
+                }
+            })
+            .collect();
+        Ok(states)
+    }
+
+    fn off_road(&self, corners: &[P2; 4]) -> bool {
+        corners.iter().any(|c| !self.drivable.iter().any(|p| p.contains(*c)))
+    }
+
+    /// NAVSIM's "multiple lanes": corners in more than one lane polygon, and no lane holding all four.
+    fn multiple_lanes(&self, corners: &[P2; 4]) -> bool {
+        let mut touched = 0;
+        for (_, lane) in &self.lanes {
+            let inside = corners.iter().filter(|c| lane.contains(**c)).count();
+            if inside == 4 {
+                return false;
+            }
+            if inside > 0 {
+                touched += 1;
+            }
+        }
+        touched > 1
+    }
+
+    fn in_intersection(&self, p: P2) -> bool {
+        self.intersections.iter().any(|poly| poly.contains(p))
+    }
+
+    /// All sub-metrics of one plan, EP not yet normalised.
+    pub fn raw(&self, traj: &Trajectory) -> Result<RawMetrics, SceneError> {
+        let states = self.plan_states(traj)?;
+        Ok(self.raw_states(&states))
+    }
+
+    pub fn raw_states(&self, states: &[PlanState]) -> RawMetrics {
+        let v = self.vehicle;
+        let n = states.len();
+        let corners: Vec<[P2; 4]> = states.iter().map(|s| v.corners(&s.pose).map(|p| [p.x, p.y])).collect();
+        let frames: Vec<Frame> = corners.iter().map(|c| frame(*c)).collect();
+        let off_road: Vec<bool> = corners.iter().map(|c| self.off_road(c)).collect();
+        let mut multi: Vec<Option<bool>> = vec![None; n];
+        let multi_at =
+            |i: usize, multi: &mut Vec<Option<bool>>| *multi[i].get_or_insert_with(|| self.multiple_lanes(&corners[i]));
+
+        // No at-fault collisions.
+        let mut nc: f64 = 1.0;
+        let mut collision_time = None;
+        let mut ignored = vec![false; self.tracks.len()];
+        for i in 0..n {
+            let rear_axle = states[i].pose;
+            for (k, tr) in self.tracks.iter().enumerate() {
+                if ignored[k] {
+                    continue;
+                }
+                let Some(f) = tr.frames.get(i) else { continue };
+                if !boxes_touch(&frames[i], f) {
+                    continue;
+                }
+                let at_fault = if states[i].speed <= self.cfg.collision_stopped_speed {
+                    false // stopped ego
+                } else if tr.stopped {
+                    true // stopped track
+                } else if is_behind(&rear_axle, f.center) {
+                    false // rear collision
+                } else if segment_hits_quad(corners[i][0], corners[i][3], &f.quad) {
+                    true // active front
+                } else {
+                    off_road[i] || multi_at(i, &mut multi) // lateral
+                };
+                if at_fault {
+                    nc = nc.min(if tr.agent { 0.0 } else { 0.5 });
+                    collision_time.get_or_insert(i as f64 * self.cfg.dt);
+                } else {
+                    ignored[k] = true;
+                }
+            }
+        }
+        let dac = if off_road.iter().any(|&o| o) { 0.0 } else { 1.0 };
+
+        // Time to collision.
+        let mut ttc: f64 = 1.0;
+        let mut ttc_time = None;
+        let mut ignored = vec![false; self.tracks.len()];
+        let dt = self.cfg.dt;
+        'time: for i in 0..n {
+            let s = states[i];
+            if s.speed < self.cfg.ttc_stopped_speed {
+                continue;
+            }
+            let (sin, cos) = s.pose.heading.sin_cos();
+            for f_idx in [0usize, 3, 6, 9] {
+                let shift = [cos * s.speed * f_idx as f64 * dt, sin * s.speed * f_idx as f64 * dt];
+                let moved = frame(corners[i].map(|c| [c[0] + shift[0], c[1] + shift[1]]));
+                for (k, tr) in self.tracks.iter().enumerate() {
+                    if ignored[k] {
+                        continue;
+                    }
+                    let Some(f) = tr.frames.get(i + f_idx) else { continue };
+                    if !boxes_touch(&moved, f) {
+                        continue;
+                    }
+                    let _ = tr.heading;
+                    let p = [s.pose.x, s.pose.y];
+                    let special = off_road[i] || multi_at(i, &mut multi) || self.in_intersection(p);
+                    if is_ahead(&s.pose, f.center) || (special && !is_behind(&s.pose, f.center)) {
+                        ttc = 0.0;
+                        ttc_time = Some(i as f64 * dt);
+                        break 'time;
+                    }
+                    ignored[k] = true;
+                }
+            }
+        }
+
+        // Progress of the box centre along the centreline (projections clamped to its ends).
+        let len = self.centerline.length();
+        let proj = |s: &PlanState| {
+            let c = v.center(&s.pose);
+            self.centerline.project([c.x, c.y]).0.clamp(0.0, len)
+        };
+        let progress = if n > 0 {
+            (proj(&states[n - 1]) - proj(&states[0])).max(0.0)
+        } else {
+            0.0
+        };
+
+        RawMetrics {
+            nc,
+            dac,
+            ttc,
+            comfort_checks: comfort_checks(states, dt),
+            progress,
+            collision_time,
+            ttc_time,
+        }
+    }
+
+    /// EP and PDMS from the raw metrics, EP normalised by `max_progress` (the larger of this
+    /// plan's and the reference's progress × multiplier).
+    pub fn finish(&self, raw: &RawMetrics, max_progress: f64) -> PdmResult {
+        let mult = raw.multiplier();
+        let own = raw.progress * mult;
+        let ep = if max_progress > self.cfg.progress_distance_threshold {
+            own / max_progress
+        } else if mult == 0.0 {
+            0.0
+        } else {
+            1.0
+        };
+        let c = &self.cfg;
+        let weighted = (c.ttc_weight * raw.ttc + c.progress_weight * ep + c.comfort_weight * raw.comfort())
+            / (c.ttc_weight + c.progress_weight + c.comfort_weight);
+        PdmResult {
+            nc: raw.nc,
+            dac: raw.dac,
+            ttc: raw.ttc,
+            ep,
+            comfort: raw.comfort(),
+            pdms: mult * weighted,
+            progress: raw.progress,
+            reference_progress: self.reference_progress.unwrap_or(0.0),
+            collision_time: raw.collision_time,
+            ttc_time: raw.ttc_time,
+            comfort_checks: raw.comfort_checks,
+        }
+    }
+
+    /// Scores one plan (in the frame of t) against the scene.
+    pub fn score(&self, traj: &Trajectory) -> Result<PdmResult, SceneError> {
+        let raw = self.raw(traj)?;
+        let own = raw.progress * raw.multiplier();
+        Ok(self.finish(&raw, own.max(self.reference_progress.unwrap_or(0.0))))
+    }
+
+    /// Scores many candidates; each is normalised against PDM-Closed alone, as NAVSIM scores
+    /// each submission paired with PDM-Closed. The error names the first bad candidate.
+    pub fn score_batch(&self, trajs: &[Trajectory]) -> Result<Vec<PdmResult>, SceneError> {
+        trajs
+            .iter()
+            .enumerate()
+            .map(|(i, t)| {
+                self.score(t).map_err(|e| match e {
+                    SceneError::Invalid { field, reason } => SceneError::Invalid {
+                        field: format!("candidates[{i}].{field}"),
+                        reason,
+                    },
+                    other => other,
+                })
+            })
+            .collect()
+    }
+}
+
+/// NAVSIM's `ego_is_comfortable` on the plan states.
+pub fn comfort_checks(states: &[PlanState], dt: f64) -> [bool; 6] {
+    let n = states.len();
+    if n < 3 {
+        return [true; 6];
+    }
+    let within = |v: &[f64], lo: f64, hi: f64| v.iter().all(|&x| x > lo && x < hi);
+    let ax: Vec<f64> = states.iter().map(|s| s.accel_x).collect();
+    let ay: Vec<f64> = states.iter().map(|s| s.accel_y).collect();
+    let mag: Vec<f64> = ax.iter().zip(&ay).map(|(x, y)| x.hypot(*y)).collect();
+    // Accelerations: window = all states, order 2.
+    let acc = |v: &[f64], w: usize| {
+        savgol_filter(v, w.min(n), 2, 0, 1.0)
+            .into_iter()
+            .map(round8)
+            .collect::<Vec<_>>()
+    };
+    let lon = acc(&ax, n);
+    let lat = acc(&ay, n);
+    // Jerks: the acceleration smoothed with NAVSIM's default window 8, then differentiated
+    // with window = all states.
+    let jerk = |v: &[f64]| {
+        savgol_filter(&acc(v, 8), n, 2, 1, dt)
+            .into_iter()
+            .map(round8)
+            .collect::<Vec<_>>()
+    };
+    let jerk_mag = jerk(&mag);
+    let jerk_lon = jerk(&ax);
+    // Yaw: the unwrapped heading, NAVSIM's default window 5 (order 2 for the rate, 3 for the
+    // acceleration).
+    let mut heading: Vec<f64> = Vec::with_capacity(n);
+    for s in states {
+        let h = match heading.last() {
+            Some(&prev) => prev + tisa_core::se2::wrap_angle(s.pose.heading - prev),
+            None => s.pose.heading,
+        };
+        heading.push(h);
+    }
+    let yaw_rate: Vec<f64> = savgol_filter(&heading, 5.min(n), 2, 1, dt)
+        .into_iter()
+        .map(round8)
+        .collect();
+    let yaw_acc: Vec<f64> = savgol_filter(&heading, 5.min(n), 3, 2, dt)
+        .into_iter()
+        .map(round8)
+        .collect();
+    [
+        within(&lon, MIN_LON_ACCEL, MAX_LON_ACCEL),
+        within(&lat, -MAX_ABS_LAT_ACCEL, MAX_ABS_LAT_ACCEL),
+        within(&jerk_mag, -MAX_ABS_JERK, MAX_ABS_JERK),
+        within(&jerk_lon, -MAX_ABS_LON_JERK, MAX_ABS_LON_JERK),
+        within(&yaw_acc, -MAX_ABS_YAW_ACCEL, MAX_ABS_YAW_ACCEL),
+        within(&yaw_rate, -MAX_ABS_YAW_RATE, MAX_ABS_YAW_RATE),
+    ]
+}
+
+/// The scorer's entry point: prepares a scene (with PDM-Closed) and scores plans against it.
+#[derive(Debug, Clone, Default)]
+pub struct PdmScorer {
+    pub config: PdmConfig,
+}
+
+impl PdmScorer {
+    pub fn new(config: PdmConfig) -> PdmScorer {
+        PdmScorer { config }
+    }
+
+    /// Prepares a scene for repeated scoring (builds PDM-Closed once).
+    pub fn prepare(&self, scene: &Scene) -> Result<SceneScorer, SceneError> {
+        SceneScorer::new(scene, &self.config)
+    }
+
+    pub fn score(&self, scene: &Scene, traj: &Trajectory) -> Result<PdmResult, SceneError> {
+        self.prepare(scene)?.score(traj)
+    }
+
+    /// Scores many candidates of one scene (DPO's 128, the server's samples).
+    pub fn score_batch(&self, scene: &Scene, trajs: &[Trajectory]) -> Result<Vec<PdmResult>, SceneError> {
+        self.prepare(scene)?.score_batch(trajs)
+    }
+}
+
+/// Means over scenes, as NAVSIM averages: each sub-metric and the PDMS per scene.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct PdmSummary {
+    pub scenes: usize,
+    pub nc: f64,
+    pub dac: f64,
+    pub ttc: f64,
+    pub c: f64,
+    pub ep: f64,
+    pub pdms: f64,
+}
+
+impl PdmSummary {
+    pub fn of(results: &[PdmResult]) -> PdmSummary {
+        let n = results.len().max(1) as f64;
+        let mean = |f: fn(&PdmResult) -> f64| results.iter().map(f).sum::<f64>() / n;
+        PdmSummary {
+            scenes: results.len(),
+            nc: mean(|r| r.nc),
+            dac: mean(|r| r.dac),
+            ttc: mean(|r| r.ttc),
+            c: mean(|r| r.comfort),
+            ep: mean(|r| r.ep),
+            pdms: mean(|r| r.pdms),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    //! The hand-built cases of NAVSIM's rules, each asserting an exact value.
+    use super::*;
+    use crate::scene::{Agent, Ego, Lane, LineType, Map, TrackState};
+    use tisa_core::kinematics::{rollout, Action, EgoState};
+
+    /// A straight two-lane road along +x: lane 1 (the route, y = 0) and lane 2 (y = 3.5,
+    /// oncoming); the drivable area is y ∈ [−1.75, 5.25]. Ego at the origin at `speed`.
+    fn road(speed: f64) -> Scene {
+        let lane = |id, y: f64, rev: bool| Lane {
+            id,
+            centerline: if rev {
+                vec![[300.0, y], [-100.0, y]]
+            } else {
+                vec![[-100.0, y], [300.0, y]]
+            },
+            width: 3.5,
+            successors: vec![],
+            speed_limit: 10.0,
+            left_line: LineType::Solid,
+            right_line: LineType::Solid,
+            in_junction: false,
+        };
+        Scene {
+            ego: Ego {
+                velocity: [speed, 0.0],
+                ..Default::default()
+            },
+            map: Map {
+                lanes: vec![lane(1, 0.0, false), lane(2, 3.5, true)],
+                drivable: vec![vec![[-100.0, -1.75], [300.0, -1.75], [300.0, 5.25], [-100.0, 5.25]]],
+                ..Default::default()
+            },
+            route: vec![1],
+            ..Default::default()
+        }
+    }
+
+    /// An agent moving at constant velocity (vx, 0) from `x`, with its 5 s future.
+    fn car(id: u32, x: f64, y: f64, heading: f64, vx: f64, class: AgentClass) -> Agent {
+        let at = |k: usize| TrackState {
+            pose: Pose2::new(x + vx * k as f64 * 0.1, y, heading),
+            velocity: [vx, 0.0],
+        };
+        Agent {
+            id,
+            class,
+            length: 4.5,
+            width: 2.0,
+            height: 1.5,
+            state: at(0),
+            is_static: vx == 0.0,
+            history: vec![],
+            future: (1..=50).map(at).collect(),
+        }
+    }
+
+    fn cv(speed: f64) -> Trajectory {
+        let s = Scene {
+            ego: Ego {
+                velocity: [speed, 0.0],
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        crate::baselines::constant_velocity(&s, 4.0)
+    }
+
+    fn score(scene: &Scene, plan: &Trajectory) -> PdmResult {
+        PdmScorer::default().score(scene, plan).unwrap()
+    }
+
+    #[test]
+    fn head_on_into_a_moving_car_is_nc_0() {
+        let mut s = road(10.0);
+        s.agents
+            .push(car(1, 30.0, 0.0, std::f64::consts::PI, -10.0, AgentClass::Vehicle));
+        let r = score(&s, &cv(10.0));
+        assert_eq!(r.nc, 0.0);
+        assert_eq!(r.pdms, 0.0);
+        assert!(r.collision_time.is_some());
+    }
+
+    #[test]
+    fn stopped_ego_rear_ended_is_nc_1() {
+        let mut s = road(0.0);
+        s.agents.push(car(1, -30.0, 0.0, 0.0, 10.0, AgentClass::Vehicle));
+        let r = score(&s, &crate::baselines::stop(4.0));
+        assert_eq!(r.nc, 1.0);
+        assert_eq!(r.ttc, 1.0);
+    }
+
+    #[test]
+    fn hitting_a_static_object_is_half() {
+        let mut s = road(10.0);
+        s.agents.push(car(1, 20.0, 0.0, 0.0, 0.0, AgentClass::StaticObject));
+        assert_eq!(score(&s, &cv(10.0)).nc, 0.5);
+        // A parked car is a vehicle: NAVSIM's agents score 0.
+        let mut s = road(10.0);
+        s.agents.push(car(1, 20.0, 0.0, 0.0, 0.0, AgentClass::Vehicle));
+        assert_eq!(score(&s, &cv(10.0)).nc, 0.0);
+    }
+
+    #[test]
+    fn a_track_hit_once_not_at_fault_is_ignored_afterwards() {
+        // A faster car rear-ends the ego (not at fault), then drives through it: the later
+        // overlap, with the car beside and then ahead of the ego, is ignored.
+        let mut s = road(5.0);
+        s.agents.push(car(1, -6.0, 0.0, 0.0, 15.0, AgentClass::Vehicle));
+        let r = score(&s, &cv(5.0));
+        assert_eq!(r.nc, 1.0);
+        assert_eq!(r.collision_time, None);
+    }
+
+    #[test]
+    fn one_corner_over_the_kerb_for_one_state_is_dac_0() {
+        let s = road(5.0);
+        let mut plan = cv(5.0);
+        assert_eq!(score(&s, &plan).dac, 1.0);
+        // At state 20 the ego sits 0.7 m to the right: its right corners reach y = −1.85.
+        plan.poses[20].y = -0.7;
+        let r = score(&s, &plan);
+        assert_eq!(r.dac, 0.0);
+        assert_eq!(r.pdms, 0.0);
+    }
+
+    #[test]
+    fn object_half_a_second_ahead_is_ttc_0_and_behind_is_ttc_1() {
+        // Standing car whose rear is 5 m (0.5 s at 10 m/s) beyond the ego's front bumper.
+        let front = VehicleParams::default().front_length;
+        let mut s = road(10.0);
+        s.agents
+            .push(car(1, front + 5.0 + 2.25, 0.0, 0.0, 0.0, AgentClass::Vehicle));
+        assert_eq!(score(&s, &cv(10.0)).ttc, 0.0);
+        // The same car 5 m behind the rear bumper: never ahead of the moving ego.
+        let rear = VehicleParams::default().rear_length;
+        let mut s = road(10.0);
+        s.agents
+            .push(car(1, -(rear + 5.0 + 2.25), 0.0, 0.0, 0.0, AgentClass::Vehicle));
+        let r = score(&s, &cv(10.0));
+        assert_eq!((r.ttc, r.nc), (1.0, 1.0));
+    }
+
+    fn braking(speed: f64, decel: f64) -> Trajectory {
+        let init = EgoState::initial(speed);
+        let acts = vec![
+            Action {
+                accel: -decel,
+                yaw_rate: 0.0
+            };
+            8
+        ];
+        Trajectory::from_states(&init, &rollout(&init, &acts, 0.5), 0.5, acts)
+    }
+
+    #[test]
+    fn harsh_braking_is_c_0_and_gentle_braking_c_1() {
+        let s = road(15.0);
+        let r = score(&s, &braking(15.0, 6.0));
+        assert_eq!(r.comfort, 0.0);
+        assert!(!r.comfort_checks[0], "{:?}", r.comfort_checks);
+        assert_eq!(score(&s, &braking(15.0, 1.0)).comfort, 1.0);
+    }
+
+    #[test]
+    fn no_progress_while_pdm_closed_makes_20_m_is_ep_0() {
+        let s = road(5.0);
+        let r = score(&s, &crate::baselines::stop(4.0));
+        assert!(
+            r.reference_progress > 20.0,
+            "PDM-Closed made {} m",
+            r.reference_progress
+        );
+        assert_eq!(r.ep, 0.0);
+        assert_eq!(r.nc, 1.0);
+    }
+
+    #[test]
+    fn pdm_closed_under_5_m_is_ep_1() {
+        // A standing car right in front: PDM-Closed cannot get anywhere.
+        let front = VehicleParams::default().front_length;
+        let mut s = road(0.0);
+        s.agents
+            .push(car(1, front + 1.0 + 2.25, 0.0, 0.0, 0.0, AgentClass::Vehicle));
+        let r = score(&s, &crate::baselines::stop(4.0));
+        assert!(
+            r.reference_progress <= 5.0,
+            "PDM-Closed made {} m",
+            r.reference_progress
+        );
+        assert_eq!(r.ep, 1.0);
+        assert_eq!(r.pdms, 1.0);
+    }
+
+    #[test]
+    fn batch_names_the_bad_candidate() {
+        let s = road(5.0);
+        let mut bad = cv(5.0);
+        bad.poses[3].x = f64::NAN;
+        let e = PdmScorer::default()
+            .score_batch(&s, &[cv(5.0), bad])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("candidates[1]"), "{e}");
+    }
+}
