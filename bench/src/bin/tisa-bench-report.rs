@@ -124,9 +124,18 @@ fn main() -> anyhow::Result<()> {
     writeln!(md, "- medians of {} runs after a warm-up; one thread per graph run (tract is built single-threaded; ORT with 1 intra-op thread)", cli.reps)?;
     writeln!(
         md,
-        "- probes: streaming read {:.1} GB/s; f32 multiply-add kernel (baseline target, one thread) {:.1} GFLOP/s\n",
+        "- probes: streaming read {:.1} GB/s; f32 multiply-add kernel (baseline target, one thread: a lower bound of the peak) {:.1} GFLOP/s",
         bw / 1e9,
         rate / 1e9
+    )?;
+    let profile = if cfg!(debug_assertions) {
+        "dev (dependencies at opt-level 3, workspace crates at opt-level 1: sampling, kinematics and the probes run slower than in release)"
+    } else {
+        "release"
+    };
+    writeln!(
+        md,
+        "- profile: {profile}; other builds may have shared the 2 cores during the run\n"
     )?;
 
     // 1. Per-step latency.
@@ -137,8 +146,8 @@ fn main() -> anyhow::Result<()> {
         head += &format!(" {n} |");
         rule += "---|";
     }
-    head += " floor | tract/ORT | tract/floor |";
-    rule += "---|---|---|";
+    head += " floor (bytes / bandwidth) | tract/ORT | tract/floor | ORT/floor | tract GFLOP/s |";
+    rule += "---|---|---|---|---|";
     writeln!(md, "{head}\n{rule}")?;
     let mut batch1: Vec<(f64, f64)> = Vec::new();
     for batch in [1usize, 16, 128] {
@@ -152,7 +161,10 @@ fn main() -> anyhow::Result<()> {
                 .zip(&encoded)
                 .map(|(r, e)| median_of(cli.reps, || one_step(&**r, e, past)).map(us))
                 .collect::<Result<_, _>>()?;
-            let floor = floor_seconds(step_cost(&cfg, batch, past), rate, bw) * 1e6;
+            let cost = step_cost(&cfg, batch, past);
+            // The read floor: the matmul probe is a lower bound of the core's peak (baseline
+            // target), so its FLOP floor would overstate the floor; FLOPs are reported as a rate.
+            let floor = floor_seconds(cost, f64::INFINITY, bw) * 1e6;
             let mut row = format!("| {batch} | {past} |");
             for x in &t {
                 row += &format!(" {x:.1} |");
@@ -162,7 +174,15 @@ fn main() -> anyhow::Result<()> {
             } else {
                 "–".into()
             };
-            row += &format!(" {floor:.1} | {ratio} | {:.1} |", t[0] / floor);
+            let ort_floor = t
+                .get(1)
+                .map(|o| format!("{:.1}", o / floor))
+                .unwrap_or_else(|| "–".into());
+            row += &format!(
+                " {floor:.1} | {ratio} | {:.1} | {ort_floor} | {:.2} |",
+                t[0] / floor,
+                cost.flops / t[0] / 1e3
+            );
             writeln!(md, "{row}")?;
             if batch == 1 && t.len() == 2 {
                 batch1.push((t[0], t[1]));
