@@ -279,7 +279,7 @@ impl Default for ParityOptions {
             random_cases: 16,
             plan_cases: 100,
             batch: 25,
-            seed: 0x7153_a,
+            seed: 0x0007_153a,
         }
     }
 }
@@ -321,7 +321,7 @@ pub fn check(
 pub fn enforce(run: &ParityRun) -> Result<(), ExportError> {
     for r in &run.parity.records {
         let logits = r.graph != "encoder";
-        if logits && !(r.max_abs_diff <= LOGIT_TOLERANCE) {
+        if logits && (r.max_abs_diff.is_nan() || r.max_abs_diff > LOGIT_TOLERANCE) {
             return Err(ExportError::Parity(format!(
                 "{} in {} on {} inputs: max |Δ logits| {:.3e} exceeds {LOGIT_TOLERANCE:e}",
                 r.graph, r.runtime, r.inputs, r.max_abs_diff

@@ -44,8 +44,7 @@ pub fn conv_bn(c: &mut Ctx, path: &str, spec: ConvBnSpec, x: &Value) -> Result<V
         eps: bn_eps,
     };
     let (wf, bf) = ops::fold_batch_norm(&w, c_out, None, &bn)?;
-    c.b.push_scope(path);
-    let r = (|| {
+    c.scoped(path, |c| {
         let wv = c.derived(
             &format!("{path}.conv.weight+bn"),
             &[c_out, c_in, kernel, kernel],
@@ -67,9 +66,7 @@ pub fn conv_bn(c: &mut Ctx, path: &str, spec: ConvBnSpec, x: &Value) -> Result<V
             [stride, stride],
             [kernel / 2, kernel / 2],
         )?)
-    })();
-    c.b.pop_scope();
-    r
+    })
 }
 
 /// `ReLU(conv2(ReLU(conv1(x))) + skip)`.
@@ -150,10 +147,9 @@ pub fn backbone(
     )?;
     x = ops::relu(&mut c.b, &x)?;
     if cfg.stem_max_pool {
-        c.b.push_scope(&format!("{path}.stem_pool"));
-        let r = ops::max_pool(&mut c.b, &x, 3, 2, 1);
-        c.b.pop_scope();
-        x = r?;
+        x = c.scoped(&format!("{path}.stem_pool"), |c| {
+            Ok(ops::max_pool(&mut c.b, &x, 3, 2, 1)?)
+        })?;
     }
     let mut c_in = cfg.stem_channels;
     for (s, (&c_out, &blocks)) in cfg.stage_channels.iter().zip(&cfg.blocks_per_stage).enumerate() {

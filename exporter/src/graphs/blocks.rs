@@ -13,25 +13,19 @@ pub const MASK_VALUE: f32 = -1.0e9;
 
 /// `x · {path}.weight + {path}.bias`.
 pub fn linear(c: &mut Ctx, path: &str, d_in: usize, d_out: usize, x: &Value) -> Result<Value, ExportError> {
-    c.b.push_scope(path);
-    let r = (|| {
+    c.scoped(path, |c| {
         let w = c.param(&format!("{path}.weight"), &[d_in, d_out])?;
         let bias = c.param(&format!("{path}.bias"), &[d_out])?;
         Ok(ops::linear(&mut c.b, x, &w, Some(&bias))?)
-    })();
-    c.b.pop_scope();
-    r
+    })
 }
 
 pub fn layer_norm(c: &mut Ctx, path: &str, d: usize, x: &Value) -> Result<Value, ExportError> {
-    c.b.push_scope(path);
-    let r = (|| {
+    c.scoped(path, |c| {
         let g = c.param(&format!("{path}.gamma"), &[d])?;
         let beta = c.param(&format!("{path}.beta"), &[d])?;
         Ok(ops::layer_norm(&mut c.b, x, &g, &beta, LAYER_NORM_EPS)?)
-    })();
-    c.b.pop_scope();
-    r
+    })
 }
 
 /// `fc2(ReLU(fc1(x)))`.
@@ -110,9 +104,7 @@ pub fn attend_kv(
 ) -> Result<Value, ExportError> {
     let q = linear(c, &format!("{path}.query"), h.d, h.d, x)?;
     let q = split_heads(c, &q, h)?;
-    c.b.push_scope(path);
-    let a = attend(c, &q, k, v, mask, h);
-    c.b.pop_scope();
-    let m = merge_heads(c, &a?, h)?;
+    let a = c.scoped(path, |c| attend(c, &q, k, v, mask, h))?;
+    let m = merge_heads(c, &a, h)?;
     linear(c, &format!("{path}.out"), h.d, h.d, &m)
 }

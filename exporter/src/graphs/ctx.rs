@@ -33,6 +33,18 @@ impl<'w> Ctx<'w> {
         }
     }
 
+    /// Runs `f` with node names under `scope` (a module path).
+    pub fn scoped<T>(
+        &mut self,
+        scope: &str,
+        f: impl FnOnce(&mut Self) -> Result<T, ExportError>,
+    ) -> Result<T, ExportError> {
+        self.b.push_scope(scope);
+        let r = f(self);
+        self.b.pop_scope();
+        r
+    }
+
     /// The checkpoint parameter at `path` as an initializer of the same name, in burn's layout.
     pub fn param(&mut self, path: &str, shape: &[usize]) -> Result<Value, ExportError> {
         if let Some(v) = self.added.get(path) {

@@ -37,10 +37,8 @@ fn aligned_tokens(c: &mut Ctx, cfg: &ModelConfig, ego: &Value, states: &Value) -
         let t = ops::reshape(&mut c.b, &t, &[1, m as i64, h.n as i64, h.d_head() as i64])?;
         slots.push(ops::transpose(&mut c.b, &t, &[0, 2, 1, 3])?);
     }
-    c.b.push_scope("tisa");
-    let a = attend(c, &q, &slots[0], &slots[1], None, h);
-    c.b.pop_scope();
-    let a = merge_heads(c, &a?, h)?;
+    let a = c.scoped("tisa", |c| attend(c, &q, &slots[0], &slots[1], None, h))?;
+    let a = merge_heads(c, &a, h)?;
     linear(c, "tisa.out", d, d, &a)
 }
 
@@ -194,8 +192,7 @@ pub fn build_full(c: &mut Ctx, cfg: &ModelConfig) -> Result<(), ExportError> {
     let memory = memory_inputs(c, cfg)?;
 
     // Causal mask [L, L]: true above the diagonal (key j > query i), from the runtime length.
-    c.b.push_scope("causal_mask");
-    let mask = (|| {
+    let mask = c.scoped("causal_mask", |c| {
         let b = &mut c.b;
         let shape = ops::shape_of(b, &states)?;
         let one = b.scalar_i64("one", 1)?;
@@ -204,10 +201,8 @@ pub fn build_full(c: &mut Ctx, cfg: &ModelConfig) -> Result<(), ExportError> {
         let pos = ops::range(b, &zero, &len, &one)?;
         let rows = ops::unsqueeze(b, &pos, &[1])?;
         let cols = ops::unsqueeze(b, &pos, &[0])?;
-        ops::greater(b, &cols, &rows)
-    })();
-    c.b.pop_scope();
-    let mask = mask?;
+        Ok(ops::greater(b, &cols, &rows)?)
+    })?;
 
     let mut x = aligned_tokens(c, cfg, &ego, &states)?;
     for i in 0..cfg.decoder_layers {

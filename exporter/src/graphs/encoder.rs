@@ -19,16 +19,13 @@ fn tokens(
     n: usize,
     features: &Value,
 ) -> Result<Value, ExportError> {
-    c.b.push_scope(proj);
-    let r = (|| {
+    let x = c.scoped(proj, |c| {
         let w = c.param(&format!("{proj}.weight"), &[d, c_in, 1, 1])?;
         let bias = c.param(&format!("{proj}.bias"), &[d])?;
         let x = ops::conv2d(&mut c.b, features, &w, Some(&bias), [1, 1], [1, 1], [0, 0])?;
         let x = ops::reshape(&mut c.b, &x, &[0, d as i64, -1])?;
-        Ok::<_, ExportError>(ops::transpose(&mut c.b, &x, &[0, 2, 1])?)
-    })();
-    c.b.pop_scope();
-    let x = r?;
+        Ok(ops::transpose(&mut c.b, &x, &[0, 2, 1])?)
+    })?;
     let p = c.param(pos, &[n, d])?;
     Ok(ops::add(&mut c.b, &x, &p)?)
 }

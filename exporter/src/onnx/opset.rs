@@ -46,8 +46,7 @@ impl Opset {
     /// the opset wrote), so that `onnx.checker` accepts the pair.
     pub fn ir_version(self) -> i64 {
         match self.0 {
-            ..=12 => 7,
-            13..=14 => 7,
+            ..=14 => 7,
             15..=18 => 8,
             19..=20 => 9,
             _ => 10,

@@ -21,7 +21,7 @@ pub fn weights_of(model: &TisaPlanner) -> Result<Weights, ExportError> {
             });
         }
         let raw: &[u8] = &bytes;
-        if raw.len() % 4 != 0 {
+        if !raw.len().is_multiple_of(4) {
             return Err(ExportError::Checkpoint {
                 path: name,
                 message: format!("{} bytes is not a whole number of f32", raw.len()),

@@ -19,13 +19,14 @@ pub fn scratch(name: &str) -> PathBuf {
     dir
 }
 
-fn train_run(dir: &Path, preset: &str) {
+/// Trains `preset` for `steps` optimiser steps on the trainer's synthetic examples.
+pub fn train_run(dir: &Path, preset: &str, steps: usize) {
     let mut preset = Preset::builtin(preset).expect("preset");
     preset.train.batch_size = 4;
     preset.train.threads = 1;
-    let examples = tisa_trainer::synthetic::examples(&preset.model, 11, 8);
+    let examples = tisa_trainer::synthetic::examples(&preset.model, 11, 32);
     let opts = TrainOptions {
-        steps: Some(2),
+        steps: Some(steps),
         stop_after: None,
         progress: false,
         threads: Some(1),
@@ -38,7 +39,7 @@ pub fn tiny_run() -> &'static Path {
     static RUN: OnceLock<PathBuf> = OnceLock::new();
     RUN.get_or_init(|| {
         let dir = scratch("tiny-run");
-        train_run(&dir, "tiny");
+        train_run(&dir, "tiny", 2);
         dir
     })
 }

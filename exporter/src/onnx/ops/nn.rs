@@ -66,7 +66,7 @@ pub fn fold_batch_norm(
             "batch norm over {n} channels has parameters of other lengths"
         )));
     }
-    if n == 0 || w.len() % n != 0 {
+    if n == 0 || !w.len().is_multiple_of(n) {
         return Err(BuildError::Shape(format!(
             "conv weight of {} values does not split into {n} output channels",
             w.len()

@@ -1,0 +1,84 @@
+//! Export timing and file sizes of a preset with freshly initialised weights (no training run
+//! needed): `cargo run --release -p tisa-exporter --example preset_export -- PRESET OUT [PLANS RANDOM SCENES]`.
+
+use burn::tensor::Device;
+use std::process::ExitCode;
+use std::time::Instant;
+use tisa_exporter::parity::ParityOptions;
+use tisa_exporter::{export_model, ExportOptions};
+use tisa_trainer::{Preset, TisaPlanner};
+
+fn main() -> ExitCode {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    if args.len() < 2 {
+        eprintln!("usage: preset_export PRESET OUT [PLANS RANDOM SCENES [OPSET]]");
+        return ExitCode::FAILURE;
+    }
+    let num = |i: usize, d: usize| args.get(i).and_then(|s| s.parse().ok()).unwrap_or(d);
+    let preset = match Preset::builtin(&args[0]) {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("{e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let t = Instant::now();
+    let model = match TisaPlanner::new(&preset.model, &Device::flex(), 0) {
+        Ok(m) => m,
+        Err(e) => {
+            eprintln!("{e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let init_s = t.elapsed().as_secs_f64();
+    let opts = ExportOptions {
+        opset: num(5, 17) as i64,
+        parity: ParityOptions {
+            plan_cases: num(2, 100),
+            random_cases: num(3, 16),
+            batch: 25,
+            seed: 0x7153a,
+        },
+        scene_cases: num(4, 16),
+        progress: true,
+    };
+    match export_model(&model, std::path::Path::new(&args[1]), &opts) {
+        Ok(r) => {
+            let worst = r
+                .manifest
+                .parity
+                .records
+                .iter()
+                .filter(|p| p.graph != "encoder")
+                .map(|p| p.max_abs_diff)
+                .fold(0.0, f64::max);
+            let enc = r
+                .manifest
+                .parity
+                .records
+                .iter()
+                .filter(|p| p.graph == "encoder")
+                .map(|p| p.max_abs_diff)
+                .fold(0.0, f64::max);
+            let files: Vec<_> = r
+                .files
+                .iter()
+                .map(|f| serde_json::json!({"file": f.file, "bytes": f.bytes}))
+                .collect();
+            println!(
+                "{}",
+                serde_json::json!({
+                    "preset": args[0], "parameters": r.parameters, "files": files, "init_s": init_s,
+                    "build_s": r.timings.build_s, "write_s": r.timings.write_s, "parity_s": r.timings.parity_s, "total_s": r.timings.total_s,
+                    "max_abs_diff_logits": worst, "max_abs_diff_encoder": enc,
+                    "plans_agreeing": r.manifest.parity.plans_agreeing, "plans_compared": r.manifest.parity.plans_compared,
+                })
+            );
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
