@@ -89,12 +89,14 @@ pub fn status(scene: &Scene) -> StatusVector {
     }
 }
 
-/// Agents at t as boxes in the ego frame, those whose centre is within the BEV.
+/// Agents at t as boxes in the ego frame, those whose centre is within the BEV (static
+/// objects are not detection targets: `ObjectBox` classes are vehicle, pedestrian, cyclist).
 pub fn objects(scene: &Scene, bev: &BevConfig) -> Vec<ObjectBox> {
     let r = bev.range();
     scene
         .agents
         .iter()
+        .filter(|a| a.class != crate::scene::AgentClass::StaticObject)
         .filter_map(|a| {
             let c = scene.ego.pose.relative(&a.state.pose);
             (c.x.abs() <= r && c.y.abs() <= r).then_some(ObjectBox {
