@@ -34,6 +34,10 @@ pub enum DataError {
 pub trait ExampleSource: Send + Sync {
     fn len(&self) -> usize;
     fn example(&self, index: usize) -> Result<Example, DataError>;
+    /// The scene behind example `index`, where the source has one (for scoring and pictures).
+    fn scene(&self, _index: usize) -> Result<Option<tisa_scenes::Scene>, DataError> {
+        Ok(None)
+    }
     fn is_empty(&self) -> bool {
         self.len() == 0
     }

@@ -5,7 +5,7 @@
 use crate::batch::HostBatch;
 use crate::checkpoint::{self, latest_checkpoint, read_state, CheckpointError};
 use crate::data::{DataError, ExampleSource};
-use crate::infer::{plan_greedy, InferError, Plan};
+use crate::infer::{plan_greedy, InferError, Plan, SceneInputs};
 use crate::loss::LossNorm;
 use crate::model::TisaPlanner;
 use indicatif::ProgressBar;
@@ -25,6 +25,8 @@ pub enum EvalError {
     Infer(#[from] InferError),
     #[error("{0}")]
     Input(String),
+    #[error("writing {path}: {message}")]
+    Picture { path: String, message: String },
 }
 
 #[derive(Debug, Clone)]
@@ -32,6 +34,8 @@ pub struct EvalOptions {
     pub limit: Option<usize>,
     pub batch: usize,
     pub progress: bool,
+    /// Write plan-vs-GT pictures of the first `count` scenes into this directory.
+    pub pictures: Option<(std::path::PathBuf, usize)>,
 }
 
 impl Default for EvalOptions {
@@ -40,6 +44,7 @@ impl Default for EvalOptions {
             limit: None,
             batch: 32,
             progress: false,
+            pictures: None,
         }
     }
 }
@@ -139,15 +144,22 @@ pub fn evaluate(run_dir: &Path, source: &dyn ExampleSource, opts: &EvalOptions) 
         let batch = host.to_device(0..host.size, &device);
         let speeds: Vec<f64> = examples.iter().map(|e| e.status.speed()).collect();
         let t0 = Instant::now();
-        let plans = plan_greedy(
-            &model,
-            batch.bev.clone(),
-            batch.status.clone(),
-            batch.camera.clone(),
-            &speeds,
-        )?;
+        let inputs = SceneInputs {
+            bev: batch.bev.clone(),
+            status: batch.status.clone(),
+            camera: batch.camera.clone(),
+        };
+        let plans = plan_greedy(&model, inputs, &speeds)?;
         plan_time += t0.elapsed().as_secs_f64();
-        for (ex, plan) in examples.iter().zip(&plans) {
+        for (offset, (ex, plan)) in examples.iter().zip(&plans).enumerate() {
+            let index = start + offset;
+            if let Some((dir, count)) = &opts.pictures {
+                if index < *count {
+                    if let Some(scene) = source.scene(index)? {
+                        write_picture(dir, index, &scene, plan, dt)?;
+                    }
+                }
+            }
             let d = displacements(plan, &ex.gt_future);
             sums.scenes += 1;
             sums.ade += d.iter().sum::<f64>() / d.len().max(1) as f64;
@@ -186,6 +198,18 @@ pub fn evaluate(run_dir: &Path, source: &dyn ExampleSource, opts: &EvalOptions) 
         token_accuracy: sums.correct as f64 / sums.tokens.max(1) as f64,
         plans_per_s: sums.scenes as f64 / plan_time.max(1e-9),
     })
+}
+
+fn write_picture(dir: &Path, index: usize, scene: &tisa_scenes::Scene, plan: &Plan, dt: f64) -> Result<(), EvalError> {
+    let path = dir.join(format!("plan-{index:05}.png"));
+    let err = |message: String| EvalError::Picture {
+        path: path.display().to_string(),
+        message,
+    };
+    std::fs::create_dir_all(dir).map_err(|e| err(e.to_string()))?;
+    crate::pictures::plan_picture(scene, plan, dt, 512, 40.0)
+        .save(&path)
+        .map_err(|e| err(e.to_string()))
 }
 
 #[derive(Default)]

@@ -106,47 +106,53 @@ pub fn rollout(
     Ok(plans)
 }
 
+/// The sensor inputs of a batch of scenes: `bev` [B, C, H, W], `status` [B, 8], `camera`.
+#[derive(Debug, Clone)]
+pub struct SceneInputs {
+    pub bev: Tensor<4>,
+    pub status: Tensor<2>,
+    pub camera: Option<Tensor<4>>,
+}
+
+/// How many plans to draw for one scene, how, and from which seed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SampleRequest {
+    pub sampling: Sampling,
+    pub samples: usize,
+    pub seed: u64,
+}
+
 /// `samples` plans of one scene in one batch: the scene is encoded once and its encoding
 /// broadcast; sample i draws from `sample_rng(seed, i)`.
 pub fn plan_samples(
     model: &TisaPlanner,
-    bev: Tensor<4>,
-    status: Tensor<2>,
-    camera: Option<Tensor<4>>,
+    inputs: SceneInputs,
     speed: f64,
-    sampling: Sampling,
-    samples: usize,
-    seed: u64,
+    req: SampleRequest,
 ) -> Result<Vec<Plan>, InferError> {
-    if bev.dims()[0] != 1 || status.dims() != [1, 8] || samples == 0 {
+    if inputs.bev.dims()[0] != 1 || inputs.status.dims() != [1, 8] || req.samples == 0 {
         return Err(InferError::Input(
             "plan_samples takes one scene ([1, …] inputs) and samples ≥ 1".into(),
         ));
     }
-    let enc = model.encode(bev, status, camera);
-    let n = samples;
+    let enc = model.encode(inputs.bev, inputs.status, inputs.camera);
+    let n = req.samples as i64;
     let wide = EncoderOut {
-        ego_token: enc.ego_token.expand([n as i64, -1]),
-        env: enc.env.expand([n as i64, -1, -1]),
+        ego_token: enc.ego_token.expand([n, -1]),
+        env: enc.env.expand([n, -1, -1]),
         memory: enc
             .memory
             .into_iter()
-            .map(|(k, v)| (k.expand([n as i64, -1, -1, -1]), v.expand([n as i64, -1, -1, -1])))
+            .map(|(k, v)| (k.expand([n, -1, -1, -1]), v.expand([n, -1, -1, -1])))
             .collect(),
     };
-    let mut rngs: Vec<ChaCha8Rng> = (0..n as u64).map(|i| sample_rng(seed, i)).collect();
-    rollout(model, &wide, &vec![speed; n], sampling, &mut rngs)
+    let mut rngs: Vec<ChaCha8Rng> = (0..req.samples as u64).map(|i| sample_rng(req.seed, i)).collect();
+    rollout(model, &wide, &vec![speed; req.samples], req.sampling, &mut rngs)
 }
 
-/// Greedy plans of a batch of scenes.
-pub fn plan_greedy(
-    model: &TisaPlanner,
-    bev: Tensor<4>,
-    status: Tensor<2>,
-    camera: Option<Tensor<4>>,
-    speeds: &[f64],
-) -> Result<Vec<Plan>, InferError> {
-    let enc = model.encode(bev, status, camera);
+/// Greedy plans of a batch of scenes, one per row, from `speeds[b]`.
+pub fn plan_greedy(model: &TisaPlanner, inputs: SceneInputs, speeds: &[f64]) -> Result<Vec<Plan>, InferError> {
+    let enc = model.encode(inputs.bev, inputs.status, inputs.camera);
     let mut rngs: Vec<ChaCha8Rng> = (0..speeds.len() as u64).map(|i| sample_rng(0, i)).collect();
     rollout(model, &enc, speeds, Sampling::Greedy, &mut rngs)
 }

@@ -11,6 +11,7 @@ pub mod infer;
 pub mod loss;
 pub mod metrics;
 pub mod model;
+pub mod pictures;
 pub mod scenes_source;
 pub mod schedule;
 pub mod synthetic;

@@ -66,6 +66,12 @@ enum Cmd {
         /// Scenes per forward pass.
         #[arg(long, default_value_t = 32)]
         batch: usize,
+        /// Write plan-vs-GT pictures of the first scenes here.
+        #[arg(long)]
+        pictures: Option<PathBuf>,
+        /// How many scenes get a picture.
+        #[arg(long, default_value_t = 8)]
+        picture_count: usize,
         #[arg(long)]
         json: bool,
     },
@@ -150,6 +156,8 @@ fn main() -> Result<()> {
             split,
             limit,
             batch,
+            pictures,
+            picture_count,
             json,
         } => {
             let run = read_run_config(&checkpoint)?;
@@ -166,6 +174,7 @@ fn main() -> Result<()> {
                     limit,
                     batch,
                     progress: std::io::stderr().is_terminal(),
+                    pictures: pictures.map(|p| (p, picture_count)),
                 },
             )?;
             eprintln!("{}", report.table());

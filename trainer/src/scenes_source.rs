@@ -50,7 +50,7 @@ impl ScenesSource {
         &self.config
     }
 
-    pub fn scene(&self, index: usize) -> Result<Scene, DataError> {
+    pub fn read_scene(&self, index: usize) -> Result<Scene, DataError> {
         self.dataset.get(index).map_err(|e| DataError::Example {
             index,
             message: e.to_string(),
@@ -64,10 +64,14 @@ impl ExampleSource for ScenesSource {
     }
 
     fn example(&self, index: usize) -> Result<Example, DataError> {
-        let scene = self.scene(index)?;
+        let scene = self.read_scene(index)?;
         build_example(&scene, &self.config).map_err(|e| DataError::Example {
             index,
             message: e.to_string(),
         })
+    }
+
+    fn scene(&self, index: usize) -> Result<Option<Scene>, DataError> {
+        self.read_scene(index).map(Some)
     }
 }

@@ -14,7 +14,16 @@ fn setup() -> (TisaPlanner, Tensor<4>, Tensor<2>) {
 #[test]
 fn greedy_plans_are_the_argmax_of_decode_full_on_their_own_states() {
     let (model, bev, status) = setup();
-    let plans = plan_greedy(&model, bev.clone(), status.clone(), None, &[6.0]).unwrap();
+    let plans = plan_greedy(
+        &model,
+        SceneInputs {
+            bev: bev.clone(),
+            status: status.clone(),
+            camera: None,
+        },
+        &[6.0],
+    )
+    .unwrap();
     let plan = &plans[0];
     assert_eq!(plan.actions.len(), 8);
     // The decoder inputs the plan produced: state_0 and the states after actions 0..T-2.
@@ -51,29 +60,43 @@ fn samples_reproduce_by_seed_and_top_1_is_greedy() {
         temperature: 1.0,
         top_k: 50,
     };
-    let a = plan_samples(&model, bev.clone(), status.clone(), None, 6.0, mode, 4, 17).unwrap();
-    let b = plan_samples(&model, bev.clone(), status.clone(), None, 6.0, mode, 4, 17).unwrap();
+    let inputs = SceneInputs {
+        bev: bev.clone(),
+        status: status.clone(),
+        camera: None,
+    };
+    let req = SampleRequest {
+        sampling: mode,
+        samples: 4,
+        seed: 17,
+    };
+    let a = plan_samples(&model, inputs.clone(), 6.0, req).unwrap();
+    let b = plan_samples(&model, inputs.clone(), 6.0, req).unwrap();
     assert_eq!(a, b);
     assert_eq!(a.len(), 4);
     assert!(
         a.iter().any(|p| p.actions != a[0].actions),
         "4 samples at T = 1 should not all agree"
     );
-    let greedy = plan_greedy(&model, bev.clone(), status.clone(), None, &[6.0]).unwrap();
-    let top1 = plan_samples(
+    let greedy = plan_greedy(
         &model,
-        bev,
-        status,
-        None,
-        6.0,
-        Sampling::Sample {
+        SceneInputs {
+            bev: bev.clone(),
+            status: status.clone(),
+            camera: None,
+        },
+        &[6.0],
+    )
+    .unwrap();
+    let top1 = SampleRequest {
+        sampling: Sampling::Sample {
             temperature: 1.0,
             top_k: 1,
         },
-        2,
-        3,
-    )
-    .unwrap();
+        samples: 2,
+        seed: 3,
+    };
+    let top1 = plan_samples(&model, inputs, 6.0, top1).unwrap();
     assert_eq!(top1[0].actions, greedy[0].actions);
     assert_eq!(top1[1].actions, greedy[0].actions);
 }
