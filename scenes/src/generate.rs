@@ -137,9 +137,7 @@ fn ego_vehicle(built: &BuiltMap, spec: &RouteSpec, rng: &mut ChaCha8Rng) -> Vehi
     let v = limit * idm.speed_factor * rng.random_range(0.6..1.0);
     let lead_in = (WARMUP_STEPS + HISTORY_STEPS) as f64 * 0.1 * v;
     let s_t0 = match built.layout {
-        Layout::Straight | Layout::Curved | Layout::Merge => {
-            rng.random_range(100.0..(path.length() - 250.0).max(110.0))
-        }
+        Layout::Straight | Layout::Curved => rng.random_range(100.0..(path.length() - 250.0).max(110.0)),
         Layout::Intersection | Layout::TJunction => {
             if rng.random_bool(0.15) {
                 first_len + rng.random_range(0.0..8.0)

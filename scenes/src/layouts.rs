@@ -361,7 +361,6 @@ pub fn build(layout: Layout, rng: &mut ChaCha8Rng) -> BuiltMap {
         Layout::Curved => road(rng, true),
         Layout::Intersection => junction(rng, &[0, 1, 2, 3]),
         Layout::TJunction => junction(rng, &[0, 2, 3]),
-        Layout::Merge => road(rng, false),
     };
     let pose = Pose2::new(
         rng.random_range(-500.0..500.0),

@@ -23,16 +23,14 @@ pub enum Layout {
     Curved,
     Intersection,
     TJunction,
-    Merge,
 }
 
 impl Layout {
-    pub const ALL: [Layout; 5] = [
+    pub const ALL: [Layout; 4] = [
         Layout::Straight,
         Layout::Curved,
         Layout::Intersection,
         Layout::TJunction,
-        Layout::Merge,
     ];
 
     pub fn name(self) -> &'static str {
@@ -41,7 +39,6 @@ impl Layout {
             Layout::Curved => "curved",
             Layout::Intersection => "intersection",
             Layout::TJunction => "t_junction",
-            Layout::Merge => "merge",
         }
     }
 
