@@ -1,6 +1,7 @@
 //! `trainer eval`: greedy closed-form plans of a run's latest checkpoint on a scenes split,
 //! compared with the GT future (L2 at each second, ADE, FDE), the imitation metrics
-//! (teacher-forced CE and accuracy on the unfiltered examples), and timing.
+//! (teacher-forced CE and accuracy on the unfiltered examples), the PDM score of each plan with
+//! every sub-metric (`tisa_scenes::score`, NAVSIM v1.1 rules), and timing.
 
 use crate::batch::HostBatch;
 use crate::checkpoint::{self, latest_checkpoint, read_state, CheckpointError};
@@ -14,6 +15,7 @@ use std::path::Path;
 use std::time::Instant;
 use tisa_core::example::Example;
 use tisa_core::Pose2;
+use tisa_scenes::{PdmResult, PdmScorer, PdmSummary};
 
 #[derive(Debug, thiserror::Error)]
 pub enum EvalError {
@@ -25,6 +27,8 @@ pub enum EvalError {
     Infer(#[from] InferError),
     #[error("{0}")]
     Input(String),
+    #[error("scoring scene {index}: {message}")]
+    Score { index: usize, message: String },
     #[error("writing {path}: {message}")]
     Picture { path: String, message: String },
 }
@@ -73,6 +77,9 @@ pub struct EvalReport {
     /// Teacher-forced action CE and token accuracy on the unfiltered examples.
     pub ce: f64,
     pub token_accuracy: f64,
+    /// PDM score of the greedy plans (means over the scenes, as NAVSIM averages them); `None`
+    /// when the source holds no scenes to score against.
+    pub pdm: Option<PdmSummary>,
     pub plans_per_s: f64,
 }
 
@@ -97,6 +104,12 @@ impl EvalReport {
             "| teacher-forced CE | {:.3} |\n| token accuracy | {:.3} |\n",
             self.ce, self.token_accuracy
         ));
+        if let Some(p) = &self.pdm {
+            s.push_str(&format!(
+                "| NC | {:.3} |\n| DAC | {:.3} |\n| TTC | {:.3} |\n| C | {:.3} |\n| EP | {:.3} |\n| PDMS | {:.3} |\n",
+                p.nc, p.dac, p.ttc, p.c, p.ep, p.pdms
+            ));
+        }
         s.push_str(&format!("| plans/s | {:.1} |\n", self.plans_per_s));
         s
     }
@@ -135,6 +148,8 @@ pub fn evaluate(run_dir: &Path, source: &dyn ExampleSource, opts: &EvalOptions) 
     };
     let started = Instant::now();
     let mut plan_time = 0.0;
+    let scorer = PdmScorer::default();
+    let mut pdm: Vec<PdmResult> = Vec::new();
     let mut start = 0;
     while start < n {
         let end = (start + opts.batch).min(n);
@@ -153,12 +168,19 @@ pub fn evaluate(run_dir: &Path, source: &dyn ExampleSource, opts: &EvalOptions) 
         plan_time += t0.elapsed().as_secs_f64();
         for (offset, (ex, plan)) in examples.iter().zip(&plans).enumerate() {
             let index = start + offset;
-            if let Some((dir, count)) = &opts.pictures {
-                if index < *count {
-                    if let Some(scene) = source.scene(index)? {
+            if let Some(scene) = source.scene(index)? {
+                if let Some((dir, count)) = &opts.pictures {
+                    if index < *count {
                         write_picture(dir, index, &scene, plan, dt)?;
                     }
                 }
+                let result = scorer
+                    .score(&scene, &plan.trajectory(dt))
+                    .map_err(|e| EvalError::Score {
+                        index,
+                        message: e.to_string(),
+                    })?;
+                pdm.push(result);
             }
             let d = displacements(plan, &ex.gt_future);
             sums.scenes += 1;
@@ -196,6 +218,7 @@ pub fn evaluate(run_dir: &Path, source: &dyn ExampleSource, opts: &EvalOptions) 
         first_action_accuracy: sums.first_correct as f64 / usable,
         ce: sums.ce_sum / sums.tokens.max(1) as f64,
         token_accuracy: sums.correct as f64 / sums.tokens.max(1) as f64,
+        pdm: (!pdm.is_empty()).then(|| PdmSummary::of(&pdm)),
         plans_per_s: sums.scenes as f64 / plan_time.max(1e-9),
     })
 }
