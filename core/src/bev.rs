@@ -63,15 +63,7 @@ impl BevConfig {
 
     /// The (row, column) of an ego-frame position, or `None` outside the raster.
     pub fn cell(&self, x: f64, y: f64) -> Option<(usize, usize)> {
-        let r = self.range();
-        let row = ((r - x) / self.resolution).floor();
-        let col = ((r - y) / self.resolution).floor();
-        let n = self.size as f64;
-        if row >= 0.0 && row < n && col >= 0.0 && col < n {
-            Some((row as usize, col as usize))
-        } else {
-            None
-        }
+        grid_cell(self.size, self.resolution, x, y)
     }
 
     /// The ego-frame position of a cell's centre.
@@ -92,6 +84,17 @@ impl BevConfig {
         }
         Ok(())
     }
+}
+
+/// The (row, column) of an ego-frame position on a square ego-centred grid of `size` cells of
+/// `resolution` metres, in this module's layout (row 0 = far front, column 0 = far left), or
+/// `None` outside. Every raster aligned with the BEV (e.g. the map-segmentation target) uses it.
+pub fn grid_cell(size: usize, resolution: f64, x: f64, y: f64) -> Option<(usize, usize)> {
+    let r = size as f64 * resolution / 2.0;
+    let row = ((r - x) / resolution).floor();
+    let col = ((r - y) / resolution).floor();
+    let n = size as f64;
+    (row >= 0.0 && row < n && col >= 0.0 && col < n).then_some((row as usize, col as usize))
 }
 
 /// A BEV raster, [channels, size, size] row-major f32.

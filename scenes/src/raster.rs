@@ -32,12 +32,9 @@ impl EgoGrid {
         self.size as f64 * self.resolution / 2.0
     }
 
+    /// The cell of an ego-frame position: the BEV raster's own layout, so the two align.
     pub fn cell(&self, x: f64, y: f64) -> Option<(usize, usize)> {
-        let r = self.range();
-        let row = ((r - x) / self.resolution).floor();
-        let col = ((r - y) / self.resolution).floor();
-        let n = self.size as f64;
-        (row >= 0.0 && row < n && col >= 0.0 && col < n).then_some((row as usize, col as usize))
+        tisa_core::bev::grid_cell(self.size, self.resolution, x, y)
     }
 
     /// The value at an ego-frame position, 0 outside.
