@@ -226,13 +226,7 @@ impl GraphBuilder {
         data: &[f32],
         doc: &str,
     ) -> Result<Value, BuildError> {
-        let expected: usize = dims.iter().product();
-        if expected != data.len() {
-            return Err(BuildError::Shape(format!(
-                "initializer {name}: shape {dims:?} holds {expected} values, got {}",
-                data.len()
-            )));
-        }
+        check_len(name, dims, data.len())?;
         self.claim(name)?;
         let raw = data.iter().flat_map(|v| v.to_le_bytes()).collect();
         self.push_initializer(name, dims, Elem::F32, raw, doc);
@@ -247,13 +241,7 @@ impl GraphBuilder {
         data: &[i64],
         doc: &str,
     ) -> Result<Value, BuildError> {
-        let expected: usize = dims.iter().product();
-        if expected != data.len() {
-            return Err(BuildError::Shape(format!(
-                "initializer {name}: shape {dims:?} holds {expected} values, got {}",
-                data.len()
-            )));
-        }
+        check_len(name, dims, data.len())?;
         self.claim(name)?;
         let raw = data.iter().flat_map(|v| v.to_le_bytes()).collect();
         self.push_initializer(name, dims, Elem::I64, raw, doc);
@@ -401,6 +389,17 @@ impl GraphBuilder {
 /// Serialises a model to its protobuf bytes.
 pub fn encode_model(model: &pb::ModelProto) -> Vec<u8> {
     model.encode_to_vec()
+}
+
+/// An initializer's data must fill its shape exactly.
+fn check_len(name: &str, dims: &[usize], len: usize) -> Result<(), BuildError> {
+    let expected: usize = dims.iter().product();
+    if expected != len {
+        return Err(BuildError::Shape(format!(
+            "initializer {name}: shape {dims:?} holds {expected} values, got {len}"
+        )));
+    }
+    Ok(())
 }
 
 #[cfg(test)]
