@@ -115,6 +115,7 @@ mod tests {
             camera: None,
             tisa: true,
             tisa_slots: 16,
+            tisa_residual: true,
             decoder_layers: 2,
             cross_attention: true,
             map_segmentation: false,

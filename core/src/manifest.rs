@@ -75,6 +75,12 @@ pub struct ModelConfig {
     /// TISA on (paper) or off (the ablation baseline: the prospective token goes straight on).
     pub tisa: bool,
     pub tisa_slots: usize,
+    /// TISA as a pre-norm residual block, Ego_{t+k} = p_k + out(MHA(query(norm(p_k)), K, V)),
+    /// the same reading of "Attn" as the ego query's block (paper Eq. 4). False: the literal
+    /// Ego_{t+k} = out(MHA(…)) with no residual, which squeezes the token through m value slots
+    /// (docs/results.md: it trains worse than TISA off). Absent in configs written before it.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub tisa_residual: bool,
     pub decoder_layers: usize,
     /// Whether each decoder layer cross-attends the BEV tokens Env_t.
     pub cross_attention: bool,
@@ -227,6 +233,10 @@ pub enum ManifestError {
 pub fn sha256_hex(bytes: &[u8]) -> String {
     let digest = Sha256::digest(bytes);
     digest.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+fn is_false(b: &bool) -> bool {
+    !*b
 }
 
 pub fn config_hash(config: &ModelConfig) -> String {

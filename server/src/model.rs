@@ -284,6 +284,7 @@ mod tests {
             camera: None,
             tisa: true,
             tisa_slots: 4,
+            tisa_residual: true,
             decoder_layers: 1,
             cross_attention: true,
             map_segmentation: false,

@@ -40,6 +40,8 @@ pub struct EvalOptions {
     pub progress: bool,
     /// Write plan-vs-GT pictures of the first `count` scenes into this directory.
     pub pictures: Option<(std::path::PathBuf, usize)>,
+    /// Also the teacher-forced CE and token accuracy (one more forward pass per batch).
+    pub imitation_metrics: bool,
 }
 
 impl Default for EvalOptions {
@@ -49,6 +51,7 @@ impl Default for EvalOptions {
             batch: 32,
             progress: false,
             pictures: None,
+            imitation_metrics: true,
         }
     }
 }
@@ -117,10 +120,22 @@ impl EvalReport {
 
 /// Evaluates the latest checkpoint of `run_dir` on `source`.
 pub fn evaluate(run_dir: &Path, source: &dyn ExampleSource, opts: &EvalOptions) -> Result<EvalReport, EvalError> {
-    let (config, model) = checkpoint::load_model(run_dir)?;
+    let (_, model) = checkpoint::load_model(run_dir)?;
     let ckpt =
         latest_checkpoint(run_dir)?.ok_or_else(|| CheckpointError::NoCheckpoint(run_dir.display().to_string()))?;
     let step = read_state(&ckpt)?.step;
+    evaluate_model(&model, &run_dir.display().to_string(), step, source, opts)
+}
+
+/// Evaluates `model` (on an inference device), reported as `checkpoint` at `step`.
+pub fn evaluate_model(
+    model: &TisaPlanner,
+    checkpoint: &str,
+    step: usize,
+    source: &dyn ExampleSource,
+    opts: &EvalOptions,
+) -> Result<EvalReport, EvalError> {
+    let config = model.config().clone();
     let n = opts.limit.unwrap_or(source.len()).min(source.len());
     if n == 0 || opts.batch == 0 {
         return Err(EvalError::Input(
@@ -164,7 +179,7 @@ pub fn evaluate(run_dir: &Path, source: &dyn ExampleSource, opts: &EvalOptions) 
             status: batch.status.clone(),
             camera: batch.camera.clone(),
         };
-        let plans = plan_greedy(&model, inputs, &speeds)?;
+        let plans = plan_greedy(model, inputs, &speeds)?;
         plan_time += t0.elapsed().as_secs_f64();
         for (offset, (ex, plan)) in examples.iter().zip(&plans).enumerate() {
             let index = start + offset;
@@ -195,7 +210,9 @@ pub fn evaluate(run_dir: &Path, source: &dyn ExampleSource, opts: &EvalOptions) 
                 sums.first_correct += 1;
             }
         }
-        teacher_forced(&model, &examples, &config, &mut sums)?;
+        if opts.imitation_metrics {
+            teacher_forced(model, &examples, &config, &mut sums)?;
+        }
         bar.inc((end - start) as u64);
         start = end;
     }
@@ -204,7 +221,7 @@ pub fn evaluate(run_dir: &Path, source: &dyn ExampleSource, opts: &EvalOptions) 
     let scenes = sums.scenes.max(1) as f64;
     let usable = (sums.scenes - sums.filtered).max(1) as f64;
     Ok(EvalReport {
-        checkpoint: run_dir.display().to_string(),
+        checkpoint: checkpoint.to_string(),
         step,
         scenes: sums.scenes,
         filtered: sums.filtered,

@@ -1,20 +1,25 @@
 //! `tisa-trainer`: the TISA planner (paper §III) in burn — model, imitation training,
-//! autoregressive inference, evaluation and checkpoints.
+//! autoregressive inference, evaluation, checkpoints, preference data and multi-objective DPO.
 
 pub mod batch;
+pub mod candidates;
 pub mod checkpoint;
 pub mod config;
 pub mod curves;
 pub mod data;
+pub mod dpo;
 pub mod eval;
 pub mod infer;
 pub mod loss;
 pub mod metrics;
 pub mod model;
 pub mod pictures;
+pub mod prefs;
 pub mod scenes_source;
 pub mod schedule;
 pub mod synthetic;
+#[cfg(test)]
+mod test_scenes;
 pub mod train;
 
 pub use checkpoint::{load_model, CheckpointError};

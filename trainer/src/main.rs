@@ -1,4 +1,4 @@
-//! `trainer`: imitation training and evaluation of the TISA planner.
+//! `trainer`: imitation training, evaluation, preference data and DPO of the TISA planner.
 
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
@@ -7,13 +7,20 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use tisa_trainer::checkpoint::read_run_config;
 use tisa_trainer::data::ExampleSource;
+use tisa_trainer::dpo::{plot_comparison, train_dpo, DpoConfig, DpoOptions, Pairing};
 use tisa_trainer::eval::{evaluate, EvalOptions};
+use tisa_trainer::prefs::select::SelectConfig;
+use tisa_trainer::prefs::store::{read_prefs, DataInfo};
+use tisa_trainer::prefs::{generate_prefs, PrefsOptions, PrefsSummary};
 use tisa_trainer::scenes_source::ScenesSource;
 use tisa_trainer::train::{train, TrainOptions};
 use tisa_trainer::Preset;
 
 #[derive(Parser)]
-#[command(name = "trainer", about = "Train and evaluate the TISA planner (burn, CPU)")]
+#[command(
+    name = "trainer",
+    about = "Train and evaluate the TISA planner (burn, CPU): imitation, preference data, multi-objective DPO"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Cmd,
@@ -72,6 +79,104 @@ enum Cmd {
         /// How many scenes get a picture.
         #[arg(long, default_value_t = 8)]
         picture_count: usize,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Preference data for DPO: sample candidates from a run's latest checkpoint for each scene,
+    /// score each with every PDM sub-metric, store them (resumes an interrupted run).
+    Prefs {
+        /// The imitation run to sample from (it becomes the DPO reference policy).
+        #[arg(long)]
+        checkpoint: PathBuf,
+        /// A `scenes generate` directory (the train split).
+        #[arg(long)]
+        data: PathBuf,
+        /// The preference directory to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// Candidates per scene (paper: 128).
+        #[arg(long, default_value_t = 128)]
+        samples: usize,
+        #[arg(long, default_value_t = 1.0)]
+        temperature: f32,
+        /// Sample from the k most likely actions only (0: all 8192).
+        #[arg(long, default_value_t = 0)]
+        top_k: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Use only the first N scenes.
+        #[arg(long)]
+        limit: Option<usize>,
+        /// Scenes sampled at once, one per thread.
+        #[arg(long, default_value_t = 2)]
+        threads: usize,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Multi-objective DPO (paper Eq. 3) from an imitation run on stored preferences; resumes
+    /// from the run's last checkpoint by itself.
+    Dpo {
+        /// The imitation run: the initial policy and the frozen reference.
+        #[arg(long)]
+        from: PathBuf,
+        /// A `trainer prefs` directory sampled from that run.
+        #[arg(long)]
+        prefs: PathBuf,
+        /// The scenes the preferences index (the `--data` given to `trainer prefs`; default: the
+        /// directory recorded in the preferences).
+        #[arg(long)]
+        data: Option<PathBuf>,
+        /// The DPO run directory.
+        #[arg(long)]
+        out: PathBuf,
+        /// The naive baseline: one best-vs-worst pair per scene.
+        #[arg(long)]
+        naive: bool,
+        /// A DPO config JSON file (default: the paper's settings, see `DpoConfig`).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        #[arg(long)]
+        steps: Option<usize>,
+        #[arg(long)]
+        beta: Option<f64>,
+        /// Validation scenes for the PDMS curve (a val split directory).
+        #[arg(long)]
+        val_data: Option<PathBuf>,
+        #[arg(long)]
+        json: bool,
+    },
+    /// The paper's Fig. 3: validation PDMS and DPO loss vs iteration of named DPO runs.
+    DpoCurves {
+        /// NAME=RUN_DIR, repeated (e.g. multi-pair=runs/dpo naive=runs/dpo-naive).
+        #[arg(long = "run", required = true)]
+        runs: Vec<String>,
+        /// Writes dpo-val-pdms.png and dpo-loss.png here.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// A picture of what the policy considers in one scene: N sampled plans coloured by PDMS
+    /// (red 0 → green 1) beneath the greedy plan (cyan), over the BEV scene.
+    Candidates {
+        #[arg(long)]
+        checkpoint: PathBuf,
+        #[arg(long)]
+        data: PathBuf,
+        #[arg(long, default_value_t = 0)]
+        index: usize,
+        #[arg(long, default_value_t = 128)]
+        samples: usize,
+        #[arg(long, default_value_t = 1.0)]
+        temperature: f32,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// The PNG to write.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// What a preference directory holds and which pairs it gives.
+    PrefsStats {
+        #[arg(long)]
+        prefs: PathBuf,
         #[arg(long)]
         json: bool,
     },
@@ -175,12 +280,208 @@ fn main() -> Result<()> {
                     batch,
                     progress: std::io::stderr().is_terminal(),
                     pictures: pictures.map(|p| (p, picture_count)),
+                    imitation_metrics: true,
                 },
             )?;
             eprintln!("{}", report.table());
             if json {
                 println!("{}", serde_json::to_string(&report)?);
             }
+        }
+        Cmd::Prefs {
+            checkpoint,
+            data,
+            out,
+            samples,
+            temperature,
+            top_k,
+            seed,
+            limit,
+            threads,
+            json,
+        } => {
+            let run = read_run_config(&checkpoint)?;
+            let source =
+                ScenesSource::open(&data, &run.model).with_context(|| format!("opening {}", data.display()))?;
+            let info = DataInfo {
+                dir: data.display().to_string(),
+                split: source.dataset().split().name().to_string(),
+                scenes: source.len(),
+            };
+            let opts = PrefsOptions {
+                samples,
+                temperature,
+                top_k,
+                seed,
+                limit,
+                threads,
+                progress: std::io::stderr().is_terminal(),
+            };
+            let report = generate_prefs(&checkpoint, &source, info, &out, &opts)?;
+            let (_, records) = read_prefs(&out)?;
+            let summary = PrefsSummary::of(&records, &SelectConfig::default());
+            eprintln!(
+                "{} scenes ({} resumed) in {:.1} s: {:.2} scenes/s\n\n{}",
+                report.scenes,
+                report.resumed_at,
+                report.elapsed_s,
+                report.scenes_per_s,
+                summary.table()
+            );
+            std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
+            if json {
+                println!("{}", serde_json::json!({ "report": report, "summary": summary }));
+            }
+        }
+        Cmd::Candidates {
+            checkpoint,
+            data,
+            index,
+            samples,
+            temperature,
+            seed,
+            out,
+        } => {
+            let (config, model) = tisa_trainer::checkpoint::load_model(&checkpoint)?;
+            let source =
+                ScenesSource::open(&data, &config).with_context(|| format!("opening {}", data.display()))?;
+            if index >= source.len() {
+                bail!("--index {index}: {} holds {} scenes", data.display(), source.len());
+            }
+            let (img, stats) = tisa_trainer::candidates::scene_candidates_figure(
+                &model,
+                &source,
+                index,
+                samples,
+                temperature,
+                seed,
+                (640, 40.0),
+            )?;
+            img.save(&out).with_context(|| format!("writing {}", out.display()))?;
+            eprintln!(
+                "scene {index}: greedy PDMS {:.3}; {} samples: best {:.3}, mean {:.3}, {:.0} % with NC = DAC = 1 → {}",
+                stats.greedy_pdms,
+                stats.samples,
+                stats.best_pdms,
+                stats.mean_pdms,
+                100.0 * stats.safe_fraction,
+                out.display()
+            );
+        }
+        Cmd::PrefsStats { prefs, json } => {
+            let (_, records) = read_prefs(&prefs)?;
+            let summary = PrefsSummary::of(&records, &SelectConfig::default());
+            eprintln!("{}", summary.table());
+            if json {
+                println!("{}", serde_json::to_string(&summary)?);
+            }
+        }
+        Cmd::Dpo {
+            from,
+            prefs,
+            data,
+            out,
+            naive,
+            config,
+            steps,
+            beta,
+            val_data,
+            json,
+        } => {
+            let mut cfg = match &config {
+                Some(path) => {
+                    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+                    serde_json::from_str::<DpoConfig>(&text).with_context(|| format!("parsing {}", path.display()))?
+                }
+                None => DpoConfig::default(),
+            };
+            if naive {
+                cfg.pairing = Pairing::Naive;
+            }
+            if let Some(s) = steps {
+                cfg.steps = s;
+            }
+            if let Some(b) = beta {
+                cfg.beta = b;
+            }
+            let run = read_run_config(&from)?;
+            let data = match data {
+                Some(d) => d,
+                None => PathBuf::from(tisa_trainer::prefs::store::read_meta(&prefs)?.data.dir),
+            };
+            let source =
+                ScenesSource::open(&data, &run.model).with_context(|| format!("opening {}", data.display()))?;
+            let val = match &val_data {
+                Some(dir) => {
+                    let v =
+                        ScenesSource::open(dir, &run.model).with_context(|| format!("opening {}", dir.display()))?;
+                    let found = v.dataset().split().name();
+                    if found != "val" {
+                        bail!(
+                            "{} holds the {found} split; --val-data wants the val split",
+                            dir.display()
+                        );
+                    }
+                    let v: Arc<dyn ExampleSource> = Arc::new(v);
+                    Some((dir.display().to_string(), v))
+                }
+                None => {
+                    eprintln!("no --val-data: the run will have no validation PDMS curve");
+                    None
+                }
+            };
+            eprintln!(
+                "DPO ({}, β {}) from {} on {}, run {}",
+                cfg.pairing.name(),
+                cfg.beta,
+                from.display(),
+                prefs.display(),
+                out.display()
+            );
+            let opts = DpoOptions {
+                val,
+                stop_after: None,
+                progress: std::io::stderr().is_terminal(),
+            };
+            let report = train_dpo(&out, &from, &prefs, Arc::new(source), &cfg, &opts)?;
+            eprintln!(
+                "{} steps{} in {:.1} s ({:.1} scenes/s), {} of {} scenes paired {:?}, final loss {:.4}{}",
+                report.steps_done,
+                report
+                    .resumed_from
+                    .map(|s| format!(" (resumed at step {s})"))
+                    .unwrap_or_default(),
+                report.elapsed_s,
+                report.scenes_per_s,
+                report.pairing.used,
+                report.pairing.scenes,
+                report.pairing.losers,
+                report.final_loss,
+                report
+                    .last_val
+                    .map(|v| format!(", val PDMS {:.3}", v.pdms))
+                    .unwrap_or_default()
+            );
+            if json {
+                println!("{}", serde_json::to_string(&report)?);
+            }
+        }
+        Cmd::DpoCurves { runs, out } => {
+            let runs = runs
+                .iter()
+                .map(|r| match r.split_once('=') {
+                    Some((name, dir)) if !name.is_empty() && !dir.is_empty() => {
+                        Ok((name.to_string(), PathBuf::from(dir)))
+                    }
+                    _ => Err(anyhow::anyhow!("--run {r:?}: expected NAME=RUN_DIR")),
+                })
+                .collect::<Result<Vec<_>>>()?;
+            plot_comparison(&runs, &out)?;
+            eprintln!(
+                "wrote {} and {}",
+                out.join("dpo-val-pdms.png").display(),
+                out.join("dpo-loss.png").display()
+            );
         }
     }
     Ok(())

@@ -1,9 +1,16 @@
 //! Metrics as JSON lines (`metrics.jsonl`), one object per logged step.
 
 use crate::checkpoint::CheckpointError;
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use std::io::Write;
+use std::marker::PhantomData;
 use std::path::{Path, PathBuf};
+
+/// A JSON-lines record that belongs to an optimiser step.
+pub trait StepRecord: Serialize + DeserializeOwned {
+    fn step(&self) -> usize;
+}
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MetricsRecord {
@@ -20,8 +27,15 @@ pub struct MetricsRecord {
     pub elapsed_s: f64,
 }
 
-pub struct MetricsWriter {
+impl StepRecord for MetricsRecord {
+    fn step(&self) -> usize {
+        self.step
+    }
+}
+
+pub struct MetricsWriter<T = MetricsRecord> {
     path: PathBuf,
+    record: PhantomData<T>,
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
@@ -31,8 +45,13 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
     }
 }
 
-/// The records of a metrics file; lines that do not parse (a line cut by a kill) are skipped.
+/// The records of an imitation run's metrics file.
 pub fn read_metrics(path: &Path) -> Result<Vec<MetricsRecord>, CheckpointError> {
+    read_records(path)
+}
+
+/// The records of a metrics file; lines that do not parse (a line cut by a kill) are skipped.
+pub fn read_records<T: StepRecord>(path: &Path) -> Result<Vec<T>, CheckpointError> {
     if !path.exists() {
         return Ok(Vec::new());
     }
@@ -40,11 +59,14 @@ pub fn read_metrics(path: &Path) -> Result<Vec<MetricsRecord>, CheckpointError> 
     Ok(text.lines().filter_map(|l| serde_json::from_str(l).ok()).collect())
 }
 
-impl MetricsWriter {
+impl<T: StepRecord> MetricsWriter<T> {
     /// Opens `path` for a run at `step`: records past `step` (written after the checkpoint a
     /// killed run resumes from) are dropped, so the file never holds a step twice.
-    pub fn open(path: &Path, step: usize) -> Result<MetricsWriter, CheckpointError> {
-        let kept: Vec<MetricsRecord> = read_metrics(path)?.into_iter().filter(|r| r.step <= step).collect();
+    pub fn open(path: &Path, step: usize) -> Result<MetricsWriter<T>, CheckpointError> {
+        let kept: Vec<T> = read_records::<T>(path)?
+            .into_iter()
+            .filter(|r| r.step() <= step)
+            .collect();
         let mut text = String::new();
         for r in &kept {
             text.push_str(&serde_json::to_string(r).unwrap_or_default());
@@ -53,10 +75,11 @@ impl MetricsWriter {
         std::fs::write(path, text).map_err(io(path))?;
         Ok(MetricsWriter {
             path: path.to_path_buf(),
+            record: PhantomData,
         })
     }
 
-    pub fn write(&mut self, record: &MetricsRecord) -> Result<(), CheckpointError> {
+    pub fn write(&mut self, record: &T) -> Result<(), CheckpointError> {
         let line = serde_json::to_string(record).map_err(|e| CheckpointError::Corrupt {
             path: self.path.display().to_string(),
             message: e.to_string(),

@@ -1,5 +1,6 @@
 //! `scenes show`-style pictures of a plan against the GT: the scene's BEV map (lanes, agents,
-//! ego history, GT future in yellow) with the model's plan drawn over it in cyan.
+//! ego history, GT future in yellow) with the model's plan drawn over it in cyan, and optionally
+//! the sampled candidates beneath it, coloured from red (PDMS 0) to green (PDMS 1).
 
 use crate::infer::Plan;
 use image::{Rgb, RgbImage};
@@ -11,26 +12,51 @@ pub const PLAN_COLOUR: [u8; 3] = [0, 230, 255];
 
 /// The scene picture, `size` pixels square over ±`range` m, with `plan` (steps of `dt`) on it.
 pub fn plan_picture(scene: &Scene, plan: &Plan, dt: f64, size: usize, range: f64) -> RgbImage {
+    candidates_picture(scene, &[], plan, dt, size, range)
+}
+
+/// Red → yellow → green for a PDMS in [0, 1].
+fn score_colour(pdms: f64) -> [u8; 3] {
+    let s = pdms.clamp(0.0, 1.0);
+    let r = if s < 0.5 { 230.0 } else { 230.0 * (1.0 - s) * 2.0 };
+    let g = if s < 0.5 { 230.0 * s * 2.0 } else { 210.0 };
+    [r as u8, g as u8, 40]
+}
+
+/// `plan_picture` with `candidates` (plan, PDMS) drawn thin beneath the thick `plan`.
+pub fn candidates_picture(
+    scene: &Scene,
+    candidates: &[(Plan, f64)],
+    plan: &Plan,
+    dt: f64,
+    size: usize,
+    range: f64,
+) -> RgbImage {
     let mut img = bev_picture(scene, size, range);
     let grid = BevConfig {
         size,
         resolution: 2.0 * range / size as f64,
         ..BevConfig::default()
     };
-    let mut dot = |x: f64, y: f64| {
-        for dx in -1i64..=1 {
-            for dy in -1i64..=1 {
-                let (px, py) = (x + dx as f64 * grid.resolution, y + dy as f64 * grid.resolution);
-                if let Some((r, c)) = grid.cell(px, py) {
-                    img.put_pixel(c as u32, r as u32, Rgb(PLAN_COLOUR));
+    let mut draw = |p: &Plan, colour: [u8; 3], radius: i64| {
+        // The plan at 0.1 s, so that it reads as a line.
+        for pose in &p.trajectory(dt).resample(0.1).poses {
+            for dx in -radius..=radius {
+                for dy in -radius..=radius {
+                    let (px, py) = (pose.x + dx as f64 * grid.resolution, pose.y + dy as f64 * grid.resolution);
+                    if let Some((r, c)) = grid.cell(px, py) {
+                        img.put_pixel(c as u32, r as u32, Rgb(colour));
+                    }
                 }
             }
         }
     };
-    // The plan at 0.1 s, so that it reads as a line.
-    let traj = plan.trajectory(dt).resample(0.1);
-    for p in &traj.poses {
-        dot(p.x, p.y);
+    // Worst first, so that the good candidates are on top.
+    let mut order: Vec<&(Plan, f64)> = candidates.iter().collect();
+    order.sort_by(|a, b| a.1.total_cmp(&b.1));
+    for (p, pdms) in order {
+        draw(p, score_colour(*pdms), 0);
     }
+    draw(plan, PLAN_COLOUR, 1);
     img
 }

@@ -89,7 +89,7 @@ fn adamw(train: &crate::config::TrainConfig) -> ModuleOptimizer {
 }
 
 /// Splits `n` examples into `parts` contiguous ranges (the first ones one larger).
-fn shares(n: usize, parts: usize) -> Vec<std::ops::Range<usize>> {
+pub(crate) fn shares(n: usize, parts: usize) -> Vec<std::ops::Range<usize>> {
     let parts = parts.clamp(1, n.max(1));
     let (base, extra) = (n / parts, n % parts);
     let mut start = 0;
@@ -204,7 +204,7 @@ fn open_run(run_dir: &Path, preset: &Preset, data: &str) -> Result<RunConfig, Tr
     }
 }
 
-fn progress_bar(show: bool, total: usize, done: usize) -> ProgressBar {
+pub(crate) fn progress_bar(show: bool, total: usize, done: usize) -> ProgressBar {
     if !show {
         return ProgressBar::hidden();
     }
@@ -278,7 +278,7 @@ pub fn train(
     let total = state.schedule.total_steps;
     let stream = BatchStream::new(source, run.model.clone(), tc.batch_size, state.seed, state.data)?;
     let loader = Loader::spawn(stream, 3);
-    let mut metrics = MetricsWriter::open(&run_dir.join(checkpoint::METRICS_FILE), state.step)?;
+    let mut metrics = MetricsWriter::<MetricsRecord>::open(&run_dir.join(checkpoint::METRICS_FILE), state.step)?;
     let bar = progress_bar(opts.progress, total, state.step);
     let started = Instant::now();
     let elapsed_before = state.elapsed_s;

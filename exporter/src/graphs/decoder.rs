@@ -39,7 +39,12 @@ fn aligned_tokens(c: &mut Ctx, cfg: &ModelConfig, ego: &Value, states: &Value) -
     }
     let a = c.scoped("tisa", |c| attend(c, &q, &slots[0], &slots[1], None, h))?;
     let a = merge_heads(c, &a, h)?;
-    linear(c, "tisa.out", d, d, &a)
+    let aligned = linear(c, "tisa.out", d, d, &a)?;
+    if cfg.tisa_residual {
+        Ok(ops::add(&mut c.b, &p, &aligned)?)
+    } else {
+        Ok(aligned)
+    }
 }
 
 /// Cross-attention (when on) and the FFN of layer `i`.

@@ -122,7 +122,9 @@ impl TisaPlanner {
         let ego_query = init.param([d], TOKEN_INIT);
         let ego_attn = QueryBlock::new(&mut init, d, h, config.d_ffn);
         let state_embed = StateMlp::new(&mut init, d);
-        let tisa = config.tisa.then(|| Tisa::new(&mut init, d, h, config.tisa_slots));
+        let tisa = config
+            .tisa
+            .then(|| Tisa::new(&mut init, d, h, config.tisa_slots, config.tisa_residual));
         let decoder = (0..config.decoder_layers)
             .map(|_| DecoderLayer::new(&mut init, d, h, config.d_ffn, config.cross_attention))
             .collect();

@@ -1,4 +1,5 @@
 use super::*;
+use crate::model::attention::{attend, merge_heads, split_heads};
 use crate::config::Preset;
 use burn::store::ModuleSnapshot;
 use burn::tensor::{Distribution, Tolerance};
@@ -130,8 +131,26 @@ fn tisa_off_is_exactly_the_prospective_token() {
     cfg.tisa = true;
     let with = TisaPlanner::new(&cfg, &device, 4).unwrap();
     let aligned_on = with.aligned_tokens(enc.ego_token, states);
-    let direct = with.tisa.as_ref().unwrap().forward(p);
-    assert_eq!(to_vec(aligned_on), to_vec(direct));
+    let direct = with.tisa.as_ref().unwrap().forward(p.clone());
+    assert_eq!(to_vec(aligned_on), to_vec(direct.clone()));
+    // The residual reading adds the prospective token back; the literal one does not.
+    let tisa = with.tisa.as_ref().unwrap();
+    assert!(tisa.residual, "the tiny preset uses the residual TISA");
+    let q = split_heads(tisa.query.forward(tisa.norm.forward(p.clone())), tisa.n_heads);
+    let slots = |t: Tensor<2>| {
+        let [m, d] = t.dims();
+        split_heads(t.reshape([1, m, d]), tisa.n_heads).expand([b as i64, -1, -1, -1])
+    };
+    let attended = tisa.out.forward(merge_heads(attend(
+        q,
+        slots(tisa.keys.val()),
+        slots(tisa.values.val()),
+        None,
+    )));
+    assert_eq!(to_vec(direct), to_vec(p.clone() + attended.clone()));
+    cfg.tisa_residual = false;
+    let literal = TisaPlanner::new(&cfg, &device, 4).unwrap();
+    assert_eq!(to_vec(literal.tisa.as_ref().unwrap().forward(p)), to_vec(attended));
 }
 
 #[test]

@@ -29,8 +29,9 @@ impl StateMlp {
     }
 }
 
-/// `Ego_{t+k} = out(MHA(query(norm(p_k)), keys, values))`, with `m` learnable key/value slots
-/// shared across steps, split into heads as they are (no key/value projection).
+/// `Ego_{t+k} = p_k + out(MHA(query(norm(p_k)), keys, values))` (`residual`; without it the
+/// literal `out(MHA(…))`), with `m` learnable key/value slots shared across steps, split into
+/// heads as they are (no key/value projection).
 #[derive(Module, Debug)]
 pub struct Tisa {
     pub norm: LayerNorm,
@@ -39,10 +40,11 @@ pub struct Tisa {
     pub keys: Param<Tensor<2>>,
     pub values: Param<Tensor<2>>,
     pub n_heads: usize,
+    pub residual: bool,
 }
 
 impl Tisa {
-    pub fn new(init: &mut Init, d: usize, n_heads: usize, slots: usize) -> Self {
+    pub fn new(init: &mut Init, d: usize, n_heads: usize, slots: usize, residual: bool) -> Self {
         let bound = 1.0 / (d as f64).sqrt();
         Self {
             norm: init.layer_norm(d),
@@ -51,19 +53,25 @@ impl Tisa {
             keys: init.param([slots, d], bound),
             values: init.param([slots, d], bound),
             n_heads,
+            residual,
         }
     }
 
     /// `p` [B, T, d] (prospective tokens) → the aligned tokens [B, T, d].
     pub fn forward(&self, p: Tensor<3>) -> Tensor<3> {
         let [b, _, _] = p.dims();
-        let q = split_heads(self.query.forward(self.norm.forward(p)), self.n_heads);
+        let q = split_heads(self.query.forward(self.norm.forward(p.clone())), self.n_heads);
         let slots = |t: Tensor<2>| {
             let [m, d] = t.dims();
             split_heads(t.reshape([1, m, d]), self.n_heads).expand([b as i64, -1, -1, -1])
         };
         let k = slots(self.keys.val());
         let v = slots(self.values.val());
-        self.out.forward(merge_heads(attend(q, k, v, None)))
+        let aligned = self.out.forward(merge_heads(attend(q, k, v, None)));
+        if self.residual {
+            p + aligned
+        } else {
+            aligned
+        }
     }
 }
