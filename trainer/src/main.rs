@@ -343,8 +343,7 @@ fn main() -> Result<()> {
             out,
         } => {
             let (config, model) = tisa_trainer::checkpoint::load_model(&checkpoint)?;
-            let source =
-                ScenesSource::open(&data, &config).with_context(|| format!("opening {}", data.display()))?;
+            let source = ScenesSource::open(&data, &config).with_context(|| format!("opening {}", data.display()))?;
             if index >= source.len() {
                 bail!("--index {index}: {} holds {} scenes", data.display(), source.len());
             }

@@ -43,7 +43,10 @@ pub fn candidates_picture(
         for pose in &p.trajectory(dt).resample(0.1).poses {
             for dx in -radius..=radius {
                 for dy in -radius..=radius {
-                    let (px, py) = (pose.x + dx as f64 * grid.resolution, pose.y + dy as f64 * grid.resolution);
+                    let (px, py) = (
+                        pose.x + dx as f64 * grid.resolution,
+                        pose.y + dy as f64 * grid.resolution,
+                    );
                     if let Some((r, c)) = grid.cell(px, py) {
                         img.put_pixel(c as u32, r as u32, Rgb(colour));
                     }

@@ -1,6 +1,6 @@
 use super::*;
-use crate::model::attention::{attend, merge_heads, split_heads};
 use crate::config::Preset;
+use crate::model::attention::{attend, merge_heads, split_heads};
 use burn::store::ModuleSnapshot;
 use burn::tensor::{Distribution, Tolerance};
 
