@@ -5,6 +5,7 @@
 //! ([`graphs`]), weight transfer by module path ([`weights`]), and parity validation in tract
 //! and ONNX Runtime ([`runtime`]).
 
+pub mod calibrate;
 pub mod error;
 pub mod graphs;
 pub mod onnx;

@@ -13,6 +13,84 @@ use tisa_core::ModelConfig;
 /// The contract: max |Δ| of logits between any runtime and burn.
 pub const LOGIT_TOLERANCE: f64 = 1e-4;
 
+/// The encoder's outputs (`ego_token`, `memory.*`) are feature values whose size depends on the
+/// weights (an untrained ResNet-34 without batch-norm statistics reaches thousands), so they are
+/// held to a relative bound: max |Δ| / max |burn value|, per output tensor. f32 rounding in deep
+/// convolutions gives 1e-6..3e-5 (docs/parity.md); a wrong weight or layout gives
+/// order 1.
+pub const ENCODER_REL_TOLERANCE: f64 = 1e-4;
+
+/// What every parity figure means, written into the manifest beside the figures.
+pub const MEASURES: &str = "max_abs_diff: the largest |runtime - reference| over every value of \
+the graph's outputs and every case; max_abs_reference: the largest |reference| over the same \
+values; max_rel_diff: max |Δ| / max |reference| of each output tensor, the largest over tensors \
+and batches (a norm-wise relative error, not element-wise). The reference is the burn model \
+(decoder_full for step-vs-decoder_full). Graphs are fed burn's own intermediate results \
+(step and decoder_full take burn's encoder outputs); plan(encoder+step) runs each runtime on its \
+own results, so it includes the encoder's rounding.";
+
+/// One parity measurement with its absolute and relative figures (the manifest's
+/// `ParityRecord` carries the absolute one; [`crate::manifest`] writes all three).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Figure {
+    pub graph: String,
+    pub runtime: String,
+    pub inputs: String,
+    pub cases: usize,
+    pub max_abs_diff: f64,
+    pub max_abs_reference: f64,
+    pub max_rel_diff: f64,
+}
+
+impl Figure {
+    pub fn record(&self) -> ParityRecord {
+        ParityRecord {
+            graph: self.graph.clone(),
+            runtime: self.runtime.clone(),
+            inputs: self.inputs.clone(),
+            cases: self.cases,
+            max_abs_diff: self.max_abs_diff,
+        }
+    }
+
+    /// Whether the figure is over logits (every graph but the encoder).
+    pub fn is_logits(&self) -> bool {
+        self.graph != "encoder"
+    }
+}
+
+/// max |Δ|, max |reference| and their ratio over some tensors (ratios per tensor, then the max).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Diff {
+    pub abs: f64,
+    pub reference: f64,
+    pub rel: f64,
+}
+
+impl Diff {
+    /// `other` against the reference `reference`.
+    pub fn of(reference: &TensorF32, other: &TensorF32) -> Diff {
+        let abs = reference.max_abs_diff(other);
+        let r = reference.data.iter().fold(0.0f64, |m, &v| m.max((v as f64).abs()));
+        let rel = if abs == 0.0 {
+            0.0
+        } else if r > 0.0 {
+            abs / r
+        } else {
+            f64::INFINITY
+        };
+        Diff { abs, reference: r, rel }
+    }
+
+    pub fn max(self, o: Diff) -> Diff {
+        Diff {
+            abs: self.abs.max(o.abs),
+            reference: self.reference.max(o.reference),
+            rel: self.rel.max(o.rel),
+        }
+    }
+}
+
 /// Encoder inputs for `n` random scenes: a sparse BEV raster of capped counts, a status vector
 /// with a one-hot command and plausible motion.
 pub fn random_encoder_inputs(cfg: &ModelConfig, n: usize, rng: &mut ChaCha8Rng) -> Named {
@@ -81,10 +159,10 @@ pub fn random_states(cfg: &ModelConfig, n: usize, rng: &mut ChaCha8Rng) -> Tenso
     }
 }
 
-fn max_diff(a: &[(String, TensorF32)], b: &[(String, TensorF32)]) -> Result<f64, ExportError> {
-    let mut m: f64 = 0.0;
+fn max_diff(a: &[(String, TensorF32)], b: &[(String, TensorF32)]) -> Result<Diff, ExportError> {
+    let mut m = Diff::default();
     for (name, t) in a {
-        m = m.max(t.max_abs_diff(find(b, name)?));
+        m = m.max(Diff::of(t, find(b, name)?));
     }
     Ok(m)
 }
@@ -154,22 +232,30 @@ fn full_logits(
     Ok(find(&engine.decode_full(&given)?, "logits")?.clone())
 }
 
-fn chain_vs_full(chain: &[TensorF32], full: &TensorF32) -> f64 {
+/// The step chain against decoder_full (the reference).
+fn chain_vs_full(chain: &[TensorF32], full: &TensorF32) -> Diff {
     chain
         .iter()
         .enumerate()
-        .map(|(k, l)| l.max_abs_diff(&logits_at(full, k)))
-        .fold(0.0, f64::max)
+        .map(|(k, l)| Diff::of(&logits_at(full, k), l))
+        .fold(Diff::default(), Diff::max)
 }
 
-fn chains_diff(a: &[TensorF32], b: &[TensorF32]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x.max_abs_diff(y)).fold(0.0, f64::max)
+/// `b` against the reference chain `a`.
+fn chains_diff(a: &[TensorF32], b: &[TensorF32]) -> Diff {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| Diff::of(x, y))
+        .fold(Diff::default(), Diff::max)
 }
 
 /// What a parity run measured.
 #[derive(Debug, Clone, Default)]
 pub struct ParityRun {
+    /// The manifest's records (absolute figures) and plan counts.
     pub parity: Parity,
+    /// The same records with their relative figures, in the same order.
+    pub figures: Vec<Figure>,
     /// Greedy plans that differed: (inputs kind, case index, runtime).
     pub disagreements: Vec<String>,
 }
@@ -192,13 +278,15 @@ fn compare_batch(
     let enc_ref = burn.encode(inputs)?;
     let chain_ref = step_chain(burn, cfg, &enc_ref, states)?;
     let full_ref = full_logits(burn, cfg, &enc_ref, states)?;
-    let mut rec = |graph: &str, runtime: &str, d: f64| {
-        run.parity.records.push(ParityRecord {
+    let mut rec = |graph: &str, runtime: &str, d: Diff| {
+        run.figures.push(Figure {
             graph: graph.into(),
             runtime: runtime.into(),
             inputs: kind.into(),
             cases: n,
-            max_abs_diff: d,
+            max_abs_diff: d.abs,
+            max_abs_reference: d.reference,
+            max_rel_diff: d.rel,
         });
     };
     rec("step-vs-decoder_full", "burn", chain_vs_full(&chain_ref, &full_ref));
@@ -209,7 +297,7 @@ fn compare_batch(
         let chain = step_chain(e, cfg, &enc_ref, states)?;
         rec("step", name, chains_diff(&chain_ref, &chain));
         let full = full_logits(e, cfg, &enc_ref, states)?;
-        rec("decoder_full", name, full.max_abs_diff(&full_ref));
+        rec("decoder_full", name, Diff::of(&full_ref, &full));
         rec("step-vs-decoder_full", name, chain_vs_full(&chain, &full));
     }
     if !plans {
@@ -219,7 +307,7 @@ fn compare_batch(
     let mut agree = vec![true; n];
     for e in others.iter_mut() {
         let p = greedy_plans(e, cfg, inputs)?;
-        let mut worst: f64 = 0.0;
+        let mut worst = Diff::default();
         for (i, (a, b)) in plan_ref.actions.iter().zip(&p.actions).enumerate() {
             if a != b {
                 agree[i] = false;
@@ -228,14 +316,16 @@ fn compare_batch(
             }
         }
         for (a, b) in plan_ref.step_logits.iter().zip(&p.step_logits) {
-            worst = worst.max(a.max_abs_diff(b));
+            worst = worst.max(Diff::of(a, b));
         }
-        run.parity.records.push(ParityRecord {
+        run.figures.push(Figure {
             graph: "plan(encoder+step)".into(),
             runtime: e.name().into(),
             inputs: kind.into(),
             cases: n,
-            max_abs_diff: worst,
+            max_abs_diff: worst.abs,
+            max_abs_reference: worst.reference,
+            max_rel_diff: worst.rel,
         });
     }
     run.parity.plans_compared += n;
@@ -243,10 +333,10 @@ fn compare_batch(
     Ok(())
 }
 
-/// Merges records of the same graph, runtime and inputs (cases add up, the max is kept).
-fn merge(records: Vec<ParityRecord>) -> Vec<ParityRecord> {
-    let mut out: Vec<ParityRecord> = Vec::new();
-    for r in records {
+/// Merges figures of the same graph, runtime and inputs (cases add up, each max is kept).
+fn merge(figures: Vec<Figure>) -> Vec<Figure> {
+    let mut out: Vec<Figure> = Vec::new();
+    for r in figures {
         match out
             .iter_mut()
             .find(|o| o.graph == r.graph && o.runtime == r.runtime && o.inputs == r.inputs)
@@ -254,6 +344,8 @@ fn merge(records: Vec<ParityRecord>) -> Vec<ParityRecord> {
             Some(o) => {
                 o.cases += r.cases;
                 o.max_abs_diff = o.max_abs_diff.max(r.max_abs_diff);
+                o.max_abs_reference = o.max_abs_reference.max(r.max_abs_reference);
+                o.max_rel_diff = o.max_rel_diff.max(r.max_rel_diff);
             }
             None => out.push(r),
         }
@@ -313,18 +405,49 @@ pub fn check(
         let states = random_states(cfg, n, &mut rng);
         compare_batch(engines, cfg, inputs, &states, "scenes", &mut run, true)?;
     }
-    run.parity.records = merge(std::mem::take(&mut run.parity.records));
+    run.figures = merge(std::mem::take(&mut run.figures));
+    run.parity.records = run.figures.iter().map(Figure::record).collect();
     Ok(run)
 }
 
-/// Fails when a logits figure exceeds the tolerance or a plan differs.
+/// `value <= bound`, false for NaN.
+fn within(value: f64, bound: f64) -> bool {
+    value.is_finite() && value <= bound
+}
+
+/// Fails when a logits figure exceeds [`LOGIT_TOLERANCE`] (absolute), an encoder figure exceeds
+/// [`ENCODER_REL_TOLERANCE`] (relative), or a plan differs.
 pub fn enforce(run: &ParityRun) -> Result<(), ExportError> {
-    for r in &run.parity.records {
-        let logits = r.graph != "encoder";
-        if logits && (r.max_abs_diff.is_nan() || r.max_abs_diff > LOGIT_TOLERANCE) {
+    // burn against itself (cached steps vs the whole sequence) first: when the reference cannot
+    // agree with itself to the tolerance, the model is ill-conditioned, whatever the export does.
+    if let Some(r) = run
+        .figures
+        .iter()
+        .find(|r| r.runtime == "burn" && !within(r.max_abs_diff, LOGIT_TOLERANCE))
+    {
+        return Err(ExportError::Parity(format!(
+            "burn's own cached steps and decoder_full differ by max |Δ logits| {:.3e} (relative {:.3e}) on {} \
+             inputs, more than the {LOGIT_TOLERANCE:e} tolerance before any export is involved: the model \
+             amplifies f32 rounding (an untrained model without batch-norm statistics does; see \
+             tisa_exporter::calibrate and docs/parity.md)",
+            r.max_abs_diff, r.max_rel_diff, r.inputs
+        )));
+    }
+    for r in &run.figures {
+        let how = format!(
+            "max |Δ| {:.3e}, max |reference| {:.3e}, relative {:.3e}",
+            r.max_abs_diff, r.max_abs_reference, r.max_rel_diff
+        );
+        if r.is_logits() && !within(r.max_abs_diff, LOGIT_TOLERANCE) {
             return Err(ExportError::Parity(format!(
-                "{} in {} on {} inputs: max |Δ logits| {:.3e} exceeds {LOGIT_TOLERANCE:e}",
-                r.graph, r.runtime, r.inputs, r.max_abs_diff
+                "{} in {} on {} inputs: logits {how}: |Δ| exceeds {LOGIT_TOLERANCE:e}",
+                r.graph, r.runtime, r.inputs
+            )));
+        }
+        if !r.is_logits() && !within(r.max_rel_diff, ENCODER_REL_TOLERANCE) {
+            return Err(ExportError::Parity(format!(
+                "{} in {} on {} inputs: {how}: the relative difference exceeds {ENCODER_REL_TOLERANCE:e}",
+                r.graph, r.runtime, r.inputs
             )));
         }
     }
@@ -337,4 +460,74 @@ pub fn enforce(run: &ParityRun) -> Result<(), ExportError> {
         )));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn t(data: &[f32]) -> TensorF32 {
+        TensorF32::new(vec![data.len()], data.to_vec()).unwrap()
+    }
+
+    fn fig(graph: &str, runtime: &str, abs: f64, reference: f64) -> Figure {
+        Figure {
+            graph: graph.into(),
+            runtime: runtime.into(),
+            inputs: "random".into(),
+            cases: 1,
+            max_abs_diff: abs,
+            max_abs_reference: reference,
+            max_rel_diff: abs / reference,
+        }
+    }
+
+    fn run_of(figures: Vec<Figure>) -> ParityRun {
+        ParityRun {
+            parity: Parity::default(),
+            figures,
+            disagreements: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn diffs_are_absolute_and_relative_to_the_reference_magnitude() {
+        let d = Diff::of(&t(&[1000.0, -2000.0]), &t(&[1000.5, -2000.0]));
+        assert_eq!((d.abs, d.reference, d.rel), (0.5, 2000.0, 0.5 / 2000.0));
+        assert_eq!(Diff::of(&t(&[0.0]), &t(&[0.0])).rel, 0.0);
+        assert_eq!(Diff::of(&t(&[0.0]), &t(&[1.0])).rel, f64::INFINITY);
+        // Per-tensor ratios: a small tensor's error is not hidden by a large tensor's magnitude.
+        let m = Diff::of(&t(&[1000.0]), &t(&[1000.0])).max(Diff::of(&t(&[1.0]), &t(&[1.5])));
+        assert_eq!((m.abs, m.reference, m.rel), (0.5, 1000.0, 0.5));
+    }
+
+    #[test]
+    fn enforce_holds_logits_absolutely_and_the_encoder_relatively() {
+        // Encoder features in the thousands: 5e-3 absolute is 2.5e-6 relative, accepted.
+        let ok = run_of(vec![
+            fig("encoder", "tract", 5e-3, 2e3),
+            fig("step", "tract", 5e-5, 2.0),
+            fig("step-vs-decoder_full", "burn", 2e-6, 2.0),
+        ]);
+        enforce(&ok).expect("within the criteria");
+        let e = enforce(&run_of(vec![fig("encoder", "onnxruntime", 0.5, 2.0)]))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("encoder") && e.contains("relative"), "{e}");
+        let e = enforce(&run_of(vec![fig("plan(encoder+step)", "tract", 2e-4, 1e3)]))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("plan(encoder+step)") && e.contains("exceeds 1e-4"), "{e}");
+        let mut nan = fig("decoder_full", "tract", f64::NAN, 1.0);
+        nan.max_rel_diff = f64::NAN;
+        assert!(enforce(&run_of(vec![nan])).is_err());
+        // The reference disagreeing with itself is named as such, before any runtime's figure.
+        let e = enforce(&run_of(vec![
+            fig("step", "tract", 1e-3, 2.0),
+            fig("step-vs-decoder_full", "burn", 2e-3, 2.0),
+        ]))
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("burn's own") && e.contains("calibrate"), "{e}");
+    }
 }

@@ -133,6 +133,21 @@ pub fn backbone(
     bn_eps: f64,
     x: &Value,
 ) -> Result<Value, ExportError> {
+    backbone_tapped(c, path, in_channels, cfg, bn_eps, x, &mut Vec::new())
+}
+
+/// [`backbone`], also returning the intermediate feature maps by module path in `taps`: the
+/// stem (after its ReLU), the stem pool, and every basic block's output (for layer-by-layer
+/// numeric comparisons, see `examples/backbone_probe.rs`).
+pub fn backbone_tapped(
+    c: &mut Ctx,
+    path: &str,
+    in_channels: usize,
+    cfg: &BackboneConfig,
+    bn_eps: f64,
+    x: &Value,
+    taps: &mut Vec<(String, Value)>,
+) -> Result<Value, ExportError> {
     let mut x = conv_bn(
         c,
         &format!("{path}.stem"),
@@ -146,16 +161,20 @@ pub fn backbone(
         x,
     )?;
     x = ops::relu(&mut c.b, &x)?;
+    taps.push((format!("{path}.stem"), x.clone()));
     if cfg.stem_max_pool {
         x = c.scoped(&format!("{path}.stem_pool"), |c| {
             Ok(ops::max_pool(&mut c.b, &x, 3, 2, 1)?)
         })?;
+        taps.push((format!("{path}.stem_pool"), x.clone()));
     }
     let mut c_in = cfg.stem_channels;
     for (s, (&c_out, &blocks)) in cfg.stage_channels.iter().zip(&cfg.blocks_per_stage).enumerate() {
         for blk in 0..blocks {
             let stride = if blk == 0 { cfg.stage_stride(s) } else { 1 };
-            x = basic_block(c, &format!("{path}.stages.{s}.{blk}"), c_in, c_out, stride, bn_eps, &x)?;
+            let p = format!("{path}.stages.{s}.{blk}");
+            x = basic_block(c, &p, c_in, c_out, stride, bn_eps, &x)?;
+            taps.push((p, x.clone()));
             c_in = c_out;
         }
     }
