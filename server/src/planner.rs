@@ -7,7 +7,7 @@ use crate::runtime::{EncoderInput, Runtime, RuntimeError};
 use std::time::Instant;
 use tisa_core::actions::{ActionBins, ActionIndex, JOINT_ACTIONS};
 use tisa_core::kinematics::{step, Action, EgoState};
-use tisa_core::sampling::{choose, log_prob, sample_rng, Sampling};
+use tisa_core::sampling::{sample_rng, Sampler, Sampling};
 use tisa_core::trajectory::Horizon;
 
 /// What to plan: the encoder's inputs for one scene (batch 1) and how to choose actions.
@@ -101,6 +101,7 @@ impl Planner {
             })
             .collect();
         let mut inputs: Vec<[f32; 4]> = Vec::with_capacity(n);
+        let mut sampler = Sampler::new();
         for k in 0..steps {
             if cancelled() {
                 return Err(PlanError::Cancelled(k));
@@ -118,13 +119,15 @@ impl Planner {
             }
             let t_choose = Instant::now();
             for (i, row) in logits.chunks_exact(JOINT_ACTIONS).enumerate() {
-                if row.iter().any(|l| !l.is_finite()) {
+                // Branch-free, so it vectorises; it also brings the row into cache for the sampler.
+                if !row.iter().fold(true, |ok, l| ok & l.is_finite()) {
                     return Err(PlanError::BadOutput(format!("non-finite logits at step {k}")));
                 }
-                let index = choose(row, spec.sampling, &mut rngs[i]);
+                let choice = sampler.choose(row, spec.sampling, &mut rngs[i]);
+                let index = choice.index;
                 let action = self.bins.action(ActionIndex(index as u16));
                 let c = &mut candidates[i];
-                c.log_prob += log_prob(row, index);
+                c.log_prob += choice.log_prob;
                 states[i] = step(&states[i], action, self.horizon.dt);
                 c.states.push(states[i]);
                 c.actions.push(action);

@@ -9,7 +9,9 @@ use burn::tensor::{Device, Tensor, TensorData};
 use rand_chacha::ChaCha8Rng;
 use tisa_core::actions::{ActionIndex, JOINT_ACTIONS};
 use tisa_core::kinematics::{step, Action, EgoState};
-use tisa_core::sampling::{choose, log_prob, sample_rng, Sampling};
+#[cfg(test)]
+use tisa_core::sampling::log_prob; // the reference that infer/tests.rs checks plans against
+use tisa_core::sampling::{sample_rng, Sampler, Sampling};
 use tisa_core::trajectory::Trajectory;
 use tisa_core::ActionBins;
 
@@ -84,6 +86,7 @@ pub fn rollout(
         .collect();
     let mut current: Vec<EgoState> = plans.iter().map(|p| p.initial).collect();
     let mut cache = KvCache::new();
+    let mut sampler = Sampler::new();
     for _ in 0..cfg.horizon.steps {
         let input: Vec<f32> = current.iter().flat_map(|s| s.to_input()).collect();
         let state = Tensor::<2>::from_data(TensorData::new(input, [b, 4]), &device);
@@ -92,11 +95,12 @@ pub fn rollout(
         let rows = read_rows(logits)?;
         for (i, plan) in plans.iter_mut().enumerate() {
             let row = &rows[i * JOINT_ACTIONS..(i + 1) * JOINT_ACTIONS];
-            let index = choose(row, sampling, &mut rngs[i]);
+            let choice = sampler.choose(row, sampling, &mut rngs[i]);
+            let index = choice.index;
             let action =
                 ActionIndex::new(index).ok_or_else(|| InferError::Read(format!("action {index} out of range")))?;
             let control = bins.action(action);
-            plan.log_prob += log_prob(row, index);
+            plan.log_prob += choice.log_prob;
             current[i] = step(&current[i], control, dt);
             plan.actions.push(action);
             plan.controls.push(control);
