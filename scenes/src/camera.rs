@@ -175,4 +175,54 @@ mod tests {
         let bottom = px(31, 48);
         assert!((bottom[2] - bottom[0]).abs() < 0.1, "{bottom:?}");
     }
+
+    #[test]
+    fn a_pedestrian_in_front_shows_in_its_colour_and_size() {
+        use crate::scene::{Agent, Map, TrackState};
+        use tisa_core::Pose2;
+        let mut scene = Scene {
+            map: Map {
+                drivable: vec![vec![[-100.0, -5.0], [100.0, -5.0], [100.0, 5.0], [-100.0, 5.0]]],
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        let cfg = CameraRenderConfig {
+            width: 300,
+            height: 100,
+            ..Default::default()
+        };
+        let empty = render(&scene, &cfg);
+        scene.agents.push(Agent {
+            id: 1,
+            class: AgentClass::Pedestrian,
+            length: 0.6,
+            width: 0.6,
+            height: 1.8,
+            state: TrackState {
+                pose: Pose2::new(10.0, 0.0, 0.0),
+                velocity: [0.0, 0.0],
+            },
+            is_static: false,
+            history: vec![],
+            future: vec![],
+        });
+        let img = render(&scene, &cfg);
+        let px = |im: &CameraImage, row: usize, col: usize| [0, 1, 2].map(|c| im.data[(c * 100 + row) * 300 + col]);
+        // Pixels that changed: the pedestrian's, orange (red > green > blue), and only a
+        // narrow column in the middle of the front view (0.6 m wide at ~8.7 m from the lens).
+        let mut cols = std::collections::BTreeSet::new();
+        for row in 0..100 {
+            for col in 0..300 {
+                if px(&img, row, col) != px(&empty, row, col) {
+                    let p = px(&img, row, col);
+                    assert!(p[0] > p[1] && p[1] > p[2], "not the pedestrian's colour: {p:?}");
+                    cols.insert(col);
+                }
+            }
+        }
+        assert!(!cols.is_empty(), "the pedestrian is not in the image");
+        let (lo, hi) = (*cols.first().unwrap(), *cols.last().unwrap());
+        assert!(lo > 140 && hi < 160 && hi - lo <= 8, "columns {lo}..{hi}");
+    }
 }

@@ -2,8 +2,17 @@
 //! quantised to f32 when generated, so decoding gives back the same scene), lengths as u32.
 //! Decoding checks every length against the bytes left, so a damaged record is an error, not a
 //! huge allocation or a panic.
+//!
+//! Versions (the shard header's format): 2 is the original record; 3 appends the scene tags
+//! (u32 bit set, `SceneTag::to_bits`) and allows the `merge` layout. Version-2 records decode
+//! to scenes without tags.
 
-use crate::scene::{Agent, AgentClass, Ego, Lane, Layout, LineType, Map, Scene, TrackState};
+use crate::scene::{Agent, AgentClass, Ego, Lane, Layout, LineType, Map, Scene, SceneTag, TrackState};
+
+/// The record version `encode` writes.
+pub const VERSION: u32 = 3;
+/// The oldest record version `decode_version` reads.
+pub const OLDEST_VERSION: u32 = 2;
 use tisa_core::{Command, Pose2, VehicleParams};
 
 pub struct Enc {
@@ -49,7 +58,20 @@ impl Enc {
     }
 }
 
+/// Encodes `scene` as a record of the current version.
 pub fn encode(scene: &Scene) -> Vec<u8> {
+    encode_version(scene, VERSION).unwrap_or_default()
+}
+
+/// Encodes `scene` as a record of `version` (2 or 3). Version 2 cannot hold tags or the
+/// `merge` layout: such a scene is an error.
+pub fn encode_version(scene: &Scene, version: u32) -> Result<Vec<u8>, String> {
+    if !(OLDEST_VERSION..=VERSION).contains(&version) {
+        return Err(format!("cannot write record version {version}"));
+    }
+    if version < 3 && (!scene.tags.is_empty() || scene.layout == Layout::Merge) {
+        return Err("a version-2 record holds neither tags nor the merge layout".into());
+    }
     let mut e = Enc {
         buf: Vec::with_capacity(32 * 1024),
     };
@@ -96,7 +118,10 @@ pub fn encode(scene: &Scene) -> Vec<u8> {
     }
     e.len(scene.route.len());
     scene.route.iter().for_each(|r| e.u32(*r));
-    e.buf
+    if version >= 3 {
+        e.u32(SceneTag::to_bits(&scene.tags));
+    }
+    Ok(e.buf)
 }
 
 struct Dec<'a> {
@@ -160,11 +185,22 @@ impl Dec<'_> {
     }
 }
 
+/// Decodes a record of the current version.
 pub fn decode(bytes: &[u8]) -> Result<Scene, String> {
+    decode_version(bytes, VERSION)
+}
+
+/// Decodes a record of `version` (2 or 3).
+pub fn decode_version(bytes: &[u8], version: u32) -> Result<Scene, String> {
+    if !(OLDEST_VERSION..=VERSION).contains(&version) {
+        return Err(format!("record version {version} is not one this build reads"));
+    }
     let mut d = Dec { b: bytes, at: 0 };
     let id = d.u64()?;
     let layout = d.u8()?;
-    let layout = Layout::from_index(layout).ok_or(format!("unknown layout {layout}"))?;
+    let layout = Layout::from_index(layout)
+        .filter(|l| version >= 3 || *l != Layout::Merge)
+        .ok_or(format!("unknown layout {layout}"))?;
     let pose = d.pose()?;
     let velocity = [d.f()?, d.f()?];
     let acceleration = [d.f()?, d.f()?];
@@ -242,6 +278,11 @@ pub fn decode(bytes: &[u8]) -> Result<Scene, String> {
     let [drivable, crosswalks, intersections] = polys;
     let n = d.len(4)?;
     let route = (0..n).map(|_| d.u32()).collect::<R<Vec<_>>>()?;
+    let tags = if version >= 3 {
+        SceneTag::from_bits(d.u32()?)?
+    } else {
+        vec![]
+    };
     if d.at != bytes.len() {
         return Err(format!("{} trailing bytes after the scene", bytes.len() - d.at));
     }
@@ -257,6 +298,7 @@ pub fn decode(bytes: &[u8]) -> Result<Scene, String> {
             intersections,
         },
         route,
+        tags,
     })
 }
 
@@ -270,6 +312,39 @@ mod tests {
             let s = crate::generate(seed);
             assert_eq!(decode(&encode(&s)).unwrap(), s);
         }
+    }
+
+    #[test]
+    fn version_2_records_read_as_scenes_without_tags() {
+        for seed in 0..10 {
+            let mut s = crate::generate(seed);
+            if s.layout == Layout::Merge {
+                assert!(encode_version(&s, 2).is_err());
+                continue;
+            }
+            s.tags.clear();
+            let v2 = encode_version(&s, 2).unwrap();
+            // A version-2 record is the version-3 one without the trailing tag word.
+            assert_eq!(v2.len() + 4, encode(&s).len());
+            assert_eq!(decode_version(&v2, 2).unwrap(), s);
+            // Read as version 3 it is one word short: an error, not a wrong scene.
+            assert!(decode(&v2).is_err());
+        }
+        let mut s = crate::generate(1);
+        s.tags = vec![SceneTag::CutIn];
+        assert!(encode_version(&s, 2).is_err());
+        assert!(decode_version(&encode(&s), 4).is_err());
+    }
+
+    #[test]
+    fn tags_round_trip_and_unknown_bits_are_an_error() {
+        let mut s = crate::generate(2);
+        s.tags = SceneTag::ALL.to_vec();
+        assert_eq!(decode(&encode(&s)).unwrap(), s);
+        let mut b = encode(&s);
+        let n = b.len();
+        b[n - 1] = 0x80;
+        assert!(decode(&b).unwrap_err().contains("tag"));
     }
 
     #[test]

@@ -185,6 +185,29 @@ mod tests {
     }
 
     #[test]
+    fn pedestrians_and_cyclists_are_detection_targets_with_their_sizes() {
+        let bev = BevConfig::default();
+        let (mut peds, mut cycs) = (0, 0);
+        for seed in 0..40 {
+            let scene = crate::generate(seed);
+            for o in objects(&scene, &bev) {
+                match crate::scene::AgentClass::from_id(o.class) {
+                    Some(crate::scene::AgentClass::Pedestrian) => {
+                        assert!(o.length < 1.0 && o.width < 1.0, "{o:?}");
+                        peds += 1;
+                    }
+                    Some(crate::scene::AgentClass::Cyclist) => {
+                        assert!(o.length < 2.0 && o.width < 1.0, "{o:?}");
+                        cycs += 1;
+                    }
+                    _ => assert!(o.length > 3.0, "{o:?}"),
+                }
+            }
+        }
+        assert!(peds > 0 && cycs > 0, "{peds} pedestrians, {cycs} cyclists in 40 scenes");
+    }
+
+    #[test]
     fn config_mismatch_is_an_error() {
         let mut cfg = ExampleConfig::default();
         cfg.labels.dt = 0.25;

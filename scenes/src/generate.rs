@@ -1,9 +1,11 @@
-//! Scene generation from a seed: layout, traffic placement, simulation, and the scene record.
+//! Scene generation from a seed: layout, traffic placement (vehicles, cut-ins, parked cars that
+//! intrude into the lane, cyclists, pedestrians at zebra crossings and on sidewalks),
+//! simulation, and the scene record with its tags.
 
-use crate::geometry::{box_corners, dist, quads_overlap, Path, P2};
-use crate::layouts::{self, BuiltMap, RouteSpec};
-use crate::scene::{Agent, AgentClass, Ego, Layout, Scene, TrackState, FUTURE_STEPS, HISTORY_STEPS};
-use crate::traffic::{Idm, Simulation, Vehicle};
+use crate::geometry::{box_corners, dist, point_in_polygon, quads_overlap, segment_intersection, Path, P2};
+use crate::layouts::{self, BuiltMap};
+use crate::scene::{Agent, AgentClass, Ego, Layout, Map, Scene, SceneTag, TrackState, FUTURE_STEPS, HISTORY_STEPS};
+use crate::traffic::{Event, ForcedChange, Idm, LaneChange, RoutePath, Simulation, Vehicle, Walker};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tisa_core::{Command, Pose2, VehicleParams};
@@ -12,29 +14,63 @@ use tisa_core::{Command, Pose2, VehicleParams};
 const WARMUP_STEPS: usize = 20;
 /// Agents further than this from the ego at every recorded time are left out of the scene.
 const KEEP_RADIUS: f64 = 80.0;
+/// The step of t in the simulation.
+pub(crate) const T0: usize = WARMUP_STEPS + HISTORY_STEPS;
+
+/// How often the generator sets up each kind of situation (probabilities per scene where the
+/// layout allows it).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scenarios {
+    /// A vehicle beside the ego is scripted to cut in ahead of it (roads with a lane beside
+    /// the ego's in its direction).
+    pub cut_in: f64,
+    /// A zebra crossing ahead of the ego on a road, with pedestrians.
+    pub road_crossing: f64,
+    /// A parked car ahead of the ego sticks out into its lane (roads with kerb parking).
+    pub intruding_parked_car: f64,
+    /// Cyclists along the kerb lane.
+    pub cyclists: f64,
+    /// Pedestrians strolling along the sidewalks.
+    pub strollers: f64,
+}
+
+impl Default for Scenarios {
+    fn default() -> Self {
+        Scenarios {
+            cut_in: 0.3,
+            road_crossing: 0.35,
+            intruding_parked_car: 0.4,
+            cyclists: 0.3,
+            strollers: 0.4,
+        }
+    }
+}
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct GenConfig {
     /// Relative frequency of each layout.
     pub layout_weights: Vec<(Layout, f64)>,
+    pub scenarios: Scenarios,
 }
 
 impl Default for GenConfig {
     fn default() -> Self {
         GenConfig {
             layout_weights: vec![
-                (Layout::Straight, 0.25),
-                (Layout::Curved, 0.25),
-                (Layout::Intersection, 0.35),
-                (Layout::TJunction, 0.15),
+                (Layout::Straight, 0.22),
+                (Layout::Curved, 0.22),
+                (Layout::Intersection, 0.31),
+                (Layout::TJunction, 0.13),
+                (Layout::Merge, 0.12),
             ],
+            scenarios: Scenarios::default(),
         }
     }
 }
 
 /// The path of a lane sequence (extended straight past its end), the speed limit at each path
-/// point, and the junction lanes' spans.
-pub(crate) fn route_path(map: &crate::scene::Map, lanes: &[u32]) -> (Path, Vec<f64>, Vec<(f64, f64, u32)>) {
+/// point, and the spans of its junction lanes and of the lanes in `extra` (a lane drop's).
+fn route_path_with(map: &crate::scene::Map, lanes: &[u32], extra: &[u32]) -> (Path, Vec<f64>, Vec<(f64, f64, u32)>) {
     let mut pts: Vec<P2> = vec![];
     let mut limits = vec![];
     let mut spans = vec![];
@@ -51,13 +87,91 @@ pub(crate) fn route_path(map: &crate::scene::Map, lanes: &[u32]) -> (Path, Vec<f
             pts.push(*p);
             limits.push(l.speed_limit);
         }
-        if l.in_junction {
+        if l.in_junction || extra.contains(&l.id) {
             spans.push((start, acc, l.id));
         }
     }
     let path = Path::new(&pts).extended(150.0);
     limits.resize(path.pts.len(), limits.last().copied().unwrap_or(10.0));
     (path, limits, spans)
+}
+
+/// Where `path` runs over each zebra crossing: (s_start, s_end, crossing index).
+fn crosswalk_spans(path: &Path, map: &Map, built: &BuiltMap) -> Vec<(f64, f64, usize)> {
+    let mut out = vec![];
+    for (k, c) in built.crossings.iter().enumerate() {
+        let Some(poly) = map.crosswalks.get(c.polygon) else {
+            continue;
+        };
+        let mut arcs = vec![];
+        for i in 0..path.pts.len().saturating_sub(1) {
+            let (a, b) = (path.pts[i], path.pts[i + 1]);
+            let len = path.s[i + 1] - path.s[i];
+            if point_in_polygon(a, poly) {
+                arcs.push(path.s[i]);
+            }
+            for e in 0..poly.len() {
+                if let Some((u, _)) = segment_intersection(a, b, poly[e], poly[(e + 1) % poly.len()]) {
+                    arcs.push(path.s[i] + u * len);
+                }
+            }
+        }
+        if arcs.len() >= 2 {
+            let lo = arcs.iter().copied().fold(f64::INFINITY, f64::min);
+            let hi = arcs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            out.push((lo, hi, k));
+        }
+    }
+    out
+}
+
+/// Every route of the map as the simulation sees it.
+fn route_paths(built: &BuiltMap) -> Vec<RoutePath> {
+    let merge_lanes: Vec<u32> = built
+        .merge
+        .iter()
+        .flat_map(|m| [m.taper_lane, m.through_lane])
+        .collect();
+    built
+        .routes
+        .iter()
+        .enumerate()
+        .map(|(k, r)| {
+            let (path, limits, spans) = route_path_with(&built.map, &r.lanes, &merge_lanes);
+            let crosswalks = crosswalk_spans(&path, &built.map, built);
+            let lane_end = built.merge.filter(|m| m.ending_route == k).map(|m| m.taper_start);
+            let lane_width = built.map.lane(r.lanes[0]).map_or(3.5, |l| l.width);
+            RoutePath {
+                path,
+                limits,
+                spans,
+                crosswalks,
+                lane_end,
+                lane_width,
+            }
+        })
+        .collect()
+}
+
+/// For each route, the routes beside it in the same direction (roads only).
+fn route_neighbours(built: &BuiltMap, paths: &[RoutePath]) -> Vec<Vec<usize>> {
+    let road = matches!(built.layout, Layout::Straight | Layout::Curved | Layout::Merge);
+    (0..paths.len())
+        .map(|a| {
+            if !road {
+                return vec![];
+            }
+            let probe = paths[a].path.pose_at(150.0);
+            (0..paths.len())
+                .filter(|&b| b != a && built.routes[b].entry == built.routes[a].entry)
+                .filter(|&b| {
+                    let (s, lat) = paths[b].path.project([probe.x, probe.y]);
+                    let dh = tisa_core::se2::wrap_angle(paths[b].path.pose_at(s).heading - probe.heading);
+                    (2.5..5.0).contains(&lat.abs()) && dh.abs() < 0.2
+                })
+                .collect()
+        })
+        .collect()
 }
 
 fn agent_dims(rng: &mut ChaCha8Rng) -> (f64, f64, f64) {
@@ -83,6 +197,22 @@ fn agent_dims(rng: &mut ChaCha8Rng) -> (f64, f64, f64) {
     }
 }
 
+fn pedestrian_dims(rng: &mut ChaCha8Rng) -> (f64, f64, f64) {
+    (
+        rng.random_range(0.5..0.8),
+        rng.random_range(0.5..0.75),
+        rng.random_range(1.5..1.95),
+    )
+}
+
+fn cyclist_dims(rng: &mut ChaCha8Rng) -> (f64, f64, f64) {
+    (
+        rng.random_range(1.6..1.9),
+        rng.random_range(0.6..0.75),
+        rng.random_range(1.6..1.9),
+    )
+}
+
 fn agent_idm(rng: &mut ChaCha8Rng) -> Idm {
     let slow = rng.random_bool(0.15);
     Idm {
@@ -95,6 +225,14 @@ fn agent_idm(rng: &mut ChaCha8Rng) -> Idm {
         min_gap: rng.random_range(1.5..3.0),
         max_accel: rng.random_range(1.0..2.0),
         comfort_decel: rng.random_range(1.5..3.0),
+    }
+}
+
+fn agent_lane_change(rng: &mut ChaCha8Rng) -> LaneChange {
+    LaneChange {
+        politeness: rng.random_range(0.0..0.6),
+        threshold: rng.random_range(0.1..0.5),
+        safe_decel: rng.random_range(1.5..2.5),
     }
 }
 
@@ -118,8 +256,10 @@ fn fits(placed: &[Vehicle], path: &Path, s: f64, v: f64, dims: (f64, f64, f64)) 
     })
 }
 
-fn ego_vehicle(built: &BuiltMap, spec: &RouteSpec, rng: &mut ChaCha8Rng) -> Vehicle {
-    let (path, limits, spans) = route_path(&built.map, &spec.lanes);
+/// The ego on route `spec_index`, and the arc length of its rear axle at t (planned).
+fn ego_vehicle(built: &BuiltMap, routes: &[RoutePath], spec_index: usize, rng: &mut ChaCha8Rng) -> (Vehicle, f64) {
+    let spec = &built.routes[spec_index];
+    let route = &routes[spec_index];
     let params = VehicleParams::default();
     let idm = Idm {
         speed_factor: rng.random_range(0.85..1.05),
@@ -133,11 +273,12 @@ fn ego_vehicle(built: &BuiltMap, spec: &RouteSpec, rng: &mut ChaCha8Rng) -> Vehi
         .lane(spec.lanes[0])
         .map(|l| Path::new(&l.centerline).length())
         .unwrap_or(100.0);
-    let limit = limits.first().copied().unwrap_or(10.0);
+    let limit = route.limits.first().copied().unwrap_or(10.0);
     let v = limit * idm.speed_factor * rng.random_range(0.6..1.0);
     let lead_in = (WARMUP_STEPS + HISTORY_STEPS) as f64 * 0.1 * v;
+    let path_len = route.path.length();
     let s_t0 = match built.layout {
-        Layout::Straight | Layout::Curved => rng.random_range(100.0..(path.length() - 250.0).max(110.0)),
+        Layout::Straight | Layout::Curved => rng.random_range(100.0..(path_len - 250.0).max(110.0)),
         Layout::Intersection | Layout::TJunction => {
             if rng.random_bool(0.15) {
                 first_len + rng.random_range(0.0..8.0)
@@ -145,16 +286,20 @@ fn ego_vehicle(built: &BuiltMap, spec: &RouteSpec, rng: &mut ChaCha8Rng) -> Vehi
                 first_len - rng.random_range(3.0..60.0)
             }
         }
+        Layout::Merge => {
+            let m = built.merge.expect("a merge layout has its lane drop");
+            m.taper_start + rng.random_range(-70.0..0.8 * (m.taper_end - m.taper_start))
+        }
     };
     let s0 = (s_t0 - lead_in).max(0.0);
-    let mut ego = Vehicle::on_path(
+    let mut ego = Vehicle::on_route(
         0,
         AgentClass::Vehicle,
         (params.length(), params.width, 1.8),
-        path,
-        &limits,
-        spans,
+        spec_index,
+        route,
         s0,
+        0.0,
         v,
         idm,
     );
@@ -162,10 +307,65 @@ fn ego_vehicle(built: &BuiltMap, spec: &RouteSpec, rng: &mut ChaCha8Rng) -> Vehi
     ego.front = params.front_length;
     ego.rear = params.rear_length;
     ego.center_offset = (params.front_length - params.rear_length) / 2.0;
-    ego
+    // The expert's style: how wide it passes obstacles.
+    ego.nudge_clearance = Some(rng.random_range(0.4..0.8));
+    ego.yields_to_pedestrians = true;
+    (ego, s_t0)
 }
 
-fn place_traffic(built: &BuiltMap, rng: &mut ChaCha8Rng, vehicles: &mut Vec<Vehicle>) {
+/// A vehicle beside the ego, slightly ahead, scripted to cut in ahead of it.
+fn cut_in_vehicle(
+    routes: &[RoutePath],
+    neighbours: &[Vec<usize>],
+    ego: &Vehicle,
+    rng: &mut ChaCha8Rng,
+    next_id: &mut u32,
+) -> Option<Vehicle> {
+    let ego_route = ego.route?;
+    let beside = neighbours.get(ego_route)?;
+    let usable: Vec<usize> = beside
+        .iter()
+        .copied()
+        .filter(|&r| routes[r].lane_end.is_none_or(|e| e > ego.s + 150.0) || routes[ego_route].lane_end.is_some())
+        .collect();
+    if usable.is_empty() {
+        return None;
+    }
+    let r = usable[rng.random_range(0..usable.len())];
+    let dims = agent_dims(rng);
+    let dims = if dims.0 > 6.0 { (4.6, 1.85, 1.5) } else { dims };
+    let start = ego.path.pose_at(ego.s);
+    let (s_beside, _) = routes[r].path.project([start.x, start.y]);
+    let gap0 = rng.random_range(6.0..16.0);
+    let s = s_beside + ego.front + gap0 + dims.0 / 2.0;
+    let mut idm = agent_idm(rng);
+    idm.speed_factor = ego.idm.speed_factor * rng.random_range(0.8..1.0);
+    idm.headway = rng.random_range(0.8..1.3);
+    let v = ego.v * rng.random_range(1.0..1.2);
+    let mut cutter = Vehicle::on_route(*next_id, AgentClass::Vehicle, dims, r, &routes[r], s, 0.0, v, idm);
+    let from_step = rng.random_range(T0 - 10..T0 + 15);
+    cutter.forced_change = Some(ForcedChange {
+        target: ego_route,
+        from_step,
+        until_step: from_step + 30,
+        ahead_of: ego.id,
+        safe_decel: rng.random_range(2.5..3.5),
+    });
+    cutter.lateral_speed = rng.random_range(1.1..1.5);
+    cutter.nudge_clearance = Some(0.4);
+    cutter.yields_to_pedestrians = true;
+    *next_id += 1;
+    Some(cutter)
+}
+
+/// Draws the traffic on the lanes: vehicles following their routes, changing lanes on roads.
+fn place_traffic(
+    built: &BuiltMap,
+    routes: &[RoutePath],
+    rng: &mut ChaCha8Rng,
+    vehicles: &mut Vec<Vehicle>,
+    next_id: &mut u32,
+) {
     let ego_pose = vehicles[0].pose;
     let junction = matches!(built.layout, Layout::Intersection | Layout::TJunction);
     let density = rng.random_range(0.4..2.2); // vehicles per 100 m of lane (roads)
@@ -173,13 +373,14 @@ fn place_traffic(built: &BuiltMap, rng: &mut ChaCha8Rng, vehicles: &mut Vec<Vehi
     let mut firsts: Vec<u32> = built.routes.iter().map(|r| r.lanes[0]).collect();
     firsts.sort_unstable();
     firsts.dedup();
-    let mut next_id = 1;
     for first in firsts {
-        let options: Vec<&RouteSpec> = built.routes.iter().filter(|r| r.lanes[0] == first).collect();
+        let options: Vec<usize> = (0..built.routes.len())
+            .filter(|&k| built.routes[k].lanes[0] == first)
+            .collect();
         let Some(lane) = built.map.lane(first) else { continue };
         let lane_len = Path::new(&lane.centerline).length();
         let (count, range) = if junction {
-            let incoming = options.iter().any(|r| r.lanes.len() > 1);
+            let incoming = options.iter().any(|&k| built.routes[k].lanes.len() > 1);
             let n = if incoming {
                 rng.random_range(0..=3)
             } else {
@@ -187,14 +388,28 @@ fn place_traffic(built: &BuiltMap, rng: &mut ChaCha8Rng, vehicles: &mut Vec<Vehi
             };
             (n, (0.0, (lane_len - 2.0).max(1.0)))
         } else {
-            let (s_ego, _) = Path::new(&lane.centerline).project([ego_pose.x, ego_pose.y]);
+            // Along the whole route (a lane drop's route ends in its neighbour's lane: only
+            // up to the end of the taper).
+            let k = options[0];
+            let rp = &routes[k];
+            let own: f64 = built.routes[k]
+                .lanes
+                .iter()
+                .filter_map(|id| built.map.lane(*id))
+                .map(|l| Path::new(&l.centerline).length())
+                .sum();
+            let cap = match built.merge {
+                Some(m) if m.ending_route == k => m.taper_end - 10.0,
+                _ => own - 150.0,
+            };
+            let (s_ego, _) = rp.path.project([ego_pose.x, ego_pose.y]);
             let lo = (s_ego - 100.0).max(0.0);
-            let hi = (s_ego + 140.0).min(lane_len - 150.0).max(lo + 1.0);
+            let hi = (s_ego + 140.0).min(cap).max(lo + 1.0);
             (((hi - lo) / 100.0 * density).round() as usize, (lo, hi))
         };
         for _ in 0..count {
-            let spec = options[rng.random_range(0..options.len())];
-            let (path, limits, spans) = route_path(&built.map, &spec.lanes);
+            let k = options[rng.random_range(0..options.len())];
+            let rp = &routes[k];
             let dims = agent_dims(rng);
             let mut idm = agent_idm(rng);
             let standing = !junction && rng.random_bool(0.06);
@@ -206,29 +421,39 @@ fn place_traffic(built: &BuiltMap, rng: &mut ChaCha8Rng, vehicles: &mut Vec<Vehi
                 let v = if standing {
                     0.0
                 } else {
-                    limits[0] * idm.speed_factor * rng.random_range(0.6..1.0)
+                    rp.limits[0] * idm.speed_factor * rng.random_range(0.6..1.0)
                 };
-                if fits(vehicles, &path, s, v, dims) {
-                    vehicles.push(Vehicle::on_path(
-                        next_id,
-                        AgentClass::Vehicle,
-                        dims,
-                        path.clone(),
-                        &limits,
-                        spans.clone(),
-                        s,
-                        v,
-                        idm,
-                    ));
-                    next_id += 1;
+                if fits(vehicles, &rp.path, s, v, dims) {
+                    let mut veh = Vehicle::on_route(*next_id, AgentClass::Vehicle, dims, k, rp, s, 0.0, v, idm);
+                    if !junction && !standing {
+                        veh.lane_change = Some(agent_lane_change(rng));
+                    }
+                    veh.nudge_clearance = Some(rng.random_range(0.3..0.7));
+                    veh.yields_to_pedestrians = true;
+                    vehicles.push(veh);
+                    *next_id += 1;
                     break;
                 }
             }
         }
     }
+}
+
+/// Parked cars along the parking strips; with `intrude`, one ahead of the ego's position at t
+/// (`ahead_of`) sticks out into the lane.
+fn place_parked(
+    built: &BuiltMap,
+    rng: &mut ChaCha8Rng,
+    vehicles: &mut Vec<Vehicle>,
+    next_id: &mut u32,
+    intrude: Option<P2>,
+) -> Option<u32> {
+    let ego_pose = vehicles[0].pose;
+    let mut intruder = None;
     for strip in &built.parking {
         let path = Path::new(strip);
         let (s_ego, _) = path.project([ego_pose.x, ego_pose.y]);
+        let target = intrude.map(|p| path.project(p)).filter(|(_, lat)| lat.abs() < 12.0);
         let mut s = (s_ego - 80.0).max(5.0);
         let fill = rng.random_range(0.3..0.9);
         while s < (s_ego + 140.0).min(path.length() - 5.0) {
@@ -238,12 +463,25 @@ fn place_traffic(built: &BuiltMap, rng: &mut ChaCha8Rng, vehicles: &mut Vec<Vehi
                 rng.random_range(1.4..1.8),
             );
             let s_c = s + dims.0 / 2.0;
-            if rng.random_bool(fill) {
-                let mut p = path.pose_at(s_c);
-                let lateral = rng.random_range(-0.2..0.2);
-                p = p.compose(&Pose2::new(0.0, lateral, rng.random_range(-0.05..0.05)));
+            let slot = path.pose_at(s_c);
+            let on_crossing = built.crossings.iter().any(|c| {
+                dist([slot.x, slot.y], mid(c.walk)) < 0.5 * dist(c.walk[0], c.walk[1]) + 1.0
+                    && near_line(c.walk, [slot.x, slot.y]) < 6.0
+            });
+            let wanted = target.is_some_and(|(st, _)| intruder.is_none() && s_c > st + 15.0 && s_c < st + 55.0);
+            if !on_crossing && (wanted || rng.random_bool(fill)) {
+                let mut lateral = rng.random_range(-0.2..0.2);
+                let mut tilt = rng.random_range(-0.05..0.05);
+                if wanted {
+                    // Its inner side `intrusion` m into the lane (left of the strip's direction).
+                    let intrusion = rng.random_range(0.4..1.3);
+                    lateral = 1.25 - 0.5 * dims.1 + intrusion;
+                    tilt = rng.random_range(0.0..0.1);
+                    intruder = Some(*next_id);
+                }
+                let p = slot.compose(&Pose2::new(0.0, lateral, tilt));
                 let mut v = Vehicle::on_path(
-                    next_id,
+                    *next_id,
                     AgentClass::Vehicle,
                     dims,
                     path.clone(),
@@ -256,9 +494,157 @@ fn place_traffic(built: &BuiltMap, rng: &mut ChaCha8Rng, vehicles: &mut Vec<Vehi
                 v.pose = p;
                 v.is_static = true;
                 vehicles.push(v);
-                next_id += 1;
+                *next_id += 1;
             }
             s += dims.0 + rng.random_range(1.0..8.0);
+        }
+    }
+    intruder
+}
+
+fn mid(w: [P2; 2]) -> P2 {
+    [0.5 * (w[0][0] + w[1][0]), 0.5 * (w[0][1] + w[1][1])]
+}
+
+/// Distance from `p` to the infinite line through `w`'s two points.
+fn near_line(w: [P2; 2], p: P2) -> f64 {
+    let (dx, dy) = (w[1][0] - w[0][0], w[1][1] - w[0][1]);
+    let n = dx.hypot(dy).max(1e-9);
+    ((p[0] - w[0][0]) * dy - (p[1] - w[0][1]) * dx).abs() / n
+}
+
+/// Cyclists riding near the kerb of kerb-side lanes.
+fn place_cyclists(
+    built: &BuiltMap,
+    routes: &[RoutePath],
+    rng: &mut ChaCha8Rng,
+    vehicles: &mut Vec<Vehicle>,
+    next_id: &mut u32,
+) {
+    let ego_pose = vehicles[0].pose;
+    let junction = matches!(built.layout, Layout::Intersection | Layout::TJunction);
+    let n = rng.random_range(1..=2);
+    for _ in 0..n {
+        let k = built.kerb_routes[rng.random_range(0..built.kerb_routes.len())];
+        let speed = rng.random_range(3.5..7.0);
+        let rp = RoutePath {
+            limits: vec![speed; routes[k].limits.len()],
+            ..routes[k].clone()
+        };
+        let dims = cyclist_dims(rng);
+        let offset = -(0.5 * rp.lane_width - 0.45 - 0.5 * dims.1).max(0.0);
+        let (lo, hi) = if junction {
+            let first = built.map.lane(built.routes[k].lanes[0]);
+            (0.0, first.map_or(50.0, |l| Path::new(&l.centerline).length() - 5.0))
+        } else {
+            let (s_ego, _) = rp.path.project([ego_pose.x, ego_pose.y]);
+            ((s_ego - 60.0).max(0.0), (s_ego + 120.0).max(1.0))
+        };
+        let idm = Idm {
+            speed_factor: 1.0,
+            headway: rng.random_range(0.8..1.5),
+            min_gap: 1.5,
+            max_accel: 1.0,
+            comfort_decel: 1.5,
+        };
+        for _try in 0..10 {
+            let s = rng.random_range(lo..hi.max(lo + 1.0));
+            let v = speed * rng.random_range(0.7..1.0);
+            if fits(vehicles, &rp.path, s, v, dims) {
+                let mut c = Vehicle::on_route(*next_id, AgentClass::Cyclist, dims, k, &rp, s, offset, v, idm);
+                c.yields_to_pedestrians = true;
+                vehicles.push(c);
+                *next_id += 1;
+                break;
+            }
+        }
+    }
+}
+
+/// Pedestrians heading for the crossings (from either side, some waiting a while first) and
+/// strolling along the sidewalks.
+fn place_pedestrians(
+    built: &BuiltMap,
+    rng: &mut ChaCha8Rng,
+    vehicles: &mut Vec<Vehicle>,
+    next_id: &mut u32,
+    road_crossing: Option<usize>,
+    strollers: bool,
+) {
+    let ego_pose = vehicles[0].pose;
+    for (k, c) in built.crossings.iter().enumerate() {
+        let n = if Some(k) == road_crossing {
+            rng.random_range(1..=3)
+        } else {
+            [0, 0, 1, 1, 2][rng.random_range(0..5)]
+        };
+        let width = built
+            .map
+            .crosswalks
+            .get(c.polygon)
+            .map_or(3.0, |p| dist(p[0], p[1]).min(dist(p[1], p[2])));
+        let (a, b) = (c.walk[0], c.walk[1]);
+        let len = dist(a, b);
+        let along = [(b[1] - a[1]) / len, -(b[0] - a[0]) / len];
+        for _ in 0..n {
+            let shift = rng.random_range(-0.5..0.5) * (width - 0.8).max(0.0);
+            let (mut p0, mut p1) = (
+                [a[0] + shift * along[0], a[1] + shift * along[1]],
+                [b[0] + shift * along[0], b[1] + shift * along[1]],
+            );
+            let mut kerbs = c.kerbs;
+            if rng.random_bool(0.5) {
+                std::mem::swap(&mut p0, &mut p1);
+                kerbs = (len - c.kerbs.1, len - c.kerbs.0);
+            }
+            // Start back on the sidewalk, extended so they keep walking after crossing.
+            let back = rng.random_range(0.3..6.0);
+            let dir = [(p1[0] - p0[0]) / len, (p1[1] - p0[1]) / len];
+            let start = [p0[0] - back * dir[0], p0[1] - back * dir[1]];
+            let end = [p1[0] + 3.0 * dir[0], p1[1] + 3.0 * dir[1]];
+            let walker = Walker {
+                path: Path::new(&[start, end]),
+                kerbs: (kerbs.0 + back, kerbs.1 + back),
+                crossing: Some(k),
+                speed: rng.random_range(0.9..1.7),
+                start_step: if rng.random_bool(0.3) {
+                    rng.random_range(0..40)
+                } else {
+                    0
+                },
+                waiting: false,
+            };
+            let dims = pedestrian_dims(rng);
+            vehicles.push(Vehicle::walking(*next_id, dims, walker, 0.0));
+            *next_id += 1;
+        }
+    }
+    if strollers && !built.sidewalks.is_empty() {
+        let n = rng.random_range(1..=3);
+        for _ in 0..n {
+            let line = &built.sidewalks[rng.random_range(0..built.sidewalks.len())];
+            let path = Path::new(line);
+            let (s_ego, _) = path.project([ego_pose.x, ego_pose.y]);
+            let lo = (s_ego - 40.0).max(0.0);
+            let hi = (s_ego + 60.0).min(path.length() - 5.0);
+            if hi <= lo {
+                continue;
+            }
+            let s = rng.random_range(lo..hi);
+            let speed = rng.random_range(0.8..1.5);
+            let walker = Walker {
+                path,
+                kerbs: (f64::MAX, f64::MAX),
+                crossing: None,
+                speed,
+                start_step: 0,
+                waiting: false,
+            };
+            let dims = pedestrian_dims(rng);
+            let mut w = Vehicle::walking(*next_id, dims, walker, s);
+            w.v = speed;
+            vehicles.push(w);
+            *next_id += 1;
         }
     }
 }
@@ -280,39 +666,132 @@ pub fn generate(seed: u64) -> Scene {
     generate_with(seed, &GenConfig::default())
 }
 
+/// The ego's route: kerb-side when a parked car is to stick out into its lane, mostly the
+/// ending lane or its neighbour at a lane drop, any otherwise.
+fn ego_route(built: &BuiltMap, rng: &mut ChaCha8Rng, kerb_side: bool) -> usize {
+    let pick = rng
+        .random_range(0..built.ego_routes.len().max(1))
+        .min(built.ego_routes.len().saturating_sub(1));
+    let any = built.ego_routes[pick];
+    if let Some(m) = built.merge {
+        let r: f64 = rng.random();
+        return if r < 0.5 {
+            m.ending_route
+        } else if r < 0.8 {
+            m.through_route
+        } else {
+            any
+        };
+    }
+    if kerb_side {
+        // Roads: the forward routes are ordered from the centre out.
+        return built.ego_routes.last().copied().unwrap_or(any);
+    }
+    any
+}
+
 /// Generates one scene, deterministically from `seed`.
 pub fn generate_with(seed: u64, cfg: &GenConfig) -> Scene {
+    generate_traced(seed, cfg).0
+}
+
+/// A generated scene and what its simulation did (steps counted from the simulation's start;
+/// t is step `T0`).
+pub(crate) fn generate_traced(seed: u64, cfg: &GenConfig) -> (Scene, Vec<Event>) {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let sc = &cfg.scenarios;
     let layout = layout_of(cfg, &mut rng);
-    let built = layouts::build(layout, &mut rng);
-    let spec_index = built.ego_routes[rng
-        .random_range(0..built.ego_routes.len().max(1))
-        .min(built.ego_routes.len().saturating_sub(1))];
+    let mut built = layouts::build(layout, &mut rng);
+    let road = matches!(layout, Layout::Straight | Layout::Curved);
+    let right_strip = built.parking.iter().position(|strip| {
+        let r = Path::new(&built.reference);
+        strip.first().is_some_and(|p| r.project(*p).1 < 0.0)
+    });
+    let want_intruder = road && right_strip.is_some() && rng.random_bool(sc.intruding_parked_car.clamp(0.0, 1.0));
+    let want_crossing = road && rng.random_bool(sc.road_crossing.clamp(0.0, 1.0));
+    let want_cut_in = rng.random_bool(sc.cut_in.clamp(0.0, 1.0));
+    let want_cyclists = !built.kerb_routes.is_empty() && rng.random_bool(sc.cyclists.clamp(0.0, 1.0));
+    let want_strollers = rng.random_bool(sc.strollers.clamp(0.0, 1.0));
+    let spec_index = ego_route(&built, &mut rng, want_intruder);
     let spec = built.routes[spec_index].clone();
-    let ego = ego_vehicle(&built, &spec, &mut rng);
+    // The ego's route before crossings exist, to place a crossing ahead of it at t.
+    let mut routes = route_paths(&built);
+    let (ego, s_t0) = ego_vehicle(&built, &routes, spec_index, &mut rng);
+    let at_t0 = routes[spec_index].path.pose_at(s_t0);
+    let mut road_crossing = None;
+    if want_crossing {
+        let (s_ref, _) = Path::new(&built.reference).project([at_t0.x, at_t0.y]);
+        let ahead = rng.random_range(10.0..50.0);
+        let width = rng.random_range(3.0..4.5);
+        road_crossing = layouts::add_crossing(&mut built, s_ref + ahead, width);
+        routes = route_paths(&built);
+    }
+    let mut ego = ego;
+    ego.crosswalks = routes[spec_index].crosswalks.clone();
+    let neighbours = route_neighbours(&built, &routes);
     let mut vehicles = vec![ego];
-    place_traffic(&built, &mut rng, &mut vehicles);
+    let mut next_id = 1;
+    if want_cut_in {
+        if let Some(c) = cut_in_vehicle(&routes, &neighbours, &vehicles[0], &mut rng, &mut next_id) {
+            if fits(&vehicles[1..], &c.path, c.s, c.v, (c.length, c.width, c.height)) {
+                vehicles.push(c);
+            }
+        }
+    }
+    place_traffic(&built, &routes, &mut rng, &mut vehicles, &mut next_id);
+    place_parked(
+        &built,
+        &mut rng,
+        &mut vehicles,
+        &mut next_id,
+        want_intruder.then_some([at_t0.x, at_t0.y]),
+    );
+    if want_cyclists {
+        place_cyclists(&built, &routes, &mut rng, &mut vehicles, &mut next_id);
+    }
+    place_pedestrians(
+        &built,
+        &mut rng,
+        &mut vehicles,
+        &mut next_id,
+        road_crossing,
+        want_strollers,
+    );
 
     let total = WARMUP_STEPS + HISTORY_STEPS + FUTURE_STEPS;
-    let mut sim = Simulation::new(vehicles);
+    let merges = built.merge.iter().map(|m| (m.taper_lane, m.through_lane)).collect();
+    let mut sim = Simulation::with_world(vehicles, routes, neighbours, merges, built.map.drivable.clone());
     let mut records: Vec<Vec<TrackState>> = vec![Vec::with_capacity(total + 1); sim.vehicles.len()];
     let mut ego_controls = Vec::with_capacity(total + 1);
-    let record = |sim: &Simulation, records: &mut Vec<Vec<TrackState>>, ctl: &mut Vec<(f64, f64, f64)>| {
+    let mut crossing_seen = false;
+    let mut nudged = false;
+    let mut record = |sim: &Simulation, records: &mut Vec<Vec<TrackState>>, ctl: &mut Vec<(f64, f64, f64)>| {
         for (r, v) in records.iter_mut().zip(&sim.vehicles) {
             r.push(if v.is_ego { v.track_state() } else { v.center_state() });
         }
         let e = &sim.vehicles[0];
         ctl.push((e.a, e.yaw_rate, e.s));
+        if sim.steps >= WARMUP_STEPS {
+            if e.nudge.is_some() {
+                let (_, lat) = e.path.project_window([e.pose.x, e.pose.y], e.s - 2.0, e.s + 2.0);
+                nudged |= (lat - e.base_offset).abs() > 0.25;
+            }
+            crossing_seen |= sim.vehicles.iter().any(|v| {
+                v.walker
+                    .as_ref()
+                    .is_some_and(|w| w.crossing.is_some() && w.on_road(v.s))
+                    && v.pose.distance(&e.pose) < 50.0
+            });
+        }
     };
     record(&sim, &mut records, &mut ego_controls);
     for _ in 0..total {
         sim.step();
         record(&sim, &mut records, &mut ego_controls);
     }
-    let t0 = WARMUP_STEPS + HISTORY_STEPS;
     let ego_track = &records[0];
-    let (a, w, s_t0) = ego_controls[t0];
-    let now = ego_track[t0];
+    let (a, w, s_t0) = ego_controls[T0];
+    let now = ego_track[T0];
     let speed = now.speed();
     let e = &sim.vehicles[0];
     let command = match spec.command {
@@ -328,8 +807,8 @@ pub fn generate_with(seed: u64, cfg: &GenConfig) -> Scene {
         acceleration: [a, speed * w],
         command,
         vehicle: VehicleParams::default(),
-        history: ego_track[WARMUP_STEPS..t0].to_vec(),
-        future: ego_track[t0 + 1..].to_vec(),
+        history: ego_track[WARMUP_STEPS..T0].to_vec(),
+        future: ego_track[T0 + 1..].to_vec(),
     };
     let ego_pos = |k: usize| [ego_track[k].pose.x, ego_track[k].pose.y];
     let mut agents = vec![];
@@ -344,12 +823,46 @@ pub fn generate_with(seed: u64, cfg: &GenConfig) -> Scene {
             length: v.length,
             width: v.width,
             height: v.height,
-            state: track[t0],
+            state: track[T0],
             is_static: v.is_static,
-            history: track[WARMUP_STEPS..t0].to_vec(),
-            future: track[t0 + 1..].to_vec(),
+            history: track[WARMUP_STEPS..T0].to_vec(),
+            future: track[T0 + 1..].to_vec(),
         });
     }
+    let kept = |id: u32| agents.iter().any(|a| a.id == id);
+    let mut tags = vec![];
+    for ev in &sim.events {
+        match *ev {
+            Event::LaneChange { step, id, follower, .. } if step >= WARMUP_STEPS && kept(id) => {
+                let index = sim.vehicles.iter().position(|v| v.id == id);
+                let near = index
+                    .and_then(|i| records[i].get(step))
+                    .is_some_and(|s| dist(ego_pos(step), [s.pose.x, s.pose.y]) < 50.0);
+                if near {
+                    tags.push(SceneTag::LaneChange);
+                }
+                if follower == Some(0) {
+                    tags.push(SceneTag::CutIn);
+                }
+            }
+            Event::YieldPedestrian { step, id: 0 } if step >= WARMUP_STEPS => tags.push(SceneTag::YieldToPedestrian),
+            _ => {}
+        }
+    }
+    if layout == Layout::Merge {
+        tags.push(SceneTag::Merge);
+    }
+    if crossing_seen {
+        tags.push(SceneTag::PedestrianCrossing);
+    }
+    if nudged {
+        tags.push(SceneTag::Nudge);
+    }
+    if agents.iter().any(|a| a.class == AgentClass::Cyclist) {
+        tags.push(SceneTag::Cyclist);
+    }
+    tags.sort_unstable();
+    tags.dedup();
     let mut scene = Scene {
         id: seed,
         layout,
@@ -357,9 +870,10 @@ pub fn generate_with(seed: u64, cfg: &GenConfig) -> Scene {
         agents,
         map: built.map,
         route: spec.lanes,
+        tags,
     };
     scene.quantize();
-    scene
+    (scene, sim.events)
 }
 
 #[cfg(test)]
@@ -380,30 +894,267 @@ mod tests {
             assert_eq!(s.ego.history.len(), HISTORY_STEPS);
             assert_eq!(s.ego.future.len(), FUTURE_STEPS);
             for a in &s.agents {
+                assert_eq!(a.history.len(), HISTORY_STEPS);
                 assert_eq!(a.future.len(), FUTURE_STEPS);
             }
         }
     }
 
-    #[test]
-    fn the_expert_does_not_collide() {
-        let mut hits = 0;
-        let n = 100;
-        for seed in 0..n {
-            let s = generate(seed);
-            let p = s.ego.vehicle;
-            'scene: for k in 1..=40 {
-                let e = &s.ego.future[k - 1].pose;
-                let ego_box = box_corners(&p.center(e), p.length(), p.width);
-                for a in &s.agents {
-                    let st = a.state_at(k as i64);
-                    if quads_overlap(&ego_box, &box_corners(&st.pose, a.length, a.width)) {
-                        hits += 1;
-                        break 'scene;
-                    }
+    /// The first time (in steps after t) the ego's box overlaps an agent's, if any.
+    fn first_collision(s: &Scene) -> Option<(usize, u32)> {
+        let p = s.ego.vehicle;
+        for k in 1..=40 {
+            let e = &s.ego.future[k - 1].pose;
+            let ego_box = box_corners(&p.center(e), p.length(), p.width);
+            for a in &s.agents {
+                let st = a.state_at(k as i64);
+                if quads_overlap(&ego_box, &box_corners(&st.pose, a.length, a.width)) {
+                    return Some((k, a.id));
                 }
             }
         }
-        assert!(hits <= n / 50, "{hits} of {n} expert futures collide");
+        None
+    }
+
+    fn only(layout: Layout, f: impl Fn(&mut Scenarios)) -> GenConfig {
+        let mut sc = Scenarios {
+            cut_in: 0.0,
+            road_crossing: 0.0,
+            intruding_parked_car: 0.0,
+            cyclists: 0.0,
+            strollers: 0.0,
+        };
+        f(&mut sc);
+        GenConfig {
+            layout_weights: vec![(layout, 1.0)],
+            scenarios: sc,
+        }
+    }
+
+    /// The ego's states at every recorded time (history, t, future), with their step index
+    /// relative to t.
+    fn ego_states(s: &Scene) -> Vec<(i64, TrackState)> {
+        let now = TrackState {
+            pose: s.ego.pose,
+            velocity: [
+                s.ego.velocity[0] * s.ego.pose.heading.cos(),
+                s.ego.velocity[0] * s.ego.pose.heading.sin(),
+            ],
+        };
+        let h = s.ego.history.len() as i64;
+        let mut out: Vec<(i64, TrackState)> = s
+            .ego
+            .history
+            .iter()
+            .enumerate()
+            .map(|(k, st)| (k as i64 - h, *st))
+            .collect();
+        out.push((0, now));
+        out.extend(s.ego.future.iter().enumerate().map(|(k, st)| (k as i64 + 1, *st)));
+        out
+    }
+
+    fn ego_box(s: &Scene, st: &TrackState) -> [P2; 4] {
+        let p = s.ego.vehicle;
+        box_corners(&p.center(&st.pose), p.length(), p.width)
+    }
+
+    fn agent_box(a: &Agent, k: i64) -> [P2; 4] {
+        let st = a.state_at(k);
+        box_corners(&st.pose, a.length, a.width)
+    }
+
+    #[test]
+    fn cut_ins_happen_and_the_expert_brakes_without_colliding() {
+        let cfg = only(Layout::Straight, |s| s.cut_in = 1.0);
+        let (mut cut_ins, mut braked) = (0, 0);
+        for seed in 0..120 {
+            let (s, events) = generate_traced(seed, &cfg);
+            let cut = events.iter().find_map(|e| match *e {
+                Event::LaneChange {
+                    step,
+                    id,
+                    follower: Some(0),
+                    forced: true,
+                    ..
+                } if step >= WARMUP_STEPS && step + 20 <= T0 + FUTURE_STEPS => Some((step as i64 - T0 as i64, id)),
+                _ => None,
+            });
+            let Some((k_cut, id)) = cut else { continue };
+            assert!(s.has_tag(SceneTag::CutIn), "seed {seed}");
+            let cutter = s
+                .agents
+                .iter()
+                .find(|a| a.id == id)
+                .expect("the cutter is in the scene");
+            cut_ins += 1;
+            let states = ego_states(&s);
+            for (k, st) in &states {
+                assert!(
+                    !quads_overlap(&ego_box(&s, st), &agent_box(cutter, *k)),
+                    "seed {seed}: the expert hits the cutter at step {k}"
+                );
+            }
+            // The cutter ends up ahead in the ego's lane, and when it is the slower, the
+            // expert brakes within two seconds of the cut-in.
+            let at = |k: i64| states.iter().find(|(j, _)| *j == k).map(|(_, s)| *s).unwrap();
+            let end = states.last().unwrap().0;
+            let rel = at(end).pose.relative(&cutter.state_at(end).pose);
+            assert!(
+                rel.x > 0.0 && rel.y.abs() < 1.2,
+                "seed {seed}: cutter at {rel:?} at the end"
+            );
+            if cutter.state_at(k_cut).speed() < at(k_cut).speed() - 0.5 {
+                let v0 = at(k_cut).speed();
+                let v_min = (k_cut..=(k_cut + 20).min(end))
+                    .map(|k| at(k).speed())
+                    .fold(f64::INFINITY, f64::min);
+                assert!(
+                    v_min < v0 - 0.3,
+                    "seed {seed}: no braking after the cut-in ({v0} → {v_min})"
+                );
+                braked += 1;
+            }
+        }
+        assert!(cut_ins >= 15, "only {cut_ins} cut-ins in 120 scenes");
+        assert!(braked >= 3, "only {braked} cut-ins by slower vehicles");
+    }
+
+    #[test]
+    fn the_expert_yields_to_pedestrians_on_a_crossing() {
+        let cfg = only(Layout::Straight, |s| s.road_crossing = 1.0);
+        let (mut yields, mut stops) = (0, 0);
+        for seed in 0..80 {
+            let s = generate_with(seed, &cfg);
+            assert_eq!(s.map.crosswalks.len(), 1);
+            let zebra = &s.map.crosswalks[0];
+            let route = Path::new(&s.route_centerline());
+            let states = ego_states(&s);
+            let peds: Vec<&Agent> = s.agents.iter().filter(|a| a.class == AgentClass::Pedestrian).collect();
+            assert!(!peds.is_empty(), "seed {seed}: no pedestrians at the crossing");
+            let mut min_speed = f64::INFINITY;
+            for (k, st) in &states {
+                let me = ego_box(&s, st);
+                for p in &peds {
+                    assert!(
+                        !quads_overlap(&me, &agent_box(p, *k)),
+                        "seed {seed}: the expert hits a pedestrian"
+                    );
+                    // A pedestrian on the zebra in front of the expert: it keeps off the zebra.
+                    let q = p.state_at(*k).pose;
+                    let (sq, lat) = route.project([q.x, q.y]);
+                    let (se, _) = route.project([st.pose.x, st.pose.y]);
+                    if point_in_polygon([q.x, q.y], zebra) && lat.abs() < 2.2 && sq > se {
+                        let on_zebra = me.iter().any(|c| point_in_polygon(*c, zebra));
+                        assert!(
+                            !on_zebra,
+                            "seed {seed}: on the zebra at step {k} with a pedestrian in front"
+                        );
+                    }
+                }
+                let (se, _) = route.project([st.pose.x, st.pose.y]);
+                let (sz, _) = route.project(zebra[0]);
+                if (sz - se).abs() < 25.0 {
+                    min_speed = min_speed.min(st.speed());
+                }
+            }
+            if s.has_tag(SceneTag::YieldToPedestrian) {
+                yields += 1;
+                if min_speed < 1.0 {
+                    stops += 1;
+                }
+            }
+        }
+        assert!(
+            yields >= 15,
+            "the expert yielded in only {yields} of 80 scenes with a crossing"
+        );
+        assert!(stops >= 5, "the expert (nearly) stopped in only {stops}");
+    }
+
+    #[test]
+    fn the_expert_nudges_past_intruding_parked_cars_on_the_drivable_area() {
+        let cfg = only(Layout::Straight, |s| s.intruding_parked_car = 1.0);
+        let mut nudges = 0;
+        for seed in 0..150 {
+            let s = generate_with(seed, &cfg);
+            if !s.has_tag(SceneTag::Nudge) {
+                continue;
+            }
+            nudges += 1;
+            let route = Path::new(&s.route_centerline());
+            let mut max_lat: f64 = 0.0;
+            for (k, st) in ego_states(&s) {
+                let me = ego_box(&s, &st);
+                for c in &me {
+                    assert!(
+                        s.map.drivable.iter().any(|d| point_in_polygon(*c, d)),
+                        "seed {seed}: off the drivable area at step {k}"
+                    );
+                }
+                for a in s.agents.iter().filter(|a| a.is_static) {
+                    assert!(
+                        !quads_overlap(&me, &agent_box(a, k)),
+                        "seed {seed}: hits a parked car at step {k}"
+                    );
+                }
+                max_lat = max_lat.max(route.project([st.pose.x, st.pose.y]).1.abs());
+            }
+            assert!(max_lat > 0.2, "seed {seed}: tagged a nudge but kept to the centreline");
+            assert!(max_lat < 3.0, "seed {seed}: moved {max_lat} m sideways");
+        }
+        assert!(nudges >= 15, "only {nudges} nudges in 150 scenes");
+    }
+
+    #[test]
+    fn merge_scenes_have_a_valid_route_and_the_expert_merges_without_colliding() {
+        let cfg = only(Layout::Merge, |_| {});
+        let mut through_taper = 0;
+        for seed in 0..60 {
+            let s = generate_with(seed, &cfg);
+            s.validate().unwrap();
+            assert!(s.has_tag(SceneTag::Merge));
+            for w in s.route.windows(2) {
+                assert!(s.map.lane(w[0]).unwrap().successors.contains(&w[1]), "seed {seed}");
+            }
+            assert!(first_collision(&s).is_none(), "seed {seed}: {:?}", first_collision(&s));
+            let taper = s.route.get(1).and_then(|id| s.map.lane(*id));
+            let ends = taper.is_some_and(|l| l.left_line == crate::scene::LineType::None);
+            for (k, st) in ego_states(&s) {
+                for c in &ego_box(&s, &st) {
+                    assert!(
+                        s.map.drivable.iter().any(|d| point_in_polygon(*c, d)),
+                        "seed {seed} step {k}"
+                    );
+                }
+            }
+            if ends {
+                // The ending lane's route: the expert is on the neighbour's centreline at the end.
+                let last = s.ego.future.last().unwrap().pose;
+                let after = Path::new(&s.map.lane(s.route[2]).unwrap().centerline);
+                let (sa, lat) = after.project([last.x, last.y]);
+                if sa > 5.0 {
+                    assert!(lat.abs() < 0.6, "seed {seed}: {lat} m off the merged lane");
+                    through_taper += 1;
+                }
+            }
+        }
+        assert!(
+            through_taper >= 5,
+            "only {through_taper} experts merged through the taper"
+        );
+    }
+
+    #[test]
+    fn the_expert_does_not_collide() {
+        let n = 150;
+        let hits: Vec<(u64, usize, u32)> = (0..n)
+            .filter_map(|seed| first_collision(&generate(seed)).map(|(k, id)| (seed, k, id)))
+            .collect();
+        assert!(
+            hits.len() as u64 <= n / 50,
+            "{} of {n} expert futures collide: {hits:?}",
+            hits.len()
+        );
     }
 }

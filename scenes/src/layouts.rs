@@ -3,7 +3,7 @@
 //! Right-hand traffic. Every layout is built in a local frame and then moved by a random rigid
 //! transform, so nothing downstream can rely on world axes.
 
-use crate::geometry::{offset_polyline, P2};
+use crate::geometry::{offset_polyline, Path, P2};
 use crate::scene::{Lane, Layout, LineType, Map};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -19,6 +19,33 @@ pub struct RouteSpec {
     pub entry: usize,
 }
 
+/// A zebra crossing and the line pedestrians walk along it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Crossing {
+    /// Index into `map.crosswalks`.
+    pub polygon: usize,
+    /// From the sidewalk on one side, across the road, to the sidewalk on the other (world).
+    pub walk: [P2; 2],
+    /// Arc lengths along `walk` where it enters and leaves the drivable area.
+    pub kerbs: (f64, f64),
+}
+
+/// The lane drop of the `merge` layout.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MergeSpec {
+    /// Route of the lane that ends (its last lane is the neighbour's downstream lane).
+    pub ending_route: usize,
+    /// Route of the neighbour it merges into.
+    pub through_route: usize,
+    /// The taper lane (the ending lane's last stretch, drifting into the neighbour) and the
+    /// neighbour's lane beside it; both lead into the same successor.
+    pub taper_lane: u32,
+    pub through_lane: u32,
+    /// Arc length along the ending route where the taper starts and where it ends (joins).
+    pub taper_start: f64,
+    pub taper_end: f64,
+}
+
 #[derive(Debug, Clone)]
 pub struct BuiltMap {
     pub layout: Layout,
@@ -28,6 +55,17 @@ pub struct BuiltMap {
     pub ego_routes: Vec<usize>,
     /// Centrelines of parking strips at the kerb (parked cars go there).
     pub parking: Vec<Vec<P2>>,
+    /// Roads: the road's reference line (world) and the lateral offsets of the drivable
+    /// area's right and left edges from it (right negative); empty for junctions.
+    pub reference: Vec<P2>,
+    pub edges: (f64, f64),
+    /// Zebra crossings with their walking lines.
+    pub crossings: Vec<Crossing>,
+    /// Routes along the kerb (the rightmost lane of each direction), where cyclists ride.
+    pub kerb_routes: Vec<usize>,
+    /// Sidewalk lines (world) where pedestrians stroll along the road.
+    pub sidewalks: Vec<Vec<P2>>,
+    pub merge: Option<MergeSpec>,
 }
 
 struct Builder {
@@ -153,13 +191,166 @@ fn road(rng: &mut ChaCha8Rng, curved: bool) -> BuiltMap {
     poly.extend(left);
     b.map.drivable.push(poly);
     let ego_routes = (0..n_fwd).collect();
+    let sidewalks = vec![offset_polyline(&reference, right_edge - 1.8), {
+        let mut l = offset_polyline(&reference, left_edge + 1.8);
+        l.reverse();
+        l
+    }];
     BuiltMap {
         layout: if curved { Layout::Curved } else { Layout::Straight },
         map: b.map,
         routes,
         ego_routes,
         parking,
+        reference,
+        edges: (right_edge, left_edge),
+        crossings: vec![],
+        kerb_routes: vec![n_fwd - 1, n_fwd + n_bwd - 1],
+        sidewalks,
+        merge: None,
     }
+}
+
+/// A straight road whose kerb-side forward lane ends: it runs beside its neighbour, then a
+/// taper drifts it into the neighbour, whose downstream lane is the successor of both. The
+/// drivable area narrows along the taper; the painted line between the two lanes stops where
+/// the taper starts and the kerb line follows the taper.
+fn merge_road(rng: &mut ChaCha8Rng) -> BuiltMap {
+    let n_fwd = rng.random_range(2..=3usize);
+    let n_bwd = rng.random_range(1..=2usize);
+    let width = rng.random_range(3.3..3.8);
+    let speed = rng.random_range(12.0..19.5);
+    let x0 = -150.0;
+    let x_end = 250.0;
+    let taper_start: f64 = rng.random_range(10.0..50.0);
+    let taper_len: f64 = rng.random_range(50.0..90.0);
+    let taper_end = taper_start + taper_len;
+    let reference: Vec<P2> = vec![[x0, 0.0], [x_end, 0.0]];
+    let y_of = |i: usize| -(i as f64 + 0.5) * width;
+    let (dashed, solid, none) = (LineType::Dashed, LineType::Solid, LineType::None);
+    let mut b = Builder::new();
+    let mut routes = vec![];
+    // Lanes that run through untouched.
+    for i in 0..n_fwd - 2 {
+        let (l, r) = line_types(i, n_fwd);
+        let id = b.lane(vec![[x0, y_of(i)], [x_end, y_of(i)]], width, speed, l, r, false);
+        routes.push(RouteSpec {
+            lanes: vec![id],
+            command: Command::Straight,
+            entry: 0,
+        });
+    }
+    // The neighbour, in three stretches: beside the ending lane, beside the taper, after it.
+    let k = n_fwd - 2;
+    let (left_k, _) = line_types(k, n_fwd);
+    let yk = y_of(k);
+    let n0 = b.lane(vec![[x0, yk], [taper_start, yk]], width, speed, left_k, dashed, false);
+    let n1 = b.lane(
+        vec![[taper_start, yk], [taper_end, yk]],
+        width,
+        speed,
+        left_k,
+        none,
+        false,
+    );
+    let n2 = b.lane(vec![[taper_end, yk], [x_end, yk]], width, speed, left_k, solid, false);
+    b.link(n0, n1);
+    b.link(n1, n2);
+    // The ending lane and its taper: a smoothstep from its own centre onto the neighbour's.
+    let ye = y_of(k + 1);
+    let e0 = b.lane(vec![[x0, ye], [taper_start, ye]], width, speed, dashed, solid, false);
+    let steps = (taper_len / 2.0).ceil() as usize;
+    let taper: Vec<P2> = (0..=steps)
+        .map(|j| {
+            let u = j as f64 / steps as f64;
+            let sm = u * u * (3.0 - 2.0 * u);
+            [taper_start + u * taper_len, ye + (yk - ye) * sm]
+        })
+        .collect();
+    let e1 = b.lane(taper.clone(), width, speed, none, solid, false);
+    b.link(e0, e1);
+    b.link(e1, n2);
+    let through_route = routes.len();
+    routes.push(RouteSpec {
+        lanes: vec![n0, n1, n2],
+        command: Command::Straight,
+        entry: 0,
+    });
+    let ending_route = routes.len();
+    routes.push(RouteSpec {
+        lanes: vec![e0, e1, n2],
+        command: Command::Straight,
+        entry: 0,
+    });
+    for i in 0..n_bwd {
+        let (l, r) = line_types(i, n_bwd);
+        let y = (i as f64 + 0.5) * width;
+        let id = b.lane(vec![[x_end, y], [x0, y]], width, speed, l, r, false);
+        routes.push(RouteSpec {
+            lanes: vec![id],
+            command: Command::Straight,
+            entry: 1,
+        });
+    }
+    // Drivable: the full road up to the taper, the taper's outer edge, the narrowed road.
+    let right_full = -(n_fwd as f64) * width;
+    let left_edge = n_bwd as f64 * width;
+    let mut poly = vec![[x0, right_full]];
+    poly.extend(offset_polyline(&taper, -width / 2.0));
+    poly.push([x_end, right_full + width]);
+    poly.push([x_end, left_edge]);
+    poly.push([x0, left_edge]);
+    b.map.drivable.push(poly);
+    let ego_routes = (0..n_fwd).collect();
+    let sidewalks = vec![
+        vec![[x0, right_full - 1.8], [taper_start, right_full - 1.8]],
+        vec![[x_end, left_edge + 1.8], [x0, left_edge + 1.8]],
+    ];
+    let start_s = taper_start - x0;
+    BuiltMap {
+        layout: Layout::Merge,
+        map: b.map,
+        routes,
+        ego_routes,
+        parking: vec![],
+        reference,
+        edges: (right_full, left_edge),
+        crossings: vec![],
+        kerb_routes: vec![],
+        sidewalks,
+        merge: Some(MergeSpec {
+            ending_route,
+            through_route,
+            taper_lane: e1,
+            through_lane: n1,
+            taper_start: start_s,
+            taper_end: start_s + Path::new(&taper).length(),
+        }),
+    }
+}
+
+/// Adds a zebra crossing `width` m wide across the whole road at arc length `s` of the
+/// reference line (roads only; a junction has its crossings already). Returns its index in
+/// `crossings`, or `None` when the map has no reference line.
+pub fn add_crossing(built: &mut BuiltMap, s: f64, width: f64) -> Option<usize> {
+    if built.reference.len() < 2 {
+        return None;
+    }
+    let reference = Path::new(&built.reference);
+    let p = reference.pose_at(s);
+    let (right, left) = built.edges;
+    let (sn, cs) = p.heading.sin_cos();
+    let at = |along: f64, lat: f64| [p.x + along * cs - lat * sn, p.y + along * sn + lat * cs];
+    let hw = width / 2.0;
+    let poly = vec![at(-hw, right), at(hw, right), at(hw, left), at(-hw, left)];
+    built.map.crosswalks.push(poly);
+    let walk = [at(0.0, right - 2.5), at(0.0, left + 2.5)];
+    built.crossings.push(Crossing {
+        polygon: built.map.crosswalks.len() - 1,
+        walk,
+        kerbs: (2.5, 2.5 + (left - right)),
+    });
+    Some(built.crossings.len() - 1)
 }
 
 fn rot(v: P2, a: f64) -> P2 {
@@ -310,6 +501,38 @@ fn junction(rng: &mut ChaCha8Rng, arms: &[usize]) -> BuiltMap {
     b.map
         .intersections
         .push(vec![[d0, -d0], [d0, d0], [-d0, d0], [-d0, -d0]]);
+    // Zebra crossings just outside the junction box, across some arms.
+    let cw: f64 = rng.random_range(3.0..4.5);
+    let mut crossings = vec![];
+    let mut sidewalks = vec![];
+    for &k in arms {
+        let u = rot([1.0, 0.0], k as f64 * FRAC_PI_2);
+        let nrm = rot(u, FRAC_PI_2);
+        let at = |along: f64, lat: f64| add(add([0.0, 0.0], u, along), nrm, lat);
+        sidewalks.push(vec![at(far, -hw - 1.8), at(d0 + 0.5, -hw - 1.8)]);
+        sidewalks.push(vec![at(d0 + 0.5, hw + 1.8), at(far, hw + 1.8)]);
+        if !rng.random_bool(0.6) {
+            continue;
+        }
+        let (a0, a1) = (d0 + 1.0, d0 + 1.0 + cw);
+        b.map
+            .crosswalks
+            .push(vec![at(a0, -hw), at(a1, -hw), at(a1, hw), at(a0, hw)]);
+        let mid = 0.5 * (a0 + a1);
+        crossings.push(Crossing {
+            polygon: b.map.crosswalks.len() - 1,
+            walk: [at(mid, -hw - 2.5), at(mid, hw + 2.5)],
+            kerbs: (2.5, 2.5 + 2.0 * hw),
+        });
+    }
+    // Kerb-side routes: from the outer incoming lane, straight on or turning right.
+    let kerb_routes = routes
+        .iter()
+        .enumerate()
+        .filter(|(_, r)| r.lanes.len() == 3 && r.command != Command::Left)
+        .filter(|(_, r)| incoming.iter().any(|arm| arm.last() == Some(&r.lanes[0])))
+        .map(|(i, _)| i)
+        .collect();
     let ego_routes = routes
         .iter()
         .enumerate()
@@ -327,6 +550,12 @@ fn junction(rng: &mut ChaCha8Rng, arms: &[usize]) -> BuiltMap {
         routes,
         ego_routes,
         parking: vec![],
+        reference: vec![],
+        edges: (0.0, 0.0),
+        crossings,
+        kerb_routes,
+        sidewalks,
+        merge: None,
     }
 }
 
@@ -348,6 +577,11 @@ fn transform(built: &mut BuiltMap, pose: &Pose2) {
         .flatten()
         .for_each(f);
     built.parking.iter_mut().flatten().for_each(f);
+    built.reference.iter_mut().for_each(f);
+    built.sidewalks.iter_mut().flatten().for_each(f);
+    for c in &mut built.crossings {
+        c.walk.iter_mut().for_each(f);
+    }
 }
 
 fn nalgebra_point(p: P2) -> nalgebra::Point2<f64> {
@@ -361,6 +595,7 @@ pub fn build(layout: Layout, rng: &mut ChaCha8Rng) -> BuiltMap {
         Layout::Curved => road(rng, true),
         Layout::Intersection => junction(rng, &[0, 1, 2, 3]),
         Layout::TJunction => junction(rng, &[0, 2, 3]),
+        Layout::Merge => merge_road(rng),
     };
     let pose = Pose2::new(
         rng.random_range(-500.0..500.0),
@@ -374,17 +609,13 @@ pub fn build(layout: Layout, rng: &mut ChaCha8Rng) -> BuiltMap {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::geometry::{dist, point_in_polygon};
     use rand::SeedableRng;
 
     #[test]
     fn layouts_are_consistent() {
         for seed in 0..20 {
-            for layout in [
-                Layout::Straight,
-                Layout::Curved,
-                Layout::Intersection,
-                Layout::TJunction,
-            ] {
+            for layout in Layout::ALL {
                 let mut rng = ChaCha8Rng::seed_from_u64(seed);
                 let b = build(layout, &mut rng);
                 let scene = crate::scene::Scene {
@@ -411,7 +642,96 @@ mod tests {
                         l.id
                     );
                 }
+                for c in &b.crossings {
+                    let poly = &b.map.crosswalks[c.polygon];
+                    let len = dist(c.walk[0], c.walk[1]);
+                    let at = |s: f64| {
+                        let u = s / len;
+                        [
+                            c.walk[0][0] + u * (c.walk[1][0] - c.walk[0][0]),
+                            c.walk[0][1] + u * (c.walk[1][1] - c.walk[0][1]),
+                        ]
+                    };
+                    let on_road = |p| b.map.drivable.iter().any(|d| point_in_polygon(p, d));
+                    // Sidewalk, then road inside the zebra, then sidewalk.
+                    assert!(
+                        !on_road(at(c.kerbs.0 - 0.3)) && !on_road(at(c.kerbs.1 + 0.3)),
+                        "{layout:?}"
+                    );
+                    let mid = at(0.5 * (c.kerbs.0 + c.kerbs.1));
+                    assert!(on_road(mid) && point_in_polygon(mid, poly), "{layout:?}");
+                }
             }
+        }
+    }
+
+    /// Points across the road at station `x` of the merge layout's local frame, world frame.
+    fn merge_map(seed: u64) -> BuiltMap {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        build(Layout::Merge, &mut rng)
+    }
+
+    #[test]
+    fn a_lane_drop_has_a_valid_successor_graph_and_drivable_area() {
+        for seed in 0..20 {
+            let b = merge_map(seed);
+            let m = b.merge.expect("the merge layout has a lane drop");
+            let lane = |id: u32| b.map.lane(id).unwrap();
+            let ending = &b.routes[m.ending_route].lanes;
+            let through = &b.routes[m.through_route].lanes;
+            assert_eq!(ending.len(), 3);
+            assert_eq!(through.len(), 3);
+            // Both the taper and the neighbour's lane beside it lead into one successor, the
+            // neighbour's downstream lane, which has no successor of its own in the map.
+            assert_eq!(ending[1], m.taper_lane);
+            assert_eq!(through[1], m.through_lane);
+            assert_eq!(ending[2], through[2]);
+            assert_eq!(lane(m.taper_lane).successors, vec![ending[2]]);
+            assert_eq!(lane(m.through_lane).successors, vec![ending[2]]);
+            assert_eq!(lane(ending[0]).successors, vec![m.taper_lane]);
+            assert_eq!(lane(through[0]).successors, vec![m.through_lane]);
+            let pred_count = b.map.lanes.iter().filter(|l| l.successors.contains(&ending[2])).count();
+            assert_eq!(pred_count, 2);
+            // Consecutive lanes join end to start, and the taper ends on the neighbour's centre.
+            for r in [ending, through] {
+                for w in r.windows(2) {
+                    let a = *lane(w[0]).centerline.last().unwrap();
+                    let c = lane(w[1]).centerline[0];
+                    assert!(dist(a, c) < 1e-6);
+                }
+            }
+            let taper = &lane(m.taper_lane).centerline;
+            let beside = Path::new(&lane(m.through_lane).centerline);
+            let (_, lat0) = beside.project(taper[0]);
+            let (_, lat1) = beside.project(*taper.last().unwrap());
+            let w = lane(m.taper_lane).width;
+            assert!((lat0.abs() - w).abs() < 1e-6 && lat1.abs() < 1e-6, "{lat0} {lat1}");
+            // Drivable: the whole taper lane (both edges, just inside), and nothing where the
+            // ending lane would have continued.
+            let on_road = |p: P2| b.map.drivable.iter().any(|d| point_in_polygon(p, d));
+            let t = Path::new(taper);
+            let mut s = 0.0;
+            while s <= t.length() {
+                let p = t.pose_at(s);
+                for side in [-1.0, 1.0] {
+                    let q = p.compose(&Pose2::new(0.0, side * (0.5 * w - 0.05), 0.0));
+                    assert!(on_road([q.x, q.y]), "seed {seed}: taper edge off the road at s {s}");
+                }
+                s += 1.0;
+            }
+            let after = Path::new(&lane(ending[2]).centerline);
+            for s in [5.0, 30.0, 80.0] {
+                let p = after.pose_at(s).compose(&Pose2::new(0.0, -w, 0.0));
+                assert!(!on_road([p.x, p.y]), "seed {seed}: the dropped lane is still drivable");
+                let q = after.pose_at(s).compose(&Pose2::new(0.0, -(0.5 * w - 0.05), 0.0));
+                assert!(on_road([q.x, q.y]));
+            }
+            // No painted line between the taper and its neighbour; the kerb line follows the taper.
+            assert_eq!(lane(m.taper_lane).left_line, LineType::None);
+            assert_eq!(lane(m.through_lane).right_line, LineType::None);
+            assert_eq!(lane(m.taper_lane).right_line, LineType::Solid);
+            assert_eq!(lane(ending[2]).right_line, LineType::Solid);
+            assert!(m.taper_end > m.taper_start + 40.0);
         }
     }
 }

@@ -337,4 +337,54 @@ mod tests {
             .count();
         assert_eq!(shadow, 0);
     }
+
+    fn person(id: u32, class: AgentClass, x: f64, y: f64, length: f64, width: f64, height: f64) -> Agent {
+        Agent {
+            id,
+            class,
+            length,
+            width,
+            height,
+            state: TrackState {
+                pose: Pose2::new(x, y, 0.0),
+                velocity: [0.0, 0.0],
+            },
+            is_static: false,
+            history: vec![],
+            future: vec![],
+        }
+    }
+
+    #[test]
+    fn pedestrians_and_cyclists_return_points_within_their_own_boxes() {
+        let mut s = flat_road_scene();
+        s.agents
+            .push(person(1, AgentClass::Pedestrian, 8.0, 2.0, 0.6, 0.6, 1.8));
+        s.agents.push(person(2, AgentClass::Cyclist, 12.0, -3.0, 1.8, 0.7, 1.7));
+        let cfg = LidarConfig {
+            dropout: 0.0,
+            range_noise: 0.0,
+            ..Default::default()
+        };
+        let pts = render(&s, &cfg);
+        let inside = |p: &LidarPoint, x: f64, y: f64, hl: f64, hw: f64, h: f64| {
+            (p.x as f64 - x).abs() <= hl + 0.01
+                && (p.y as f64 - y).abs() <= hw + 0.01
+                && p.z > 0.2
+                && (p.z as f64) <= h + 0.01
+        };
+        let ped = pts.iter().filter(|p| inside(p, 8.0, 2.0, 0.3, 0.3, 1.8)).count();
+        let cyc = pts.iter().filter(|p| inside(p, 12.0, -3.0, 0.9, 0.35, 1.7)).count();
+        assert!(ped >= 10, "{ped} returns on the pedestrian");
+        assert!(cyc >= 10, "{cyc} returns on the cyclist");
+        // Nothing above their heights there, and a narrow shadow behind the pedestrian.
+        assert!(!pts
+            .iter()
+            .any(|p| (p.x - 8.0).abs() < 0.3 && (p.y - 2.0).abs() < 0.3 && p.z > 1.85));
+        let shadow = pts
+            .iter()
+            .filter(|p| p.x > 9.0 && p.x < 12.0 && (p.y as f64 - 2.0 * p.x as f64 / 8.0).abs() < 0.05)
+            .count();
+        assert_eq!(shadow, 0, "ground seen through the pedestrian");
+    }
 }

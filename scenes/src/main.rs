@@ -35,7 +35,7 @@ enum Cmd {
         #[arg(long)]
         threads: Option<usize>,
     },
-    /// Counts by layout, command, speed and agents, and how many segments label inference filters.
+    /// Counts by layout, command, speed, agents, classes and tags, and how many segments label inference filters.
     Stats {
         #[arg(long)]
         data: PathBuf,
@@ -140,6 +140,8 @@ fn main() -> Result<()> {
                 ("command", &stats.commands),
                 ("speed m/s", &stats.speeds),
                 ("agents", &stats.agents),
+                ("classes", &stats.classes),
+                ("tags", &stats.tags),
             ] {
                 let parts: Vec<String> = map.iter().map(|(k, v)| format!("{k}: {v}")).collect();
                 println!("  {name:<10} {}", parts.join(", "));

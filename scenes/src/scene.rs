@@ -23,14 +23,18 @@ pub enum Layout {
     Curved,
     Intersection,
     TJunction,
+    /// A straight road whose kerb-side forward lane ends and merges into its neighbour (lane
+    /// drop); world version 3.
+    Merge,
 }
 
 impl Layout {
-    pub const ALL: [Layout; 4] = [
+    pub const ALL: [Layout; 5] = [
         Layout::Straight,
         Layout::Curved,
         Layout::Intersection,
         Layout::TJunction,
+        Layout::Merge,
     ];
 
     pub fn name(self) -> &'static str {
@@ -39,6 +43,7 @@ impl Layout {
             Layout::Curved => "curved",
             Layout::Intersection => "intersection",
             Layout::TJunction => "t_junction",
+            Layout::Merge => "merge",
         }
     }
 
@@ -231,6 +236,71 @@ impl Map {
     }
 }
 
+/// What happens in a generated scene, for filtering and statistics (world version 3; a scene
+/// read from a version-2 shard or from JSON without the field has none).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SceneTag {
+    /// A vehicle near the ego changed lanes during the recorded 6.5 s.
+    LaneChange,
+    /// A vehicle changed into the ego's lane ahead of it (the ego was its new follower).
+    CutIn,
+    /// The map has a lane drop (the `merge` layout).
+    Merge,
+    /// A pedestrian was on a zebra crossing within 50 m of the ego.
+    PedestrianCrossing,
+    /// The expert stopped or slowed for a pedestrian at a crossing.
+    YieldToPedestrian,
+    /// The expert moved sideways within the drivable area to pass an obstacle in its lane.
+    Nudge,
+    /// A cyclist is among the agents.
+    Cyclist,
+}
+
+impl SceneTag {
+    pub const ALL: [SceneTag; 7] = [
+        SceneTag::LaneChange,
+        SceneTag::CutIn,
+        SceneTag::Merge,
+        SceneTag::PedestrianCrossing,
+        SceneTag::YieldToPedestrian,
+        SceneTag::Nudge,
+        SceneTag::Cyclist,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            SceneTag::LaneChange => "lane_change",
+            SceneTag::CutIn => "cut_in",
+            SceneTag::Merge => "merge",
+            SceneTag::PedestrianCrossing => "pedestrian_crossing",
+            SceneTag::YieldToPedestrian => "yield_to_pedestrian",
+            SceneTag::Nudge => "nudge",
+            SceneTag::Cyclist => "cyclist",
+        }
+    }
+
+    /// The tags as a bit set (bit k = `ALL[k]`), as shards store them.
+    pub fn to_bits(tags: &[SceneTag]) -> u32 {
+        tags.iter()
+            .map(|t| 1u32 << SceneTag::ALL.iter().position(|a| a == t).unwrap_or(0))
+            .fold(0, |a, b| a | b)
+    }
+
+    /// The tags of a bit set, in `ALL` order; unknown bits are an error.
+    pub fn from_bits(bits: u32) -> Result<Vec<SceneTag>, String> {
+        if bits >> SceneTag::ALL.len() != 0 {
+            return Err(format!("unknown scene tag bits {bits:#x}"));
+        }
+        Ok(SceneTag::ALL
+            .iter()
+            .enumerate()
+            .filter(|(k, _)| bits & (1 << k) != 0)
+            .map(|(_, t)| *t)
+            .collect())
+    }
+}
+
 /// The ego at t, with its past and (in generated scenes) its expert future.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 pub struct Ego {
@@ -270,6 +340,9 @@ pub struct Scene {
     /// Lane ids of the ego's route, in order.
     #[serde(default)]
     pub route: Vec<u32>,
+    /// What happens in the scene (sorted, no duplicates).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub tags: Vec<SceneTag>,
 }
 
 fn finite_pose(p: &Pose2) -> bool {
@@ -288,6 +361,10 @@ fn bad(field: String, why: &str) -> SceneError {
 }
 
 impl Scene {
+    pub fn has_tag(&self, tag: SceneTag) -> bool {
+        self.tags.contains(&tag)
+    }
+
     /// Checks what a caller-provided scene must satisfy; the error names the field.
     pub fn validate(&self) -> Result<(), SceneError> {
         let e = &self.ego;

@@ -3,7 +3,8 @@
 //!
 //! PDMS = NC · DAC · (5·TTC + 5·EP + 2·C) / 12 on the plan at 0.1 s over 4 s (41 states).
 //!
-//! - NC: collisions with the agents' boxes at each state. Not at fault (and the track ignored
+//! - NC: collisions with the agents' boxes at each state (vehicles, pedestrians and cyclists are
+//!   agents alike, as NAVSIM's `AGENT_TYPES`, each with its own box). Not at fault (and the track ignored
 //!   from then on): ego stopped (≤ 0.05 m/s), the track hit from behind, a lateral hit while
 //!   the ego is inside one lane and on the drivable area. At fault: a stopped track (static
 //!   objects always count as stopped), the ego's front bumper, a lateral hit when the ego spans
@@ -794,6 +795,106 @@ mod tests {
         let mut s = road(10.0);
         s.agents.push(car(1, 20.0, 0.0, 0.0, 0.0, AgentClass::Vehicle));
         assert_eq!(score(&s, &cv(10.0)).nc, 0.0);
+    }
+
+    /// A pedestrian or cyclist of `class` (its own size) moving at (vx, vy) from (x, y).
+    fn vulnerable(id: u32, class: AgentClass, x: f64, y: f64, vx: f64, vy: f64) -> Agent {
+        let heading = if vx == 0.0 && vy == 0.0 { 0.0 } else { vy.atan2(vx) };
+        let at = |k: usize| TrackState {
+            pose: Pose2::new(x + vx * k as f64 * 0.1, y + vy * k as f64 * 0.1, heading),
+            velocity: [vx, vy],
+        };
+        let (length, width) = match class {
+            AgentClass::Pedestrian => (0.6, 0.6),
+            _ => (1.8, 0.7),
+        };
+        Agent {
+            id,
+            class,
+            length,
+            width,
+            height: 1.7,
+            state: at(0),
+            is_static: false,
+            history: vec![],
+            future: (1..=50).map(at).collect(),
+        }
+    }
+
+    #[test]
+    fn hitting_a_pedestrian_or_a_cyclist_is_at_fault_like_a_vehicle() {
+        // A pedestrian standing in the lane 20 m ahead (a stopped track): NC 0, not ½.
+        let mut s = road(10.0);
+        s.agents
+            .push(vulnerable(1, AgentClass::Pedestrian, 20.0, 0.0, 0.0, 0.0));
+        let r = score(&s, &cv(10.0));
+        assert_eq!((r.nc, r.pdms), (0.0, 0.0));
+        assert!(r.collision_time.is_some());
+        // One crossing the lane that the front bumper meets: NC 0.
+        let mut s = road(10.0);
+        s.agents
+            .push(vulnerable(1, AgentClass::Pedestrian, 25.0, -3.0, 0.0, 1.5));
+        assert_eq!(score(&s, &cv(10.0)).nc, 0.0);
+        // A slower cyclist ahead in the lane, run into from behind: NC 0.
+        let mut s = road(10.0);
+        s.agents.push(vulnerable(1, AgentClass::Cyclist, 15.0, 0.0, 4.0, 0.0));
+        assert_eq!(score(&s, &cv(10.0)).nc, 0.0);
+        // The same cyclist beside the lane, never touched: NC 1.
+        let mut s = road(10.0);
+        s.agents.push(vulnerable(1, AgentClass::Cyclist, 15.0, -2.6, 4.0, 0.0));
+        assert_eq!(score(&s, &cv(10.0)).nc, 1.0);
+    }
+
+    #[test]
+    fn the_at_fault_rules_hold_for_pedestrians_too() {
+        // A pedestrian walking into the side of the ego, which keeps inside its lane and on
+        // the road: a lateral hit, not at fault, as for a vehicle.
+        let front = VehicleParams::default().front_length;
+        let mut s = road(5.0);
+        // At 5 m/s the ego's middle is at x = 10 + 1.5 at t = 2 s; the pedestrian gets there
+        // from the right at 1.5 m/s.
+        s.agents
+            .push(vulnerable(1, AgentClass::Pedestrian, 11.5, -4.3, 0.0, 1.5));
+        let plan = cv(5.0);
+        let v = VehicleParams::default();
+        let touches = (0..=40).any(|k| {
+            let p = &s.agents[0].state_at(k).pose;
+            let ego = v.corners(&plan.poses[k as usize]).map(|c| [c.x, c.y]);
+            quads_overlap(&ego, &box_corners(p, 0.6, 0.6))
+        });
+        assert!(touches, "the pedestrian must actually reach the ego's side");
+        let r = score(&s, &plan);
+        assert_eq!(r.nc, 1.0, "{r:?}");
+        // A stopped ego hit by a running pedestrian: not at fault.
+        let mut s = road(0.0);
+        s.agents
+            .push(vulnerable(1, AgentClass::Pedestrian, front + 3.0, 0.0, -3.0, 0.0));
+        assert_eq!(score(&s, &crate::baselines::stop(4.0)).nc, 1.0);
+    }
+
+    #[test]
+    fn a_pedestrian_half_a_second_ahead_is_ttc_0() {
+        let front = VehicleParams::default().front_length;
+        let mut s = road(10.0);
+        s.agents
+            .push(vulnerable(1, AgentClass::Pedestrian, front + 5.0 + 0.3, 0.0, 0.0, 0.0));
+        let r = score(&s, &cv(10.0));
+        assert_eq!(r.ttc, 0.0);
+        assert_eq!(r.ttc_time, Some(0.0));
+    }
+
+    #[test]
+    fn pdm_closed_stops_for_a_pedestrian_crossing_its_lane() {
+        // Crossing 25 m ahead at 1.2 m/s, in the lane from t = 1 s to 3 s.
+        let mut s = road(10.0);
+        s.agents
+            .push(vulnerable(1, AgentClass::Pedestrian, 25.0, -3.0, 0.0, 1.2));
+        let plan = crate::pdm_closed::plan(&s).unwrap();
+        let r = score(&s, &plan);
+        assert_eq!(r.nc, 1.0, "{r:?}");
+        // It did not just drive on.
+        let cv_r = score(&s, &cv(10.0));
+        assert_eq!(cv_r.nc, 0.0);
     }
 
     #[test]

@@ -19,7 +19,11 @@ use std::os::unix::fs::FileExt;
 use std::path::{Path, PathBuf};
 
 pub const MAGIC: &[u8; 8] = b"TISASHRD";
-pub const FORMAT_VERSION: u32 = 2;
+/// The shard format this build writes (3: world version 3, records carry scene tags).
+pub const FORMAT_VERSION: u32 = 3;
+/// The oldest shard format this build reads (2: the scenes before pedestrians, cyclists,
+/// lane changes and merges; they read as scenes without tags).
+pub const OLDEST_FORMAT_VERSION: u32 = 2;
 pub const EXTENSION: &str = "tshard";
 const HEADER_LEN: u64 = 64;
 /// Scenes per shard file written by `generate`.
@@ -98,9 +102,9 @@ impl ShardHeader {
             u64::from_le_bytes(a)
         };
         let format = le32(8..12);
-        if format != FORMAT_VERSION {
+        if !(OLDEST_FORMAT_VERSION..=FORMAT_VERSION).contains(&format) {
             return Err(format!(
-                "shard format version {format}, this build reads version {FORMAT_VERSION}"
+                "shard format version {format}, this build reads versions {OLDEST_FORMAT_VERSION} to {FORMAT_VERSION}"
             ));
         }
         if crc32fast::hash(&b[0..60]) != le32(60..64) {
@@ -130,10 +134,25 @@ pub struct ShardWriter {
 
 impl ShardWriter {
     pub fn create(path: &Path, split: Split, seed: u64, first_index: u64) -> Result<ShardWriter, SceneError> {
+        ShardWriter::create_version(path, split, seed, first_index, FORMAT_VERSION)
+    }
+
+    /// A writer of an older format (for tools that must produce shards older builds read);
+    /// `push` then encodes records of that version.
+    pub fn create_version(
+        path: &Path,
+        split: Split,
+        seed: u64,
+        first_index: u64,
+        format: u32,
+    ) -> Result<ShardWriter, SceneError> {
+        if !(OLDEST_FORMAT_VERSION..=FORMAT_VERSION).contains(&format) {
+            return Err(SceneError::shard(path, format!("cannot write shard format {format}")));
+        }
         let tmp = path.with_extension("tmp");
         let file = File::create(&tmp).map_err(|e| SceneError::io(&tmp, e))?;
         let header = ShardHeader {
-            format: FORMAT_VERSION,
+            format,
             split,
             count: 0,
             seed,
@@ -168,7 +187,8 @@ impl ShardWriter {
     }
 
     pub fn push(&mut self, scene: &Scene) -> Result<(), SceneError> {
-        self.push_encoded(&codec::encode(scene))
+        let record = codec::encode_version(scene, self.header.format).map_err(|m| SceneError::shard(&self.path, m))?;
+        self.push_encoded(&record)
     }
 
     pub fn finish(mut self) -> Result<PathBuf, SceneError> {
@@ -291,7 +311,8 @@ impl ShardReader {
 
     pub fn get(&self, i: usize) -> Result<Scene, SceneError> {
         let body = self.record(i)?;
-        codec::decode(&body).map_err(|m| SceneError::shard(&self.path, format!("record {i}: {m}")))
+        codec::decode_version(&body, self.header.format)
+            .map_err(|m| SceneError::shard(&self.path, format!("record {i}: {m}")))
     }
 
     pub fn iter(&self) -> impl Iterator<Item = Result<Scene, SceneError>> + '_ {
@@ -468,6 +489,69 @@ mod tests {
         std::fs::write(&path, b"{\"hello\": 1}").unwrap();
         let msg = ShardReader::open(&path).unwrap_err().to_string();
         assert!(msg.contains("not a TISA scene shard"), "{msg}");
+    }
+
+    fn fixture() -> PathBuf {
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("testdata/format2-test.tshard")
+    }
+
+    #[test]
+    fn format_2_shards_still_read() {
+        // Four records copied byte for byte from a shard the version-2 build wrote.
+        let r = ShardReader::open(&fixture()).unwrap();
+        assert_eq!(r.header.format, 2);
+        assert_eq!(r.header.split, Split::Test);
+        assert_eq!(r.len(), 4);
+        for i in 0..r.len() {
+            let s = r.get(i).unwrap();
+            s.validate().unwrap();
+            assert!(s.tags.is_empty());
+            assert_ne!(s.layout, crate::Layout::Merge);
+            assert_eq!(s.ego.future.len(), crate::scene::FUTURE_STEPS);
+            assert!(s.agents.iter().all(|a| a.class == crate::AgentClass::Vehicle));
+            // Decoding loses nothing: re-encoded as version 2 it is the same record.
+            assert_eq!(codec::encode_version(&s, 2).unwrap(), r.record(i).unwrap());
+        }
+        // A directory holding a version-2 and a version-3 shard of one split is one dataset.
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::copy(fixture(), dir.path().join("a.tshard")).unwrap();
+        let mut w = ShardWriter::create(&dir.path().join("b.tshard"), Split::Test, 0, 4).unwrap();
+        let mut fresh = crate::generate(scene_seed(Split::Test, 0, 4));
+        fresh.tags = vec![crate::SceneTag::CutIn];
+        w.push(&fresh).unwrap();
+        w.finish().unwrap();
+        let ds = Dataset::open(dir.path()).unwrap();
+        assert_eq!(ds.len(), 5);
+        assert!(ds.get(0).unwrap().tags.is_empty());
+        assert_eq!(ds.get(4).unwrap(), fresh);
+        assert_eq!(ds.shards()[1].header.format, FORMAT_VERSION);
+    }
+
+    #[test]
+    fn a_version_2_writer_writes_what_old_builds_read_and_unknown_versions_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("old.tshard");
+        let mut w = ShardWriter::create_version(&path, Split::Val, 1, 0, 2).unwrap();
+        let mut s = crate::generate(11);
+        s.layout = crate::Layout::Straight;
+        s.tags.clear();
+        w.push(&s).unwrap();
+        let mut tagged = s.clone();
+        tagged.tags = vec![crate::SceneTag::Nudge];
+        assert!(w.push(&tagged).is_err(), "a version-2 shard cannot hold tags");
+        w.finish().unwrap();
+        let r = ShardReader::open(&path).unwrap();
+        assert_eq!((r.header.format, r.len()), (2, 1));
+        assert_eq!(r.get(0).unwrap(), s);
+        assert!(ShardWriter::create_version(&dir.path().join("x.tshard"), Split::Val, 1, 0, 4).is_err());
+        // A header claiming format 4 (checksum fixed up) is refused by name.
+        let mut bytes = std::fs::read(&path).unwrap();
+        bytes[8..12].copy_from_slice(&4u32.to_le_bytes());
+        let crc = crc32fast::hash(&bytes[0..60]);
+        bytes[60..64].copy_from_slice(&crc.to_le_bytes());
+        std::fs::write(&path, &bytes).unwrap();
+        let msg = ShardReader::open(&path).unwrap_err().to_string();
+        assert!(msg.contains("format version 4") && msg.contains("2 to 3"), "{msg}");
     }
 
     #[test]

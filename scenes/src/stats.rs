@@ -1,8 +1,8 @@
-//! Dataset statistics: counts by layout, command, speed and agent count, and how many expert
-//! segments label inference filters.
+//! Dataset statistics: counts by layout, command, speed, agent count and class, scene tags, and
+//! how many expert segments label inference filters.
 
 use crate::example::gt_future;
-use crate::scene::Scene;
+use crate::scene::{AgentClass, Scene};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use tisa_core::{infer_labels, ActionBins, Horizon, LabelConfig};
@@ -26,6 +26,10 @@ pub struct Stats {
     pub max_label_error: f64,
     /// Scenes without a usable GT future.
     pub unusable: usize,
+    /// Scenes carrying each tag (cut-ins, lane changes, pedestrian crossings, …).
+    pub tags: BTreeMap<String, usize>,
+    /// Agents of each class, over all scenes.
+    pub classes: BTreeMap<String, usize>,
 }
 
 impl Stats {
@@ -42,6 +46,19 @@ impl Stats {
             .entry(format!("{:02}-{:02}", n / 5 * 5, n / 5 * 5 + 4))
             .or_default() += 1;
         self.mean_agents += n as f64;
+        for t in &scene.tags {
+            *self.tags.entry(t.name().into()).or_default() += 1;
+        }
+        for a in &scene.agents {
+            let name = match a.class {
+                AgentClass::Vehicle if a.is_static => "parked_vehicle",
+                AgentClass::Vehicle => "vehicle",
+                AgentClass::Pedestrian => "pedestrian",
+                AgentClass::Cyclist => "cyclist",
+                AgentClass::StaticObject => "static_object",
+            };
+            *self.classes.entry(name.into()).or_default() += 1;
+        }
         self.mean_speed += v;
         match gt_future(scene, horizon) {
             Ok(gt) => {
