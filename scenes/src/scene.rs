@@ -521,6 +521,33 @@ mod tests {
     }
 
     #[test]
+    fn version_3_fields_are_optional_in_json_and_round_trip() {
+        // Old JSON (no tags) parses to a scene without tags and serialises without the field.
+        let old = r#"{"ego": {}, "layout": "straight"}"#;
+        let s: Scene = serde_json::from_str(old).unwrap();
+        assert!(s.tags.is_empty());
+        assert!(!serde_json::to_string(&s).unwrap().contains("tags"));
+        // A world-3 scene: the merge layout, tags, pedestrians and cyclists.
+        let mut g = crate::generate(3);
+        g.layout = Layout::Merge;
+        g.tags = vec![SceneTag::CutIn, SceneTag::PedestrianCrossing];
+        let json = serde_json::to_string(&g).unwrap();
+        assert!(json.contains(r#""layout":"merge""#) && json.contains(r#""tags":["cut_in","pedestrian_crossing"]"#));
+        let back: Scene = serde_json::from_str(&json).unwrap();
+        assert_eq!(back.tags, g.tags);
+        assert_eq!(back.layout, Layout::Merge);
+        let ped = r#"{"ego": {}, "agents": [{"id": 2, "class": "pedestrian", "length": 0.6, "width": 0.6,
+            "state": {"pose": {"x": 8, "y": 1, "heading": 1.57}, "velocity": [0, 1.3]}}]}"#;
+        let s: Scene = serde_json::from_str(ped).unwrap();
+        s.validate().unwrap();
+        assert_eq!(s.agents[0].class, AgentClass::Pedestrian);
+        assert_eq!(
+            SceneTag::from_bits(SceneTag::to_bits(&SceneTag::ALL)).unwrap(),
+            SceneTag::ALL.to_vec()
+        );
+    }
+
+    #[test]
     fn validation_names_the_field() {
         let s = Scene {
             route: vec![3],

@@ -465,8 +465,11 @@ impl Vehicle {
 #[derive(Debug, Clone, Copy)]
 struct Conflict {
     other: usize,
+    /// Where each path comes within a vehicle width of the other (the boxes can touch).
     s_self: f64,
     s_other: f64,
+    /// Where the other is clear of this path again (its rear past it).
+    clear_other: f64,
     /// This side is the merging (taper) lane; the other has the right of way.
     merging: bool,
     /// The other side is the merging lane.
@@ -474,6 +477,9 @@ struct Conflict {
 }
 
 type Seg = ((f64, f64), (P2, P2));
+/// A conflict found between two spans: the points on each path, which side merges, and the
+/// spans' starts.
+type Found = (f64, f64, bool, bool, (f64, f64));
 
 fn segments(p: &Path, s0: f64, s1: f64) -> impl Iterator<Item = Seg> + '_ {
     (0..p.pts.len().saturating_sub(1))
@@ -507,7 +513,7 @@ fn conflict_pair(vs: &[Vehicle], i: usize, j: usize, merges: &[(u32, u32)]) -> O
             .iter()
             .any(|&(t, th)| (la == t && lb == th) || (la == th && lb == t))
     };
-    let mut best: Option<(f64, f64, bool, bool)> = None;
+    let mut best: Option<Found> = None;
     for &(a0, a1, la) in &a.junction_spans {
         for &(b0, b1, lb) in &b.junction_spans {
             if la == lb {
@@ -523,7 +529,7 @@ fn conflict_pair(vs: &[Vehicle], i: usize, j: usize, merges: &[(u32, u32)]) -> O
                 };
                 if let Some((ca, cb)) = found {
                     if best.is_none_or(|(x, ..)| ca < x) {
-                        best = Some((ca, cb, a_tapers, !a_tapers));
+                        best = Some((ca, cb, a_tapers, !a_tapers, (a0, b0)));
                     }
                 }
                 continue;
@@ -534,14 +540,14 @@ fn conflict_pair(vs: &[Vehicle], i: usize, j: usize, merges: &[(u32, u32)]) -> O
                         let ca = sa.0 + u * (sa.1 - sa.0);
                         let cb = sb.0 + w * (sb.1 - sb.0);
                         if best.is_none_or(|(x, ..)| ca < x) {
-                            best = Some((ca, cb, false, false));
+                            best = Some((ca, cb, false, false, (a0, b0)));
                         }
                     }
                 }
             }
         }
     }
-    let (ca, cb, am, bm) = best?;
+    let (ca, cb, am, bm, (a0, b0)) = best?;
     // Paths that start together (a diverge) are not a conflict.
     let diverge = !am
         && !bm
@@ -550,18 +556,45 @@ fn conflict_pair(vs: &[Vehicle], i: usize, j: usize, merges: &[(u32, u32)]) -> O
     if diverge {
         return None;
     }
+    let (sa, sb, clear_a, clear_b) = if am || bm {
+        (ca, cb, ca, cb)
+    } else {
+        // Crossing or joining paths: the boxes meet before the centrelines do (much before
+        // where two turns join one lane), and part after it.
+        let reach = 0.5 * (a.width + b.width) + 0.4;
+        let near = |p: &Path, from: f64, to: f64, q: &Path, q_to: f64| {
+            let mut s = from;
+            while s < to {
+                let pt = p.pose_at(s);
+                let (sq, lat) = q.project_window([pt.x, pt.y], q_to - 40.0, q_to + 5.0);
+                if lat.abs() < reach && sq <= q_to + 1.0 {
+                    return s;
+                }
+                s += 0.5;
+            }
+            to
+        };
+        (
+            near(&a.path, (ca - 40.0).max(a0 - 10.0), ca, &b.path, cb),
+            near(&b.path, (cb - 40.0).max(b0 - 10.0), cb, &a.path, ca),
+            ca + reach,
+            cb + reach,
+        )
+    };
     Some((
         Conflict {
             other: j,
-            s_self: ca,
-            s_other: cb,
+            s_self: sa,
+            s_other: sb,
+            clear_other: clear_b,
             merging: am,
             other_merging: bm,
         },
         Conflict {
             other: i,
-            s_self: cb,
-            s_other: ca,
+            s_self: sb,
+            s_other: sa,
+            clear_other: clear_a,
             merging: bm,
             other_merging: am,
         },
@@ -822,7 +855,7 @@ impl Simulation {
             if d_me - me.front < -1.0 || d_me > 70.0 {
                 continue; // passed it, or far away
             }
-            if o.s - o.rear > c.s_other + 1.5 {
+            if o.s - o.rear > c.clear_other + 1.5 {
                 continue; // the other has cleared it
             }
             // Committed: cannot stop before the point any more.
@@ -1354,7 +1387,9 @@ impl Simulation {
             let target = v.offset_target();
             let acc = (LAT_OMEGA * LAT_OMEGA * (target - v.offset) - 2.0 * LAT_OMEGA * v.offset_rate)
                 .clamp(-LAT_ACCEL, LAT_ACCEL);
-            v.offset_rate = (v.offset_rate + acc * SCENE_DT).clamp(-v.lateral_speed, v.lateral_speed);
+            // Slower sideways at low speed: the heading of the move stays that of a lane change.
+            let lat_max = v.lateral_speed.min(0.4 + 0.1 * v.v);
+            v.offset_rate = (v.offset_rate + acc * SCENE_DT).clamp(-lat_max, lat_max);
             v.offset += v.offset_rate * SCENE_DT;
             if let Some((to, follower, forced)) = d.change {
                 changed.push((i, to, follower, forced));
