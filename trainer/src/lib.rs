@@ -15,6 +15,7 @@ pub mod metrics;
 pub mod model;
 pub mod pictures;
 pub mod prefs;
+pub mod probe;
 pub mod scenes_source;
 pub mod schedule;
 pub mod synthetic;

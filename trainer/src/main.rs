@@ -110,6 +110,9 @@ enum Cmd {
         /// Scenes sampled at once, one per thread.
         #[arg(long, default_value_t = 2)]
         threads: usize,
+        /// Also store the greedy plan (first), so that it can be a winner or a loser.
+        #[arg(long)]
+        include_greedy: bool,
         #[arg(long)]
         json: bool,
     },
@@ -172,6 +175,18 @@ enum Cmd {
         /// The PNG to write.
         #[arg(long)]
         out: PathBuf,
+    },
+    /// Is the TISA token used? Evaluates the latest checkpoint as trained and with TISA's
+    /// attended term removed (Ego_{t+k} = p_k) on the same scenes.
+    ProbeTisa {
+        #[arg(long)]
+        checkpoint: PathBuf,
+        #[arg(long)]
+        data: PathBuf,
+        #[arg(long)]
+        limit: Option<usize>,
+        #[arg(long)]
+        json: bool,
     },
     /// What a preference directory holds and which pairs it gives.
     PrefsStats {
@@ -298,6 +313,7 @@ fn main() -> Result<()> {
             seed,
             limit,
             threads,
+            include_greedy,
             json,
         } => {
             let run = read_run_config(&checkpoint)?;
@@ -315,6 +331,7 @@ fn main() -> Result<()> {
                 seed,
                 limit,
                 threads,
+                include_greedy,
                 progress: std::io::stderr().is_terminal(),
             };
             let report = generate_prefs(&checkpoint, &source, info, &out, &opts)?;
@@ -366,6 +383,32 @@ fn main() -> Result<()> {
                 100.0 * stats.safe_fraction,
                 out.display()
             );
+        }
+        Cmd::ProbeTisa {
+            checkpoint,
+            data,
+            limit,
+            json,
+        } => {
+            let (config, model) = tisa_trainer::checkpoint::load_model(&checkpoint)?;
+            let source = ScenesSource::open(&data, &config).with_context(|| format!("opening {}", data.display()))?;
+            let opts = EvalOptions {
+                limit,
+                progress: std::io::stderr().is_terminal(),
+                ..Default::default()
+            };
+            let label = checkpoint.display().to_string();
+            let Some(probe) = tisa_trainer::probe::probe_tisa(&model, &label, 0, &source, &opts)? else {
+                bail!("{label} has no residual TISA to probe (TISA off, or the literal reading)");
+            };
+            eprintln!(
+                "as trained:\n{}\nwithout TISA's attended term:\n{}",
+                probe.with_tisa.table(),
+                probe.without_attended_term.table()
+            );
+            if json {
+                println!("{}", serde_json::to_string(&probe)?);
+            }
         }
         Cmd::PrefsStats { prefs, json } => {
             let (_, records) = read_prefs(&prefs)?;

@@ -37,7 +37,7 @@ use burn::grad_clipping::GradientClippingConfig;
 use burn::module::Module;
 use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer, MultiGradientsParams};
 use burn::tensor::{Device, Int, Tensor, TensorData};
-use loss::{group_dpo_loss, sequence_log_probs};
+use loss::{group_dpo_loss, sequence_log_probs, WinnerNll};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -129,6 +129,10 @@ pub struct DpoConfig {
     pub freeze_backbone: bool,
     #[serde(default)]
     pub grad_clip_norm: Option<f64>,
+    /// Weight of the winners' per-token NLL added to Eq. 3 (0: Eq. 3 alone). DPO alone lowers
+    /// the winners' likelihood together with the losers' (docs/results.md); this keeps it up.
+    #[serde(default)]
+    pub winner_nll_weight: f64,
 }
 
 impl Default for DpoConfig {
@@ -154,6 +158,7 @@ impl Default for DpoConfig {
             val_scenes: 200,
             freeze_backbone: true,
             grad_clip_norm: None,
+            winner_nll_weight: 0.0,
         }
     }
 }
@@ -172,8 +177,8 @@ impl DpoConfig {
         if !(self.lr > 0.0 && self.lr_floor >= 0.0 && self.lr_floor <= self.lr) {
             return Err("need lr > 0 and 0 ≤ lr_floor ≤ lr".into());
         }
-        if !(self.weight_decay >= 0.0 && self.warmup_epochs >= 0.0) {
-            return Err("weight_decay and warmup_epochs must be ≥ 0".into());
+        if !(self.weight_decay >= 0.0 && self.warmup_epochs >= 0.0 && self.winner_nll_weight >= 0.0) {
+            return Err("weight_decay, warmup_epochs and winner_nll_weight must be ≥ 0".into());
         }
         if !(0.0..=1.0).contains(&self.max_warmup_fraction) {
             return Err("max_warmup_fraction must be in [0, 1]".into());
@@ -207,6 +212,9 @@ pub struct DpoRecord {
     pub epoch: u64,
     pub lr: f64,
     pub loss: Option<f64>,
+    /// The winners' per-token NLL (in the loss only with `winner_nll_weight` > 0).
+    #[serde(default)]
+    pub winner_nll: Option<f64>,
     /// Mean margin E_w[log ratio] − E_l[log ratio] and the fraction of scenes where it is > 0.
     pub margin: Option<f64>,
     pub accuracy: Option<f64>,
@@ -447,6 +455,7 @@ impl Drop for StepLoader {
 #[derive(Debug, Clone, Copy, Default)]
 struct StepStats {
     loss: f64,
+    winner_nll: f64,
     margin_sum: f64,
     positive: usize,
     scenes: usize,
@@ -459,6 +468,7 @@ struct StepStats {
 impl StepStats {
     fn add(&mut self, o: &StepStats) {
         self.loss += o.loss;
+        self.winner_nll += o.winner_nll;
         self.margin_sum += o.margin_sum;
         self.positive += o.positive;
         self.scenes += o.scenes;
@@ -478,6 +488,7 @@ fn share_forward(
     model: &TisaPlanner,
     share: &ShareHost,
     beta: f64,
+    nll_weight: f64,
     norm: f64,
     device: &Device,
 ) -> (loss::DpoLoss, Tensor<1>) {
@@ -498,8 +509,12 @@ fn share_forward(
     let log_probs = sequence_log_probs(logits, actions);
     let reference = Tensor::<1>::from_data(TensorData::new(share.reference.clone(), [n]), device);
     let weights = Tensor::<2>::from_data(TensorData::new(share.weights.clone(), [share.scenes.size, n]), device);
+    let nll = WinnerNll {
+        weight: nll_weight,
+        steps: t,
+    };
     (
-        group_dpo_loss(log_probs.clone(), reference, weights, beta, norm),
+        group_dpo_loss(log_probs.clone(), reference, weights, beta, norm, nll),
         log_probs,
     )
 }
@@ -507,15 +522,16 @@ fn share_forward(
 fn share_gradients(
     fork: TisaPlanner,
     share: &ShareHost,
-    beta: f64,
+    cfg: &DpoConfig,
     norm: f64,
     device: &Device,
 ) -> (GradientsParams, StepStats) {
-    let (l, log_probs) = share_forward(&fork, share, beta, norm, device);
+    let (l, log_probs) = share_forward(&fork, share, cfg.beta, cfg.winner_nll_weight, norm, device);
     let margins = to_vec(l.margins.clone());
     let log_probs = to_vec(log_probs);
     let mut stats = StepStats {
         loss: l.loss.clone().into_scalar::<f32>() as f64,
+        winner_nll: l.winner_nll.clone().into_scalar::<f32>() as f64,
         scenes: margins.len(),
         positive: margins.iter().filter(|m| **m > 0.0).count(),
         margin_sum: margins.iter().map(|m| *m as f64).sum(),
@@ -538,7 +554,7 @@ fn share_gradients(
 fn step_gradients(
     model: &TisaPlanner,
     loaded: &LoadedStep,
-    beta: f64,
+    cfg: &DpoConfig,
     device: &Device,
 ) -> Result<(MultiGradientsParams, StepStats), DpoError> {
     let norm = loaded.scenes as f64;
@@ -548,7 +564,7 @@ fn step_gradients(
             .iter()
             .map(|share| {
                 let fork = model.clone().fork(device);
-                scope.spawn(move || share_gradients(fork, share, beta, norm, device))
+                scope.spawn(move || share_gradients(fork, share, cfg, norm, device))
             })
             .collect();
         handles
@@ -742,6 +758,7 @@ pub fn train_dpo(
                 epoch: 0,
                 lr: 0.0,
                 loss: None,
+                winner_nll: None,
                 margin: None,
                 accuracy: None,
                 winner_log_ratio: None,
@@ -776,7 +793,7 @@ pub fn train_dpo(
         }
         let loaded = loader.next()?;
         let lr = state.schedule.lr(state.step);
-        let (grads, stats) = step_gradients(&model, &loaded, cfg.beta, &device)?;
+        let (grads, stats) = step_gradients(&model, &loaded, cfg, &device)?;
         if !stats.loss.is_finite() {
             return Err(DpoError::Diverged {
                 step: state.step,
@@ -813,6 +830,7 @@ pub fn train_dpo(
                 epoch: state.data.epoch,
                 lr,
                 loss: has.then(|| window.loss / w),
+                winner_nll: has.then(|| window.winner_nll / w),
                 margin: has.then(|| window.margin_sum / window.scenes.max(1) as f64),
                 accuracy: has.then(|| window.positive as f64 / window.scenes.max(1) as f64),
                 winner_log_ratio: has.then(|| window.winner_ratio_sum / window.winners.max(1) as f64),

@@ -56,7 +56,7 @@ fn mean_margin(run: &Path, prefs: &Path, source: &dyn ExampleSource, pairing: &P
     let (items, _) = preference_items(&records, pairing, cfg.horizon.dt);
     let refs: Vec<&PreferenceItem> = items.iter().collect();
     let share = ShareHost::build(&refs, source, &cfg).unwrap();
-    let (l, _) = share_forward(&model, &share, 0.1, refs.len() as f64, &model.device());
+    let (l, _) = share_forward(&model, &share, 0.1, 0.0, refs.len() as f64, &model.device());
     let margins = to_vec(l.margins);
     let loss: f32 = l.loss.into_scalar();
     (
@@ -178,4 +178,25 @@ fn naive_pairs_one_per_scene_and_foreign_preferences_are_refused() {
     .unwrap_err();
     assert!(err.to_string().contains("reference policy"), "{err}");
     let _ = std::fs::remove_dir_all(&f.root);
+}
+
+#[test]
+fn the_shipped_dpo_config_parses_and_is_the_papers() {
+    let cfg: DpoConfig = serde_json::from_str(include_str!("../../presets/dpo.json")).unwrap();
+    cfg.validate().unwrap();
+    assert_eq!(cfg.lr, 6e-5, "paper §IV-B");
+    assert_eq!(cfg.lr_floor, 1e-6);
+    assert_eq!(cfg.weight_decay, 1e-2);
+    assert_eq!(
+        cfg.pairing,
+        Pairing::MultiObjective {
+            winners: 5,
+            ep_fail: 0.5
+        }
+    );
+    let bad = DpoConfig {
+        beta: 0.0,
+        ..cfg.clone()
+    };
+    assert!(bad.validate().unwrap_err().contains("beta"));
 }

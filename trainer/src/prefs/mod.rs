@@ -12,7 +12,7 @@ pub mod store;
 use crate::batch::HostBatch;
 use crate::checkpoint::{self, latest_checkpoint, read_state, CheckpointError, MODEL_FILE};
 use crate::data::{DataError, ExampleSource};
-use crate::infer::{plan_samples, InferError, SampleRequest, SceneInputs};
+use crate::infer::{plan_greedy, plan_samples, InferError, SampleRequest, SceneInputs};
 use crate::model::TisaPlanner;
 use indicatif::{ProgressBar, ProgressStyle};
 use select::{select_multi, select_naive, CandidateScore, Objective, SelectConfig};
@@ -55,6 +55,8 @@ pub struct PrefsOptions {
     pub limit: Option<usize>,
     /// Scenes in flight at once, each on its own thread.
     pub threads: usize,
+    /// Also store the greedy plan (first), the one the deployed policy would drive.
+    pub include_greedy: bool,
     pub progress: bool,
 }
 
@@ -67,6 +69,7 @@ impl Default for PrefsOptions {
             seed: 0,
             limit: None,
             threads: 2,
+            include_greedy: false,
             progress: false,
         }
     }
@@ -97,13 +100,19 @@ pub fn scene_candidates(
     let batch = host.to_device(0..1, &model.device());
     let speed = example.status.speed();
     let seed = scene_seed(sampling.seed, index);
-    let plans = plan_samples(
+    let inputs = || SceneInputs {
+        bev: batch.bev.clone(),
+        status: batch.status.clone(),
+        camera: batch.camera.clone(),
+    };
+    let mut plans = if sampling.include_greedy {
+        plan_greedy(model, inputs(), &[speed])?
+    } else {
+        Vec::new()
+    };
+    plans.extend(plan_samples(
         model,
-        SceneInputs {
-            bev: batch.bev,
-            status: batch.status,
-            camera: batch.camera,
-        },
+        inputs(),
         speed,
         SampleRequest {
             sampling: Sampling::Sample {
@@ -113,7 +122,7 @@ pub fn scene_candidates(
             samples: sampling.samples,
             seed,
         },
-    )?;
+    )?);
     let scene_scorer = scorer.prepare(&scene).map_err(|e| PrefsError::Score {
         index,
         message: e.to_string(),
@@ -163,7 +172,7 @@ pub fn generate_prefs(
     out: &Path,
     opts: &PrefsOptions,
 ) -> Result<PrefsReport, PrefsError> {
-    if opts.samples == 0 || opts.samples > u16::MAX as usize || !(opts.temperature > 0.0) {
+    if opts.samples == 0 || opts.samples > u16::MAX as usize || opts.temperature.is_nan() || opts.temperature <= 0.0 {
         return Err(PrefsError::Input(format!(
             "need 1 ≤ samples ≤ {} and temperature > 0 (got {} and {})",
             u16::MAX,
@@ -197,6 +206,7 @@ pub fn generate_prefs(
             temperature: opts.temperature,
             top_k: opts.top_k,
             seed: opts.seed,
+            include_greedy: opts.include_greedy,
         },
         steps: config.horizon.steps,
     };

@@ -78,6 +78,9 @@ pub struct SamplingInfo {
     pub top_k: usize,
     /// Scene i's candidate j drew from `sample_rng(scene_seed(seed, i), j)`.
     pub seed: u64,
+    /// The greedy plan is stored first, before the `samples` sampled ones.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub include_greedy: bool,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -408,6 +411,7 @@ mod tests {
                 temperature: 1.0,
                 top_k: 0,
                 seed: 7,
+                include_greedy: false,
             },
             steps: 2,
         }

@@ -90,7 +90,7 @@ fn candidates_are_scored_reproducible_and_carry_the_reference_log_prob() {
         Tensor::<2, Int>::from_data(TensorData::new(actions, [n, t]), &device),
     )
     .into_data()
-    .to_vec::<f32>()
+    .try_to_vec::<f32>()
     .unwrap();
     for (got, s) in lp.iter().zip(&r.scores) {
         assert!((*got as f64 - s.log_prob).abs() < 1e-3, "{got} vs {}", s.log_prob);
@@ -98,4 +98,25 @@ fn candidates_are_scored_reproducible_and_carry_the_reference_log_prob() {
     let summary = PrefsSummary::of(&records, &SelectConfig::default());
     assert_eq!(summary.scenes, 3);
     assert!(summary.best_of_n_pdms >= summary.candidate_pdms);
+
+    // With the greedy plan: it comes first, then the same sampled candidates.
+    let with_greedy = f.root.join("prefs-greedy");
+    let o = PrefsOptions {
+        include_greedy: true,
+        ..opts(8, 3)
+    };
+    generate_prefs(&f.run, f.source.as_ref(), data_info(&f), &with_greedy, &o).unwrap();
+    let (_, greedy_records) = read_prefs(&with_greedy).unwrap();
+    let example = f.source.example(0).unwrap();
+    let host = crate::batch::HostBatch::from_examples(&[&example], &cfg).unwrap();
+    let b = host.to_device(0..1, &model.device());
+    let inputs = crate::infer::SceneInputs {
+        bev: b.bev,
+        status: b.status,
+        camera: b.camera,
+    };
+    let greedy = crate::infer::plan_greedy(&model, inputs, &[example.status.speed()]).unwrap();
+    assert_eq!(greedy_records[0].actions.len(), 9);
+    assert_eq!(greedy_records[0].actions[0], greedy[0].actions);
+    assert_eq!(greedy_records[0].actions[1..], records[0].actions[..]);
 }
