@@ -1,0 +1,304 @@
+//! The third reading (DESIGN.md "ONNX graphs"): burn code that burn-onnx generated from the
+//! golden tiny export at build time, against tract on the same graphs and the same inputs.
+//! Logits within 1e-4 absolute, encoder outputs within 1e-4 relative (docs/parity.md).
+//!
+//! The golden export (`golden/`, `tisa-export-untrained --preset tiny --seed 7`): d = 32, 2 heads
+//! of 16, 2 decoder layers, a 2×64×64 BEV raster, 64 environment tokens.
+
+use burn::tensor::{Device, Tensor, TensorData};
+use std::path::Path;
+use tisa_import_check::{decoder_full, encoder, step};
+use tract_onnx::prelude::*;
+
+const D: usize = 32;
+const HEADS: usize = 2;
+const D_HEAD: usize = 16;
+const LAYERS: usize = 2;
+const N_ENV: usize = 64;
+const BEV: [usize; 3] = [2, 64, 64];
+const STEPS: usize = 8;
+const ACTIONS: usize = 8192;
+
+/// A row-major f32 tensor.
+#[derive(Debug, Clone)]
+struct T {
+    shape: Vec<usize>,
+    data: Vec<f32>,
+}
+
+impl T {
+    fn max_abs(&self) -> f64 {
+        self.data.iter().fold(0.0f64, |m, &v| m.max((v as f64).abs()))
+    }
+
+    /// (max |Δ|, max |Δ| / max |self|) of `other` against `self`.
+    fn diff(&self, other: &T) -> (f64, f64) {
+        assert_eq!(self.shape, other.shape, "shapes differ");
+        let d = self
+            .data
+            .iter()
+            .zip(&other.data)
+            .map(|(&a, &b)| {
+                let d = (a as f64 - b as f64).abs();
+                if d.is_nan() {
+                    f64::INFINITY
+                } else {
+                    d
+                }
+            })
+            .fold(0.0, f64::max);
+        (d, if d == 0.0 { 0.0 } else { d / self.max_abs() })
+    }
+}
+
+/// A small deterministic generator (no extra dependency).
+struct Lcg(u64);
+
+impl Lcg {
+    fn next(&mut self) -> f32 {
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((self.0 >> 40) as f32) / (1u64 << 24) as f32
+    }
+
+    fn range(&mut self, lo: f32, hi: f32) -> f32 {
+        lo + (hi - lo) * self.next()
+    }
+}
+
+fn bev(n: usize, rng: &mut Lcg) -> T {
+    let len = n * BEV.iter().product::<usize>();
+    let data = (0..len)
+        .map(|_| {
+            if rng.next() < 0.8 {
+                0.0
+            } else {
+                (1 + (rng.next() * 5.0) as u32).min(5) as f32 / 5.0
+            }
+        })
+        .collect();
+    T {
+        shape: vec![n, BEV[0], BEV[1], BEV[2]],
+        data,
+    }
+}
+
+fn status(n: usize, rng: &mut Lcg) -> T {
+    let mut data = Vec::with_capacity(n * 8);
+    for i in 0..n {
+        data.extend((0..4).map(|c| if c == i % 4 { 1.0 } else { 0.0 }));
+        data.push(rng.range(0.0, 15.0));
+        data.push(rng.range(-0.5, 0.5));
+        data.push(rng.range(-3.0, 3.0));
+        data.push(rng.range(-1.0, 1.0));
+    }
+    T {
+        shape: vec![n, 8],
+        data,
+    }
+}
+
+fn states(n: usize, rng: &mut Lcg) -> T {
+    let mut data = Vec::with_capacity(n * STEPS * 4);
+    for _ in 0..n * STEPS {
+        data.push(rng.range(0.0, 40.0));
+        data.push(rng.range(-6.0, 6.0));
+        data.push(rng.range(0.0, 15.0));
+        data.push(rng.range(-0.6, 0.6));
+    }
+    T {
+        shape: vec![n, STEPS, 4],
+        data,
+    }
+}
+
+/// Step `k` of `states` [n, T, 4] as [n, 4].
+fn state_at(s: &T, k: usize) -> T {
+    let n = s.shape[0];
+    let data = (0..n)
+        .flat_map(|i| s.data[(i * STEPS + k) * 4..(i * STEPS + k + 1) * 4].iter().copied())
+        .collect();
+    T {
+        shape: vec![n, 4],
+        data,
+    }
+}
+
+fn golden(file: &str) -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("golden").join(file)
+}
+
+fn tract_model(file: &str) -> Arc<TypedRunnableModel> {
+    tract_onnx::onnx()
+        .model_for_path(golden(file))
+        .and_then(|m| m.into_optimized())
+        .and_then(|m| m.into_runnable())
+        .unwrap_or_else(|e| panic!("tract loads {file}: {e:#}"))
+}
+
+fn tract_run(m: &Arc<TypedRunnableModel>, inputs: &[&T]) -> Vec<T> {
+    let values: TVec<TValue> = inputs
+        .iter()
+        .map(|t| {
+            tract_onnx::prelude::Tensor::from_shape(&t.shape, &t.data)
+                .expect("tensor")
+                .into_tvalue()
+        })
+        .collect();
+    m.run(values)
+        .expect("tract runs")
+        .into_iter()
+        .map(|v| {
+            let t = v.into_tensor();
+            let view = t.to_plain_array_view::<f32>().expect("f32");
+            T {
+                shape: view.shape().to_vec(),
+                data: view.iter().copied().collect(),
+            }
+        })
+        .collect()
+}
+
+fn device() -> Device {
+    Device::default()
+}
+
+fn to_burn<const R: usize>(t: &T) -> Tensor<R> {
+    let shape: [usize; R] = t.shape.clone().try_into().expect("rank");
+    Tensor::from_data(TensorData::new(t.data.clone(), shape), &device())
+}
+
+fn from_burn<const R: usize>(t: Tensor<R>) -> T {
+    let shape = t.dims().to_vec();
+    T {
+        shape,
+        data: t.into_data().try_to_vec::<f32>().expect("f32"),
+    }
+}
+
+fn check(what: &str, reference: &T, other: &T, logits: bool) {
+    let (abs, rel) = reference.diff(other);
+    eprintln!(
+        "{what:<28} max |Δ| {abs:.2e}  max |ref| {:.2e}  rel {rel:.2e}",
+        reference.max_abs()
+    );
+    if logits {
+        assert!(abs <= 1e-4, "{what}: max |Δ logits| {abs:e} exceeds 1e-4");
+    } else {
+        assert!(rel <= 1e-4, "{what}: relative {rel:e} exceeds 1e-4");
+    }
+}
+
+/// The encoder outputs in both readings (tract's are returned, to feed the decoders).
+fn encode(n: usize, seed: u64) -> Vec<T> {
+    let mut rng = Lcg(seed);
+    let (b, s) = (bev(n, &mut rng), status(n, &mut rng));
+    let tract = tract_run(&tract_model("encoder.onnx"), &[&b, &s]);
+    let model = encoder::Model::default();
+    let (ego, k0, v0, k1, v1) = model.forward(to_burn(&b), to_burn(&s));
+    let burn = [
+        from_burn(ego),
+        from_burn(k0),
+        from_burn(v0),
+        from_burn(k1),
+        from_burn(v1),
+    ];
+    let names = [
+        "ego_token",
+        "memory.0.key",
+        "memory.0.value",
+        "memory.1.key",
+        "memory.1.value",
+    ];
+    for ((name, t), g) in names.iter().zip(&tract).zip(&burn) {
+        check(&format!("encoder {name} (batch {n})"), t, g, false);
+    }
+    assert_eq!(tract[0].shape, vec![n, D]);
+    assert_eq!(tract[1].shape, vec![n, HEADS, N_ENV, D_HEAD]);
+    tract
+}
+
+#[test]
+fn the_generated_encoder_matches_tract() {
+    encode(3, 11);
+    encode(1, 12);
+}
+
+#[test]
+fn the_generated_step_graph_matches_tract_over_eight_cached_steps() {
+    let n = 2;
+    let enc = encode(n, 21);
+    let s = states(n, &mut Lcg(22));
+    let tract = tract_model("step.onnx");
+    let model = step::Model::default();
+    let empty = T {
+        shape: vec![n, HEADS, 0, D_HEAD],
+        data: Vec::new(),
+    };
+    // Each reading keeps its own cache, so differences may build up over the steps.
+    let mut past_t = vec![empty.clone(); 2 * LAYERS];
+    let mut past_b = past_t.clone();
+    let mut logits_t = Vec::new();
+    for k in 0..STEPS {
+        let st = state_at(&s, k);
+        let mut inputs = vec![&enc[0], &st];
+        inputs.extend(enc[1..].iter());
+        inputs.extend(past_t.iter());
+        let out_t = tract_run(&tract, &inputs);
+        let (logits, p0k, p0v, p1k, p1v) = model.forward(
+            to_burn(&enc[0]),
+            to_burn(&st),
+            to_burn(&enc[1]),
+            to_burn(&enc[2]),
+            to_burn(&enc[3]),
+            to_burn(&enc[4]),
+            to_burn(&past_b[0]),
+            to_burn(&past_b[1]),
+            to_burn(&past_b[2]),
+            to_burn(&past_b[3]),
+        );
+        let logits = from_burn(logits);
+        assert_eq!(logits.shape, vec![n, ACTIONS]);
+        check(&format!("step {k} logits"), &out_t[0], &logits, true);
+        past_b = vec![from_burn(p0k), from_burn(p0v), from_burn(p1k), from_burn(p1v)];
+        for (t, b) in out_t[1..].iter().zip(&past_b) {
+            assert_eq!(b.shape, vec![n, HEADS, k + 1, D_HEAD], "present = past + 1");
+            check(&format!("step {k} present"), t, b, false);
+        }
+        logits_t.push(out_t[0].clone());
+        past_t = out_t[1..].to_vec();
+    }
+
+    // decoder_full over the same states: the generated one against tract's, and tract's cached
+    // steps against it.
+    let full_t = tract_run(
+        &tract_model("decoder_full.onnx"),
+        &[&enc[0], &s, &enc[1], &enc[2], &enc[3], &enc[4]],
+    );
+    let full_b = from_burn(decoder_full::Model::default().forward(
+        to_burn(&enc[0]),
+        to_burn(&s),
+        to_burn(&enc[1]),
+        to_burn(&enc[2]),
+        to_burn(&enc[3]),
+        to_burn(&enc[4]),
+    ));
+    assert_eq!(full_b.shape, vec![n, STEPS, ACTIONS]);
+    check("decoder_full logits", &full_t[0], &full_b, true);
+    for (k, l) in logits_t.iter().enumerate() {
+        let data = (0..n)
+            .flat_map(|i| {
+                full_b.data[(i * STEPS + k) * ACTIONS..(i * STEPS + k + 1) * ACTIONS]
+                    .iter()
+                    .copied()
+            })
+            .collect();
+        let row = T {
+            shape: vec![n, ACTIONS],
+            data,
+        };
+        check(&format!("generated decoder_full step {k} vs tract step"), l, &row, true);
+    }
+}
