@@ -194,6 +194,16 @@ fn the_shipped_dpo_config_parses_and_is_the_papers() {
             ep_fail: 0.5
         }
     );
+    // The shipped model's config is the paper's plus the winners' NLL, nothing else.
+    let nll: DpoConfig = serde_json::from_str(include_str!("../../presets/dpo-nll.json")).unwrap();
+    nll.validate().unwrap();
+    assert_eq!(
+        nll,
+        DpoConfig {
+            winner_nll_weight: 1.0,
+            ..cfg.clone()
+        }
+    );
     let bad = DpoConfig {
         beta: 0.0,
         ..cfg.clone()
