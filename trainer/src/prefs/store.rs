@@ -76,7 +76,8 @@ pub struct SamplingInfo {
     pub samples: usize,
     pub temperature: f32,
     pub top_k: usize,
-    /// Scene i's candidate j drew from `sample_rng(scene_seed(seed, i), j)`.
+    /// Scene i's j-th sampled candidate drew from `sample_rng(scene_seed(seed, i), j)` (stored at
+    /// index j, or j + 1 behind the greedy plan with `include_greedy`).
     pub seed: u64,
     /// The greedy plan is stored first, before the `samples` sampled ones.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
