@@ -1,8 +1,10 @@
-//! Per-step latency of `step.onnx` in tract and ORT at batch 1, 16, 128 and past lengths 0…7,
-//! and the encoder. `TISA_BENCH_MODEL=DIR cargo bench -p tisa-bench --bench step`.
+//! Per-step latency of `step.onnx` in tract and ORT, and of burn's own cached step (the trainer's
+//! model at the preset's initial weights), at batch 1, 16, 128 and past lengths 0…7, and the
+//! encoder. `TISA_BENCH_MODEL=DIR cargo bench -p tisa-bench --bench step`.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use std::time::Duration;
+use tisa_bench::burn_step::BurnStep;
 use tisa_bench::latency::{encode_batch, encoder, one_step};
 
 fn benches(c: &mut Criterion) {
@@ -47,6 +49,34 @@ fn benches(c: &mut Criterion) {
         }
         g.finish();
     }
+    let burn = match BurnStep::new(&model.manifest.config, &input) {
+        Ok(b) => b,
+        Err(e) => {
+            eprintln!("burn: {e}");
+            return;
+        }
+    };
+    let mut g = c.benchmark_group("step/burn");
+    g.sample_size(20)
+        .warm_up_time(Duration::from_millis(300))
+        .measurement_time(Duration::from_secs(2));
+    for batch in [1usize, 16, 128] {
+        let encoded = burn.encoding(batch);
+        for past in 0..steps {
+            g.bench_with_input(
+                BenchmarkId::new(format!("batch{batch}"), format!("past{past}")),
+                &past,
+                |b, &past| {
+                    b.iter_custom(|iters| {
+                        (0..iters)
+                            .map(|_| burn.one_step(&encoded, past).expect("burn step runs"))
+                            .sum()
+                    })
+                },
+            );
+        }
+    }
+    g.finish();
 }
 
 criterion_group!(step, benches);

@@ -1,6 +1,7 @@
 //! The physical floor of a step: FLOPs and bytes from the model config (the step graph's
-//! matmuls and the weights and cache it must read), and this machine's measured memory
-//! bandwidth and f32 multiply-add rate (one thread, as a step runs in tract).
+//! matmuls and the weights and cache it must read), and this machine's measured f32 FMA peak and
+//! read bandwidth at the step's working-set size (one thread, as a step runs here). Both probes
+//! are upper bounds of what a kernel can reach, so the floor is a lower bound of a step's time.
 
 use std::time::Instant;
 use tisa_core::ModelConfig;
@@ -43,45 +44,110 @@ pub fn step_cost(cfg: &ModelConfig, batch: usize, past: usize) -> StepCost {
     }
 }
 
-/// Bytes per second of a streaming read of a buffer far larger than the caches.
-pub fn memory_bandwidth() -> f64 {
-    let n = 64 << 20; // 256 MiB of f32
+/// Bytes per second of reading a working set of `bytes` over and over (resident in the caches
+/// when it fits, as a step's weights are in steady state; from memory when it does not), with
+/// 32-byte loads and independent sums. An upper bound of what a kernel reading that much can get.
+pub fn read_bandwidth(bytes: usize) -> f64 {
+    let n = (bytes / 4).max(1 << 14).next_multiple_of(64);
     let v: Vec<f32> = (0..n).map(|i| (i % 7) as f32).collect();
+    let passes = ((256usize << 20) / (n * 4)).clamp(1, 4096);
     let mut best = f64::INFINITY;
-    for _ in 0..3 {
+    for _ in 0..5 {
         let t = Instant::now();
-        let s: f32 = v.chunks(1 << 16).map(|c| c.iter().sum::<f32>()).sum();
-        std::hint::black_box(s);
+        for _ in 0..passes {
+            std::hint::black_box(sum_lanes(std::hint::black_box(&v)));
+        }
         best = best.min(t.elapsed().as_secs_f64());
     }
-    (n * 4) as f64 / best
+    (passes * n * 4) as f64 / best
 }
 
-/// Multiply-adds per second ×2 of a cache-resident, vectorisable f32 kernel on one thread
-/// (a lower bound of the core's peak: built for the baseline target, without FMA dispatch).
-pub fn matmul_rate() -> f64 {
-    let (m, k, n) = (64, 256, 256);
-    let a: Vec<f32> = (0..m * k).map(|i| (i % 13) as f32 * 0.01).collect();
-    let b: Vec<f32> = (0..k * n).map(|i| (i % 11) as f32 * 0.01).collect();
-    let mut c = vec![0f32; m * n];
-    let mut best = f64::INFINITY;
-    for _ in 0..20 {
-        c.iter_mut().for_each(|x| *x = 0.0);
-        let t = Instant::now();
-        for i in 0..m {
-            let row = &mut c[i * n..(i + 1) * n];
-            for p in 0..k {
-                let aip = a[i * k + p];
-                let brow = &b[p * n..(p + 1) * n];
-                for (cj, bj) in row.iter_mut().zip(brow) {
-                    *cj += aip * bj;
-                }
+/// A sum in 64 independent lanes, which the compiler turns into wide loads and adds.
+fn sum_lanes(v: &[f32]) -> f32 {
+    let mut acc = [0f32; 64];
+    for c in v.chunks_exact(64) {
+        for (a, x) in acc.iter_mut().zip(c) {
+            *a += x;
+        }
+    }
+    acc.iter().sum()
+}
+
+/// This core's f32 fused multiply-add peak, FLOPs per second: registers only, 12 independent
+/// accumulator vectors, the widest vectors the CPU has (AVX-512, else AVX2 + FMA, else the
+/// baseline). An upper bound of any matmul kernel's rate on one thread.
+pub fn peak_flops() -> f64 {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the feature was detected at run time.
+            return best_rate(|iters| unsafe { fma::avx512(iters) });
+        }
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+            // SAFETY: the features were detected at run time.
+            return best_rate(|iters| unsafe { fma::avx2(iters) });
+        }
+    }
+    best_rate(scalar_fma)
+}
+
+/// FLOPs per second of the best of 5 runs of `kernel` (which returns the FLOPs it did).
+fn best_rate(kernel: impl Fn(usize) -> f64) -> f64 {
+    let iters = 2_000_000;
+    kernel(iters / 10);
+    (0..5)
+        .map(|_| {
+            let t = Instant::now();
+            let flops = kernel(iters);
+            flops / t.elapsed().as_secs_f64()
+        })
+        .fold(0.0, f64::max)
+}
+
+fn scalar_fma(iters: usize) -> f64 {
+    let mut acc = [1f32; 32];
+    for _ in 0..iters {
+        for a in acc.iter_mut() {
+            *a = a.mul_add(0.999_999, 1e-7);
+        }
+    }
+    std::hint::black_box(acc);
+    (iters * 32 * 2) as f64
+}
+
+#[cfg(target_arch = "x86_64")]
+mod fma {
+    use std::arch::x86_64::*;
+
+    /// 12 accumulators of 16 lanes: enough independent chains to hide the FMA latency.
+    #[target_feature(enable = "avx512f")]
+    pub unsafe fn avx512(iters: usize) -> f64 {
+        let m = _mm512_set1_ps(0.999_999);
+        let c = _mm512_set1_ps(1e-7);
+        let mut acc = [_mm512_set1_ps(1.0); 12];
+        for _ in 0..iters {
+            for a in acc.iter_mut() {
+                *a = _mm512_fmadd_ps(*a, m, c);
             }
         }
-        std::hint::black_box(&c);
-        best = best.min(t.elapsed().as_secs_f64());
+        std::hint::black_box(acc);
+        (iters * 12 * 16 * 2) as f64
     }
-    2.0 * (m * k * n) as f64 / best
+
+    /// 12 accumulators of 8 lanes.
+    #[target_feature(enable = "avx2,fma")]
+    pub unsafe fn avx2(iters: usize) -> f64 {
+        let m = _mm256_set1_ps(0.999_999);
+        let c = _mm256_set1_ps(1e-7);
+        let mut acc = [_mm256_set1_ps(1.0); 12];
+        for _ in 0..iters {
+            for a in acc.iter_mut() {
+                *a = _mm256_fmadd_ps(*a, m, c);
+            }
+        }
+        std::hint::black_box(acc);
+        (iters * 12 * 8 * 2) as f64
+    }
 }
 
 /// The floor of a step: the slower of computing its FLOPs and reading its bytes.
@@ -137,5 +203,15 @@ mod tests {
         assert!(step_cost(&c, 16, 0).flops > 15.9 * one.flops);
         assert!(step_cost(&c, 1, 7).bytes > one.bytes);
         assert_eq!(floor_seconds(StepCost { flops: 2.0, bytes: 1.0 }, 1.0, 1.0), 2.0);
+    }
+
+    #[test]
+    fn the_probes_measure_positive_finite_rates() {
+        let peak = peak_flops();
+        assert!(peak.is_finite() && peak > 1e8, "{peak}");
+        for bytes in [16 << 10, 64 << 20] {
+            let bw = read_bandwidth(bytes);
+            assert!(bw.is_finite() && bw > 1e8, "{bytes} B: {bw}");
+        }
     }
 }

@@ -1,6 +1,7 @@
 //! `tisa-bench`: what the benchmarks and the load generator share: finding the model, loading it
 //! into a runtime, and deterministic inputs of the model's shapes.
 
+pub mod burn_step;
 pub mod floor;
 pub mod inputs;
 pub mod latency;

@@ -6,8 +6,7 @@
 //! of 16, 2 decoder layers, a 2×64×64 BEV raster, 64 environment tokens.
 
 use burn::tensor::{Device, Tensor, TensorData};
-use std::path::Path;
-use tisa_import_check::{decoder_full, encoder, step};
+use tisa_import_check::{decoder_full, encoder, step, weights};
 use tract_onnx::prelude::*;
 
 const D: usize = 32;
@@ -127,7 +126,12 @@ fn state_at(s: &T, k: usize) -> T {
 }
 
 fn golden(file: &str) -> std::path::PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("golden").join(file)
+    tisa_import_check::golden(file)
+}
+
+/// The weights burn-onnx wrote for a graph.
+fn bytes(graph: &str) -> burn::tensor::Bytes {
+    burn::tensor::Bytes::from_bytes_vec(weights(graph).unwrap_or_else(|e| panic!("{e}")))
 }
 
 fn tract_model(file: &str) -> Arc<TypedRunnableModel> {
@@ -196,7 +200,7 @@ fn encode(n: usize, seed: u64) -> Vec<T> {
     let mut rng = Lcg(seed);
     let (b, s) = (bev(n, &mut rng), status(n, &mut rng));
     let tract = tract_run(&tract_model("encoder.onnx"), &[&b, &s]);
-    let model = encoder::Model::default();
+    let model = encoder::Model::from_bytes(bytes("encoder.onnx"), &device());
     let (ego, k0, v0, k1, v1) = model.forward(to_burn(&b), to_burn(&s));
     let burn = [
         from_burn(ego),
@@ -232,7 +236,7 @@ fn the_generated_step_graph_matches_tract_over_eight_cached_steps() {
     let enc = encode(n, 21);
     let s = states(n, &mut Lcg(22));
     let tract = tract_model("step.onnx");
-    let model = step::Model::default();
+    let model = step::Model::from_bytes(bytes("step.onnx"), &device());
     let empty = T {
         shape: vec![n, HEADS, 0, D_HEAD],
         data: Vec::new(),
@@ -277,14 +281,16 @@ fn the_generated_step_graph_matches_tract_over_eight_cached_steps() {
         &tract_model("decoder_full.onnx"),
         &[&enc[0], &s, &enc[1], &enc[2], &enc[3], &enc[4]],
     );
-    let full_b = from_burn(decoder_full::Model::default().forward(
-        to_burn(&enc[0]),
-        to_burn(&s),
-        to_burn(&enc[1]),
-        to_burn(&enc[2]),
-        to_burn(&enc[3]),
-        to_burn(&enc[4]),
-    ));
+    let full_b = from_burn(
+        decoder_full::Model::from_bytes(bytes("decoder_full.onnx"), &device()).forward(
+            to_burn(&enc[0]),
+            to_burn(&s),
+            to_burn(&enc[1]),
+            to_burn(&enc[2]),
+            to_burn(&enc[3]),
+            to_burn(&enc[4]),
+        ),
+    );
     assert_eq!(full_b.shape, vec![n, STEPS, ACTIONS]);
     check("decoder_full logits", &full_t[0], &full_b, true);
     for (k, l) in logits_t.iter().enumerate() {

@@ -1,15 +1,17 @@
-//! `tisa-bench-report [--model DIR] [--out bench/RESULTS.md] [--reps N] [--load-seconds S]`:
-//! measures, side by side in one run, per-step latency (tract and ORT, batch 1/16/128, past
-//! 0…T-1) against the step's floor, the KV cache against `decoder_full` recompute, the encoder,
-//! whole plans at 1/16/128 samples, and `/v1/plan` throughput at 16 loopback clients; writes a
-//! Markdown report with the machine and the date.
+//! `tisa-bench-report [--model DIR] [--tisa-off DIR] [--out bench/RESULTS.md] [--reps N]
+//! [--load-seconds S]`: measures, side by side in one run, per-step latency (tract, ORT and burn,
+//! batch 1/16/128, past 0…T-1) against the step's floor, TISA on vs off per step, the KV cache
+//! against `decoder_full` recompute, the encoder, whole plans at 1/16/128 samples, and
+//! `/v1/plan` throughput at 16 loopback clients; writes a Markdown report with the machine and
+//! the date.
 
 use clap::Parser;
 use std::fmt::Write as _;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
-use tisa_bench::floor::{floor_seconds, matmul_rate, memory_bandwidth, step_cost};
+use tisa_bench::burn_step::BurnStep;
+use tisa_bench::floor::{floor_seconds, peak_flops, read_bandwidth, step_cost};
 use tisa_bench::latency::{cached_decode, encode_batch, encoder, median_of, one_step, plan, recomputed_decode};
 use tisa_bench::load::{percentile, run, LoadConfig};
 use tisa_core::sampling::Sampling;
@@ -34,6 +36,10 @@ struct Cli {
     /// Seconds of the HTTP load per runtime (0: skip).
     #[arg(long, default_value_t = 5.0)]
     load_seconds: f64,
+    /// The same preset exported with `tisa: false`, for TISA on vs off per step (e.g. from
+    /// `tisa-export-untrained --preset trainer/presets/ablations/small-tisa-off.json`).
+    #[arg(long)]
+    tisa_off: Option<PathBuf>,
 }
 
 fn us(d: Duration) -> f64 {
@@ -96,6 +102,65 @@ fn load_runtime(model: &ModelFiles, kind: RuntimeKind, prepared: usize) -> Optio
     }
 }
 
+/// Per-step latency of the model against the same preset with TISA off, batch 1/16/128, the
+/// mean over every past length, measured interleaved.
+fn tisa_on_off(
+    md: &mut String,
+    on: &ModelFiles,
+    off_dir: &std::path::Path,
+    input: &runtime::EncoderInput,
+    reps: usize,
+) -> anyhow::Result<()> {
+    let off = ModelFiles::load(off_dir).map_err(|e| anyhow::anyhow!("{}: {e}", off_dir.display()))?;
+    let (a, b) = (&on.manifest.config, &off.manifest.config);
+    if !a.tisa || b.tisa || a.d_model != b.d_model || a.decoder_layers != b.decoder_layers {
+        anyhow::bail!(
+            "--tisa-off {} must be the same preset with TISA off (here: TISA {} vs {}, d {} vs {}, {} vs {} layers)",
+            off_dir.display(),
+            a.tisa,
+            b.tisa,
+            a.d_model,
+            b.d_model,
+            a.decoder_layers,
+            b.decoder_layers
+        );
+    }
+    let steps = on.manifest.horizon.steps;
+    writeln!(
+        md,
+        "\n## TISA on vs off per step (µs, mean over past 0…{}), `{}` vs `{}`\n",
+        steps - 1,
+        on.model_id(),
+        off.model_id()
+    )?;
+    writeln!(
+        md,
+        "| runtime | batch | TISA on | TISA off | on/off |\n|---|---|---|---|---|"
+    )?;
+    for kind in [RuntimeKind::Tract, RuntimeKind::Ort] {
+        let (Some(r_on), Some(r_off)) = (load_runtime(on, kind, 1), load_runtime(&off, kind, 1)) else {
+            continue;
+        };
+        for batch in [1usize, 16, 128] {
+            let e_on = encode_batch(&*r_on, input, batch)?;
+            let e_off = encode_batch(&*r_off, input, batch)?;
+            let (mut t_on, mut t_off) = (0.0, 0.0);
+            for past in 0..steps {
+                t_on += us(median_of(reps, || one_step(&*r_on, &e_on, past))?);
+                t_off += us(median_of(reps, || one_step(&*r_off, &e_off, past))?);
+            }
+            let (t_on, t_off) = (t_on / steps as f64, t_off / steps as f64);
+            writeln!(
+                md,
+                "| {} | {batch} | {t_on:.1} | {t_off:.1} | {:.3} (goal ≤ 1.05) |",
+                kind.name(),
+                t_on / t_off
+            )?;
+        }
+    }
+    Ok(())
+}
+
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     let dir = cli.model.clone().unwrap_or_else(tisa_bench::model_dir);
@@ -110,8 +175,8 @@ fn main() -> anyhow::Result<()> {
     let names: Vec<&str> = rts.iter().map(|r| r.kind().name()).collect();
     eprintln!("measuring {} ({}) in {:?}", model.model_id(), cfg.preset, names);
 
-    let bw = memory_bandwidth();
-    let rate = matmul_rate();
+    let peak = peak_flops();
+    let burn = BurnStep::new(&cfg, &input).map_err(|e| anyhow::anyhow!("burn: {e}"))?;
     let mut md = String::new();
     writeln!(md, "# tisa-bench results\n")?;
     writeln!(md, "- date: {}\n- machine: {}\n- model: `{}` (preset `{}`, d = {}, {} layers, cross-attention {}, TISA {}, {} env tokens) from `{}`", today(), machine(), model.model_id(), cfg.preset, cfg.d_model, cfg.decoder_layers, cfg.cross_attention, cfg.tisa, cfg.env_tokens(), dir.display())?;
@@ -124,10 +189,12 @@ fn main() -> anyhow::Result<()> {
     writeln!(md, "- medians of {} runs after a warm-up; one thread per graph run (tract is built single-threaded; ORT with 1 intra-op thread)", cli.reps)?;
     writeln!(
         md,
-        "- probes: streaming read {:.1} GB/s; f32 multiply-add kernel (baseline target, one thread: a lower bound of the peak) {:.1} GFLOP/s",
-        bw / 1e9,
-        rate / 1e9
+        "- probes (one thread, upper bounds of what a kernel can reach): f32 FMA peak {:.1} GFLOP/s (registers only, widest vectors); read bandwidth at the working-set size of each step (cache-resident where it fits) {:.1} GB/s at 1 MiB, {:.1} GB/s at 256 MiB",
+        peak / 1e9,
+        read_bandwidth(1 << 20) / 1e9,
+        read_bandwidth(256 << 20) / 1e9
     )?;
+    writeln!(md, "- burn: the trainer's model at the preset's initial weights on burn's `flex` CPU backend, logits read back to the host")?;
     let profile = if cfg!(debug_assertions) {
         "dev (dependencies at opt-level 3, workspace crates at opt-level 1: sampling, kinematics and the probes run slower than in release)"
     } else {
@@ -146,8 +213,8 @@ fn main() -> anyhow::Result<()> {
         head += &format!(" {n} |");
         rule += "---|";
     }
-    head += " floor (bytes / bandwidth) | tract/ORT | tract/floor | ORT/floor | tract GFLOP/s |";
-    rule += "---|---|---|---|---|";
+    head += " burn | floor | tract/ORT | tract/floor | ORT/floor | tract GFLOP/s |";
+    rule += "---|---|---|---|---|---|";
     writeln!(md, "{head}\n{rule}")?;
     let mut batch1: Vec<(f64, f64)> = Vec::new();
     for batch in [1usize, 16, 128] {
@@ -155,16 +222,19 @@ fn main() -> anyhow::Result<()> {
             .iter()
             .map(|r| encode_batch(&**r, &input, batch))
             .collect::<Result<_, _>>()?;
+        let burn_encoded = burn.encoding(batch);
         for past in 0..steps {
             let t: Vec<f64> = rts
                 .iter()
                 .zip(&encoded)
                 .map(|(r, e)| median_of(cli.reps, || one_step(&**r, e, past)).map(us))
                 .collect::<Result<_, _>>()?;
+            let burn_us =
+                us(median_of(cli.reps, || burn.one_step(&burn_encoded, past)).map_err(|e| anyhow::anyhow!(e))?);
             let cost = step_cost(&cfg, batch, past);
-            // The read floor: the matmul probe is a lower bound of the core's peak (baseline
-            // target), so its FLOP floor would overstate the floor; FLOPs are reported as a rate.
-            let floor = floor_seconds(cost, f64::INFINITY, bw) * 1e6;
+            // The slower of doing the FLOPs at the FMA peak and reading the bytes at the
+            // bandwidth of a working set that size.
+            let floor = floor_seconds(cost, peak, read_bandwidth(cost.bytes as usize)) * 1e6;
             let mut row = format!("| {batch} | {past} |");
             for x in &t {
                 row += &format!(" {x:.1} |");
@@ -179,7 +249,7 @@ fn main() -> anyhow::Result<()> {
                 .map(|o| format!("{:.1}", o / floor))
                 .unwrap_or_else(|| "–".into());
             row += &format!(
-                " {floor:.1} | {ratio} | {:.1} | {ort_floor} | {:.2} |",
+                " {burn_us:.1} | {floor:.1} | {ratio} | {:.1} | {ort_floor} | {:.2} |",
                 t[0] / floor,
                 cost.flops / t[0] / 1e3
             );
@@ -199,6 +269,10 @@ fn main() -> anyhow::Result<()> {
             b / batch1.len() as f64,
             a / b
         )?;
+    }
+
+    if let Some(off_dir) = &cli.tisa_off {
+        tisa_on_off(&mut md, &model, off_dir, &input, cli.reps)?;
     }
 
     // 2. Cache vs recompute.
@@ -309,7 +383,6 @@ fn main() -> anyhow::Result<()> {
             tokio_rt.block_on(server.shutdown())?;
         }
     }
-    writeln!(md, "\n## Not measured here\n\n- burn's step latency (the bench links no burn); TISA on vs off (needs a second export with `tisa: false`); dynamic batching (not built).")?;
     if let Some(parent) = cli.out.parent() {
         std::fs::create_dir_all(parent)?;
     }

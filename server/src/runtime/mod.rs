@@ -1,12 +1,14 @@
 //! The runtimes that run the three graphs: tract (pure Rust, the default) and ONNX Runtime.
 //!
-//! A [`Runtime`] is built once per process from a verified model directory; it loads and
-//! optimises every graph once (batch and sequence axes left symbolic). Per-call state (tract
-//! states, ORT sessions) lives in pools and is reused, so a plan never creates a plan.
+//! A [`Runtime`] is built once per process from a verified model directory; it loads every graph
+//! once. ORT keeps one session per graph with symbolic batch and sequence axes; tract optimises
+//! one plan per set of axis sizes it meets (`tract_plans`), the batch-1 ones at load. Per-call
+//! state (tract states, ORT sessions) lives in pools and is reused.
 
 mod ort_lib;
 mod ort_rt;
 mod pool;
+mod tract_plans;
 mod tract_rt;
 
 pub use ort_lib::{find_ort_library, OrtLibrarySource};

@@ -1,24 +1,21 @@
-//! The tract runtime: each graph optimised once with its batch and sequence axes symbolic, one
-//! plan per graph, and a pool of states reused by every call.
+//! The tract runtime: each graph typed and decluttered once with its batch and sequence axes
+//! symbolic, then run by plans specialised to the axis sizes of each call (`tract_plans`), each
+//! with a pool of states reused by every call.
 
-use super::pool::{Pool, PoolGuard};
+use super::tract_plans::{SpecialisedPlans, State};
 use super::{Encoded, EncoderInput, Runtime, RuntimeError, RuntimeKind, RuntimeOptions, StepDecoder};
 use crate::model::{GraphNames, ModelFiles};
 use crate::tensor::Tensor as PlainTensor;
-use std::sync::Arc;
 use tract_onnx::prelude::*;
 
-type Plan = Arc<TypedRunnableModel>;
-type State = TypedSimpleState;
-
-/// One optimised graph and the mapping between the contract's tensor order and the graph's.
+/// One graph and the mapping between the contract's tensor order and the graph's.
 struct TractGraph {
     name: &'static str,
     /// `input_order[k]`: which contract input feeds the graph's input k.
     input_order: Vec<usize>,
     /// `output_at[j]`: the graph's output position of contract output j.
     output_at: Vec<usize>,
-    states: Pool<State, RuntimeError>,
+    plans: SpecialisedPlans,
 }
 
 impl TractGraph {
@@ -27,19 +24,16 @@ impl TractGraph {
         bytes: &[u8],
         inputs: &[String],
         outputs: &[String],
-        options: &RuntimeOptions,
         prepared: usize,
     ) -> Result<TractGraph, RuntimeError> {
         let err = |e: TractError| RuntimeError::new(name, format!("{e:#}"));
-        let model = tract_onnx::onnx()
-            .model_for_read(&mut std::io::Cursor::new(bytes))
-            .map_err(err)?;
-        let typed = model.into_optimized().map_err(err)?;
         // tract is built without its multithreaded matmul: one graph run uses one thread, and
-        // parallelism comes from concurrent requests (`options.intra_threads` is for ORT).
-        let _ = options;
-        let plan: Plan = typed.into_runnable().map_err(err)?;
-        let graph = plan.model();
+        // parallelism comes from concurrent requests (`RuntimeOptions::intra_threads` is ORT's).
+        let graph = tract_onnx::onnx()
+            .model_for_read(&mut std::io::Cursor::new(bytes))
+            .and_then(|m| m.into_typed())
+            .and_then(|m| m.into_decluttered())
+            .map_err(err)?;
         let mut input_order = Vec::new();
         for outlet in graph.input_outlets().map_err(err)? {
             let n = &graph.node(outlet.node).name;
@@ -73,24 +67,21 @@ impl TractGraph {
             })?;
             output_at.push(j);
         }
-        let p = plan.clone();
-        let states = Pool::new(prepared, move || {
-            p.spawn().map_err(|e| RuntimeError::new(name, format!("{e:#}")))
-        })?;
         Ok(TractGraph {
             name,
             input_order,
             output_at,
-            states,
+            plans: SpecialisedPlans::new(name, graph, prepared)?,
         })
     }
 
     /// Runs on inputs in the contract's order; returns outputs in the contract's order.
-    fn run_with(&self, state: &mut State, inputs: &[TValue]) -> Result<Vec<TValue>, RuntimeError> {
+    fn run(&self, inputs: &[TValue]) -> Result<Vec<TValue>, RuntimeError> {
         let ordered: TVec<TValue> = self.input_order.iter().map(|&k| inputs[k].clone()).collect();
-        let mut out = state
-            .run(ordered)
-            .map_err(|e| RuntimeError::new(self.name, format!("{e:#}")))?;
+        let shapes: Vec<&[usize]> = ordered.iter().map(|t| t.shape()).collect();
+        let plan = self.plans.get(&self.plans.sizes_of(&shapes)?)?;
+        let mut state = plan.state()?;
+        let mut out = State::run(&mut state, ordered).map_err(|e| RuntimeError::new(self.name, format!("{e:#}")))?;
         let mut taken: Vec<Option<TValue>> = out.drain(..).map(Some).collect();
         self.output_at
             .iter()
@@ -101,11 +92,6 @@ impl TractGraph {
                     .ok_or_else(|| RuntimeError::new(self.name, "output missing"))
             })
             .collect()
-    }
-
-    fn run(&self, inputs: &[TValue]) -> Result<Vec<TValue>, RuntimeError> {
-        let mut state = self.states.take()?;
-        self.run_with(&mut state, inputs)
     }
 }
 
@@ -144,7 +130,7 @@ impl TractRuntime {
     pub fn load(model: &ModelFiles, options: &RuntimeOptions) -> Result<TractRuntime, RuntimeError> {
         let n = &model.names;
         let prepared = options.prepared.max(1);
-        Ok(TractRuntime {
+        let rt = TractRuntime {
             names: n.clone(),
             heads: model.manifest.config.n_heads,
             d_head: model.manifest.config.d_head(),
@@ -153,26 +139,40 @@ impl TractRuntime {
                 &model.encoder,
                 &n.encoder_inputs(),
                 &n.encoder_outputs(),
-                options,
                 prepared,
             )?,
-            step: TractGraph::load(
-                "step.onnx",
-                &model.step,
-                &n.step_inputs(),
-                &n.step_outputs(),
-                options,
-                prepared,
-            )?,
+            step: TractGraph::load("step.onnx", &model.step, &n.step_inputs(), &n.step_outputs(), prepared)?,
             full: TractGraph::load(
                 "decoder_full.onnx",
                 &model.decoder_full,
                 &n.full_inputs(),
                 &n.full_outputs(),
-                options,
-                0,
+                1,
             )?,
-        })
+        };
+        rt.warm_up(model)?;
+        Ok(rt)
+    }
+
+    /// Plans one batch-1 scene of zeros, so that the batch-1 plans of the encoder and of every
+    /// step exist before the first request (and a graph that cannot run fails the load).
+    fn warm_up(&self, model: &ModelFiles) -> Result<(), RuntimeError> {
+        let shapes = crate::inputs::input_shapes(model);
+        let with_batch = |s: &[usize]| {
+            let mut shape = vec![1];
+            shape.extend(s);
+            PlainTensor::zeros(shape)
+        };
+        let encoded = self.encode(&EncoderInput {
+            lidar_bev: with_batch(&shapes.lidar_bev),
+            camera: shapes.camera.as_deref().map(with_batch),
+            status: PlainTensor::zeros(vec![1, tisa_core::STATUS_DIM]),
+        })?;
+        let mut decoder = self.decoder(&encoded)?;
+        for _ in 0..model.manifest.horizon.steps {
+            decoder.step(&[[0.0; 4]])?;
+        }
+        Ok(())
     }
 
     fn memory_values(&self, encoded: &Encoded) -> Result<Vec<TValue>, RuntimeError> {
@@ -232,7 +232,6 @@ impl Runtime for TractRuntime {
         inputs.extend(std::iter::repeat_n(empty, 2 * self.names.layers));
         Ok(Box::new(TractDecoder {
             graph: &self.step,
-            state: self.step.states.take()?,
             inputs,
             past_at,
             batch,
@@ -253,7 +252,6 @@ impl Runtime for TractRuntime {
 
 struct TractDecoder<'a> {
     graph: &'a TractGraph,
-    state: PoolGuard<'a, State, RuntimeError>,
     /// The step graph's inputs in contract order; the past slots are replaced by each step's
     /// presents (shared, not copied).
     inputs: Vec<TValue>,
@@ -279,7 +277,7 @@ impl StepDecoder for TractDecoder<'_> {
             Tensor::from_shape(&[self.batch, 4], &self.state_buf)
                 .map_err(|e| RuntimeError::new(g, format!("{e:#}")))?,
         );
-        let mut out = self.graph.run_with(&mut self.state, &self.inputs)?;
+        let mut out = self.graph.run(&self.inputs)?;
         let presents = out.split_off(1);
         for (slot, present) in self.inputs[self.past_at..].iter_mut().zip(presents) {
             *slot = present;

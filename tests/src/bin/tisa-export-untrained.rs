@@ -1,4 +1,4 @@
-//! `tisa-export-untrained --preset small|paper|tiny --out DIR [--seed S] [--raw-init]
+//! `tisa-export-untrained --preset small|paper|tiny|PATH.json --out DIR [--seed S] [--raw-init]
 //! [--random N] [--plans N] [--scenes N] [--batch N] [--opset N] [--json]`: exports a preset at its
 //! initial (untrained) weights, for latency measurements where the weights do not matter (the
 //! paper preset cannot be trained on this machine). Plans from it mean nothing.
@@ -36,7 +36,7 @@ fn main() -> Result<(), String> {
     let preset = value("--preset").unwrap_or_else(|| "small".into());
     let out = PathBuf::from(value("--out").ok_or("--out DIR is required")?);
     let seed = num("--seed", 0)?;
-    let p = tisa_trainer::Preset::builtin(&preset).map_err(|e| e.to_string())?;
+    let p = tisa_trainer::Preset::load(&preset).map_err(|e| e.to_string())?;
     let started = std::time::Instant::now();
     let mut model =
         tisa_trainer::TisaPlanner::new(&p.model, &burn::tensor::Device::flex(), seed).map_err(|e| e.to_string())?;
