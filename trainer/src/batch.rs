@@ -5,6 +5,8 @@
 //! (0, 0, v0, 0) with v0 = max(status vx, 0), state_k = the label reconstruction after action
 //! k-1; the target of token k is the inferred action k.
 
+use crate::model::detection::DetTarget;
+use crate::set_loss::{SetLossNorm, SetLossWeights};
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use tisa_core::example::Example;
 use tisa_core::kinematics::EgoState;
@@ -37,6 +39,8 @@ pub struct HostBatch {
     /// Map-segmentation targets on the backbone's grid, [B, g, g], with per-cell weights (0 for
     /// examples without a segmentation target).
     pub seg: Option<SegTargets>,
+    /// With the detection head: each example's agents at t within the BEV range.
+    pub det: Option<Vec<Vec<DetTarget>>>,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -57,6 +61,8 @@ pub struct Batch {
     pub targets: Tensor<1, Int>,
     /// [B·g·g] classes and weights.
     pub seg: Option<(Tensor<1, Int>, Tensor<1>)>,
+    /// Per example (host side: the matching needs them there).
+    pub det: Option<Vec<Vec<DetTarget>>>,
     pub size: usize,
 }
 
@@ -136,6 +142,7 @@ impl HostBatch {
             targets: Vec::with_capacity(b * t),
             steps: t,
             seg: None,
+            det: cfg.detection.then(|| Vec::with_capacity(b)),
         };
         let mut camera = cfg.camera.as_ref().map(|cam| {
             (
@@ -217,6 +224,24 @@ impl HostBatch {
                     }
                 }
             }
+            if let Some(det) = out.det.as_mut() {
+                let range = cfg.bev.range();
+                let targets = ex
+                    .objects
+                    .iter()
+                    .map(|o| {
+                        let finite = [o.center.x, o.center.y, o.center.heading, o.length, o.width]
+                            .iter()
+                            .all(|v| v.is_finite());
+                        check(finite, i, || format!("object box {o:?} is not finite"))?;
+                        DetTarget::new(o, range).ok_or_else(|| BatchError::Example {
+                            index: i,
+                            message: format!("object class {} is not one of the detection head's", o.class),
+                        })
+                    })
+                    .collect::<Result<Vec<_>, _>>()?;
+                det.push(targets);
+            }
         }
         out.camera = camera;
         out.seg = seg;
@@ -229,6 +254,14 @@ impl HostBatch {
             .as_ref()
             .map(|s| s.weights.iter().map(|&w| w as f64).sum())
             .unwrap_or(0.0)
+    }
+
+    /// The set loss's denominators over the whole batch (zero without the detection head).
+    pub fn det_norm(&self, queries: usize, weights: &SetLossWeights) -> SetLossNorm {
+        self.det
+            .as_ref()
+            .map(|d| SetLossNorm::of(d, queries, weights))
+            .unwrap_or_default()
     }
 
     /// Examples `range` of the batch as tensors on `device`.
@@ -256,6 +289,7 @@ impl HostBatch {
             let weights = Tensor::from_data(TensorData::new(rows(&s.weights, per), [n * per]), device);
             (classes, weights)
         });
+        let det = self.det.as_ref().map(|d| d[range.clone()].to_vec());
         Batch {
             bev,
             status,
@@ -263,6 +297,7 @@ impl HostBatch {
             states,
             targets,
             seg,
+            det,
             size: n,
         }
     }

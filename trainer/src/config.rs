@@ -31,6 +31,21 @@ pub struct TrainConfig {
     pub threads: usize,
     #[serde(default)]
     pub grad_clip_norm: Option<f64>,
+    /// Weight of the detection set loss in the total (used when the model has the head).
+    /// Absent in configs written before the head; written only when it is not the default, so
+    /// those configs read and write back unchanged.
+    #[serde(default = "default_det_weight", skip_serializing_if = "is_default_det_weight")]
+    pub det_weight: f64,
+}
+
+pub const DEFAULT_DET_WEIGHT: f64 = 0.5;
+
+fn default_det_weight() -> f64 {
+    DEFAULT_DET_WEIGHT
+}
+
+fn is_default_det_weight(w: &f64) -> bool {
+    *w == DEFAULT_DET_WEIGHT
 }
 
 impl TrainConfig {
@@ -47,8 +62,9 @@ impl TrainConfig {
         if !(self.lr > 0.0 && self.lr_floor >= 0.0 && self.lr_floor <= self.lr) {
             return Err("need lr > 0 and 0 ≤ lr_floor ≤ lr".into());
         }
-        if !(self.weight_decay >= 0.0 && self.seg_weight >= 0.0 && self.warmup_epochs >= 0.0) {
-            return Err("weight_decay, seg_weight and warmup_epochs must be ≥ 0".into());
+        if !(self.weight_decay >= 0.0 && self.seg_weight >= 0.0 && self.det_weight >= 0.0 && self.warmup_epochs >= 0.0)
+        {
+            return Err("weight_decay, seg_weight, det_weight and warmup_epochs must be ≥ 0".into());
         }
         if !(0.0..=1.0).contains(&self.max_warmup_fraction) {
             return Err("max_warmup_fraction must be in [0, 1]".into());
@@ -139,5 +155,21 @@ mod tests {
             Some((1024, 256))
         );
         assert!(matches!(Preset::load("nope"), Err(PresetError::Unknown(_))));
+    }
+
+    #[test]
+    fn det_weight_defaults_and_old_configs_write_back_unchanged() {
+        let tiny = Preset::builtin("tiny").unwrap();
+        assert_eq!(tiny.train.det_weight, DEFAULT_DET_WEIGHT);
+        let text = serde_json::to_string(&tiny.train).unwrap();
+        assert!(!text.contains("det_weight"), "{text}");
+        let mut set = tiny.train.clone();
+        set.det_weight = 0.25;
+        let text = serde_json::to_string(&set).unwrap();
+        assert!(text.contains("\"det_weight\":0.25"), "{text}");
+        let back: TrainConfig = serde_json::from_str(&text).unwrap();
+        assert_eq!(back, set);
+        set.det_weight = -1.0;
+        assert!(set.validate().is_err());
     }
 }

@@ -89,11 +89,12 @@ pub fn plot(path: &Path, title: &str, x_label: &str, y_label: &str, series: &[Se
     Ok(())
 }
 
-/// `RUN/loss.png` from `RUN/metrics.jsonl`: total, action CE and segmentation loss per step.
+/// `RUN/loss.png` from `RUN/metrics.jsonl`: total, action CE, segmentation and (with the head)
+/// detection loss per step.
 pub fn plot_run(run_dir: &Path) -> Result<(), PlotError> {
     let records = read_metrics(&run_dir.join(METRICS_FILE))?;
     let pick = |f: fn(&crate::metrics::MetricsRecord) -> f64| records.iter().map(|r| (r.step as f64, f(r))).collect();
-    let series = vec![
+    let mut series = vec![
         Series {
             name: "total".into(),
             points: pick(|r| r.loss),
@@ -107,5 +108,11 @@ pub fn plot_run(run_dir: &Path) -> Result<(), PlotError> {
             points: pick(|r| r.seg),
         },
     ];
+    if records.iter().any(|r| r.det.is_some()) {
+        series.push(Series {
+            name: "detection set loss".into(),
+            points: pick(|r| r.det.unwrap_or(f64::NAN)),
+        });
+    }
     plot(&run_dir.join(LOSS_CURVE_FILE), "training loss", "step", "loss", &series)
 }

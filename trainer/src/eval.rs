@@ -7,7 +7,7 @@ use crate::batch::HostBatch;
 use crate::checkpoint::{self, latest_checkpoint, read_state, CheckpointError};
 use crate::data::{DataError, ExampleSource};
 use crate::infer::{plan_greedy, InferError, Plan, SceneInputs};
-use crate::loss::LossNorm;
+use crate::loss::{AuxWeights, LossNorm};
 use crate::model::TisaPlanner;
 use indicatif::ProgressBar;
 use serde::Serialize;
@@ -283,8 +283,9 @@ fn teacher_forced(
         LossNorm {
             tokens: 1.0,
             seg_cells: 1.0,
+            det: Default::default(),
         },
-        0.0,
+        AuxWeights::default(),
     );
     sums.ce_sum += losses.ce.into_scalar::<f32>() as f64;
     sums.correct += losses.correct.into_scalar::<i64>();

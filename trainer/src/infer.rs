@@ -1,5 +1,5 @@
 //! Autoregressive inference in burn: the encoder once, then T decoder steps with the KV cache.
-//! Each step's logits go through `tisa_core::sampling::choose` (greedy, or temperature and
+//! Each step's logits go through `tisa_core::sampling::Sampler::choose` (greedy, or temperature and
 //! top-k from `sample_rng(seed, i)` for sample i, one draw per step in step order), the chosen
 //! action through `tisa_core::kinematics::step` in f64, and the new state, as f32, is the next
 //! step's input. The server runs the same loop on the ONNX graphs, so a seed gives the same plan.

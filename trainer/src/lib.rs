@@ -1,6 +1,7 @@
 //! `tisa-trainer`: the TISA planner (paper §III) in burn — model, imitation training,
 //! autoregressive inference, evaluation, checkpoints, preference data and multi-objective DPO.
 
+pub mod assignment;
 pub mod batch;
 pub mod candidates;
 pub mod checkpoint;
@@ -18,6 +19,7 @@ pub mod prefs;
 pub mod probe;
 pub mod scenes_source;
 pub mod schedule;
+pub mod set_loss;
 pub mod synthetic;
 #[cfg(test)]
 mod test_scenes;

@@ -3,9 +3,10 @@
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
 use std::io::IsTerminal;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use tisa_trainer::checkpoint::read_run_config;
+use tisa_core::ModelConfig;
+use tisa_trainer::checkpoint::{read_run_config, RunConfig};
 use tisa_trainer::data::ExampleSource;
 use tisa_trainer::dpo::{plot_comparison, train_dpo, DpoConfig, DpoOptions, Pairing};
 use tisa_trainer::eval::{evaluate, EvalOptions};
@@ -197,6 +198,23 @@ enum Cmd {
     },
 }
 
+/// The scenes in `dir` as the inputs `model` takes; with `split`, another split is refused.
+fn open_scenes(dir: &Path, model: &ModelConfig, split: Option<&str>) -> Result<ScenesSource> {
+    let source = ScenesSource::open(dir, model).with_context(|| format!("opening {}", dir.display()))?;
+    let found = source.dataset().split().name();
+    if let Some(split) = split.filter(|s| *s != found) {
+        bail!("{} holds the {found} split, not {split}", dir.display());
+    }
+    Ok(source)
+}
+
+/// The config of the run in `run` and the scenes in `dir` opened for its model.
+fn run_and_scenes(run: &Path, dir: &Path, split: Option<&str>) -> Result<(RunConfig, ScenesSource)> {
+    let config = read_run_config(run)?;
+    let source = open_scenes(dir, &config.model, split)?;
+    Ok((config, source))
+}
+
 fn main() -> Result<()> {
     match Cli::parse().command {
         Cmd::Train {
@@ -208,8 +226,7 @@ fn main() -> Result<()> {
             json,
         } => {
             let preset = Preset::load(&preset)?;
-            let source =
-                ScenesSource::open(&data, &preset.model).with_context(|| format!("opening {}", data.display()))?;
+            let source = open_scenes(&data, &preset.model, None)?;
             eprintln!(
                 "training {} on {} scenes of {} ({}), run {}",
                 preset.model.preset,
@@ -257,7 +274,7 @@ fn main() -> Result<()> {
         }
         Cmd::DataRate { preset, data, count } => {
             let preset = Preset::load(&preset)?;
-            let source = ScenesSource::open(&data, &preset.model)?;
+            let source = open_scenes(&data, &preset.model, None)?;
             let n = count.min(source.len());
             let t0 = std::time::Instant::now();
             let mut filtered = 0;
@@ -280,13 +297,7 @@ fn main() -> Result<()> {
             picture_count,
             json,
         } => {
-            let run = read_run_config(&checkpoint)?;
-            let source =
-                ScenesSource::open(&data, &run.model).with_context(|| format!("opening {}", data.display()))?;
-            let found = source.dataset().split().name();
-            if found != split {
-                bail!("{} holds the {found} split, not {split}", data.display());
-            }
+            let (_, source) = run_and_scenes(&checkpoint, &data, Some(&split))?;
             let report = evaluate(
                 &checkpoint,
                 &source,
@@ -316,9 +327,7 @@ fn main() -> Result<()> {
             include_greedy,
             json,
         } => {
-            let run = read_run_config(&checkpoint)?;
-            let source =
-                ScenesSource::open(&data, &run.model).with_context(|| format!("opening {}", data.display()))?;
+            let (_, source) = run_and_scenes(&checkpoint, &data, None)?;
             let info = DataInfo {
                 dir: data.display().to_string(),
                 split: source.dataset().split().name().to_string(),
@@ -360,7 +369,7 @@ fn main() -> Result<()> {
             out,
         } => {
             let (config, model) = tisa_trainer::checkpoint::load_model(&checkpoint)?;
-            let source = ScenesSource::open(&data, &config).with_context(|| format!("opening {}", data.display()))?;
+            let source = open_scenes(&data, &config, None)?;
             if index >= source.len() {
                 bail!("--index {index}: {} holds {} scenes", data.display(), source.len());
             }
@@ -391,7 +400,7 @@ fn main() -> Result<()> {
             json,
         } => {
             let (config, model) = tisa_trainer::checkpoint::load_model(&checkpoint)?;
-            let source = ScenesSource::open(&data, &config).with_context(|| format!("opening {}", data.display()))?;
+            let source = open_scenes(&data, &config, None)?;
             let opts = EvalOptions {
                 limit,
                 progress: std::io::stderr().is_terminal(),
@@ -446,24 +455,14 @@ fn main() -> Result<()> {
             if let Some(b) = beta {
                 cfg.beta = b;
             }
-            let run = read_run_config(&from)?;
             let data = match data {
                 Some(d) => d,
                 None => PathBuf::from(tisa_trainer::prefs::store::read_meta(&prefs)?.data.dir),
             };
-            let source =
-                ScenesSource::open(&data, &run.model).with_context(|| format!("opening {}", data.display()))?;
+            let (run, source) = run_and_scenes(&from, &data, None)?;
             let val = match &val_data {
                 Some(dir) => {
-                    let v =
-                        ScenesSource::open(dir, &run.model).with_context(|| format!("opening {}", dir.display()))?;
-                    let found = v.dataset().split().name();
-                    if found != "val" {
-                        bail!(
-                            "{} holds the {found} split; --val-data wants the val split",
-                            dir.display()
-                        );
-                    }
+                    let v = open_scenes(dir, &run.model, Some("val")).context("--val-data")?;
                     let v: Arc<dyn ExampleSource> = Arc::new(v);
                     Some((dir.display().to_string(), v))
                 }

@@ -21,6 +21,13 @@ pub struct MetricsRecord {
     pub loss: f64,
     pub ce: f64,
     pub seg: f64,
+    /// The detection set loss and its class and box terms (absent in runs without the head).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub det: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub det_class: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub det_box: Option<f64>,
     /// Teacher-forced tokens whose argmax is the label.
     pub token_accuracy: f64,
     pub samples_per_s: f64,
@@ -90,5 +97,26 @@ impl<T: StepRecord> MetricsWriter<T> {
             .open(&self.path)
             .map_err(io(&self.path))?;
         writeln!(f, "{line}").map_err(io(&self.path))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn records_without_detection_read_and_write_as_before() {
+        let old = r#"{"step":10,"epoch":0,"lr":0.0006,"loss":2.5,"ce":2.4,"seg":0.2,"token_accuracy":0.3,"samples_per_s":27.0,"elapsed_s":12.0}"#;
+        let r: MetricsRecord = serde_json::from_str(old).unwrap();
+        assert_eq!(r.det, None);
+        assert_eq!(serde_json::to_string(&r).unwrap(), old);
+        let with = MetricsRecord {
+            det: Some(1.5),
+            det_class: Some(0.5),
+            det_box: Some(1.0),
+            ..r
+        };
+        let text = serde_json::to_string(&with).unwrap();
+        assert!(text.contains(r#""det":1.5,"det_class":0.5,"det_box":1.0"#), "{text}");
     }
 }

@@ -1,14 +1,15 @@
 //! A hand-built miniature world for tests, made from `tisa-core` alone: a road whose edges
 //! follow the GT path (LiDAR returns on both kerbs and a few obstacles), the GT from
-//! `kinematics::rollout` of a command-dependent manoeuvre, labels from `infer_labels`, and the
-//! drivable corridor as the segmentation target. Nothing here is used to report results.
+//! `kinematics::rollout` of a command-dependent manoeuvre, labels from `infer_labels`, the
+//! drivable corridor as the segmentation target and the obstacles as detection targets.
+//! Nothing here is used to report results.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tisa_core::bev::{build_bev, LidarPoint};
-use tisa_core::example::{Example, SEG_BACKGROUND, SEG_DRIVABLE};
+use tisa_core::example::{Example, ObjectBox, SEG_BACKGROUND, SEG_DRIVABLE};
 use tisa_core::kinematics::{rollout, Action, EgoState};
-use tisa_core::{infer_labels, ActionBins, Command, LabelConfig, ModelConfig, StatusVector};
+use tisa_core::{infer_labels, ActionBins, Command, LabelConfig, ModelConfig, Pose2, StatusVector};
 
 /// Example `index` of the synthetic set with `seed`: the same arguments give the same example.
 pub fn example(cfg: &ModelConfig, seed: u64, index: u64) -> Example {
@@ -77,8 +78,19 @@ pub fn example(cfg: &ModelConfig, seed: u64, index: u64) -> Example {
             intensity: 0.8,
         });
     }
+    let mut objects = Vec::new();
     for _ in 0..3 {
         let (x, y) = (rng.random_range(-20.0..30.0f32), rng.random_range(-20.0..20.0f32));
+        // A 1.5 m row of returns along x: a box of that length, heading 0 (class 0, vehicle).
+        let center = Pose2::new(x as f64 + 0.75, y as f64, 0.0);
+        if center.x.abs() <= cfg.bev.range() && center.y.abs() <= cfg.bev.range() {
+            objects.push(ObjectBox {
+                center,
+                length: 1.5,
+                width: 0.5,
+                class: 0,
+            });
+        }
         for k in 0..6 {
             points.push(LidarPoint {
                 x: x + k as f32 * 0.3,
@@ -113,7 +125,7 @@ pub fn example(cfg: &ModelConfig, seed: u64, index: u64) -> Example {
         gt_future,
         labels,
         seg_target: Some(seg),
-        objects: Vec::new(),
+        objects,
     }
 }
 
@@ -138,5 +150,7 @@ mod tests {
         assert_eq!(a.labels.actions.len(), cfg.horizon.steps);
         assert!(a.bev.data.iter().any(|&v| v > 0.0));
         assert!(a.seg_target.as_ref().is_some_and(|s| s.contains(&SEG_DRIVABLE)));
+        assert_eq!(a.objects, b.objects);
+        assert_eq!(a.objects.len(), 3, "the tiny BEV holds all three obstacles");
     }
 }

@@ -1,11 +1,14 @@
-//! Test fixture: a few generated scenes on disk and a `tiny` run trained briefly on them, for
-//! the tests that need real scenes (preference sampling, DPO).
+//! Test fixtures: a few generated scenes on disk and a `tiny` run trained briefly on them, for
+//! the tests that need real scenes (preference sampling, DPO), and a run's weights as bytes.
 
+use crate::checkpoint::load_model;
 use crate::config::Preset;
 use crate::data::ExampleSource;
+use crate::model::TisaPlanner;
 use crate::scenes_source::ScenesSource;
 use crate::train::{train, TrainOptions};
-use std::path::PathBuf;
+use burn::store::ModuleSnapshot;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use tisa_scenes::{GenConfig, Split};
 
@@ -41,4 +44,22 @@ pub fn tiny_run_on_scenes(tag: &str) -> TinyScenes {
         source,
         preset,
     }
+}
+
+/// Every parameter and buffer of `run`'s latest checkpoint as (path, bytes), sorted by path:
+/// two runs are bit-identical when these are equal.
+pub fn weights(run: &Path) -> Vec<(String, Vec<u8>)> {
+    let (_, model) = load_model(run).expect("loading the run's latest checkpoint");
+    model_values(&model)
+}
+
+/// Every parameter and buffer of `model` as (path, bytes), sorted by path.
+pub fn model_values(model: &TisaPlanner) -> Vec<(String, Vec<u8>)> {
+    let mut out: Vec<(String, Vec<u8>)> = model
+        .collect(None, None, false)
+        .into_iter()
+        .map(|t| (t.name.clone(), t.to_bytes().expect("reading a tensor").to_vec()))
+        .collect();
+    out.sort();
+    out
 }

@@ -1,6 +1,6 @@
-//! Imitation training: teacher forcing on the label-inferred actions, CE + map-segmentation
-//! loss, AdamW with a warm-up + cosine schedule, the batch split over `threads` forks of the
-//! model (gradients summed), checkpoints and automatic resume.
+//! Imitation training: teacher forcing on the label-inferred actions, CE + the auxiliary losses
+//! (map segmentation, detection), AdamW with a warm-up + cosine schedule, the batch split over
+//! `threads` forks of the model (gradients summed), checkpoints and automatic resume.
 //!
 //! Determinism: the weights come from the seed, the data order from the seed and the epoch, the
 //! gradient of a thread's share does not depend on timing, and two shares add the same either
@@ -15,10 +15,11 @@ use crate::checkpoint::{
 use crate::config::Preset;
 use crate::curves;
 use crate::data::{BatchStream, DataError, ExampleSource, Loader};
-use crate::loss::LossNorm;
+use crate::loss::{AuxWeights, LossNorm};
 use crate::metrics::{MetricsRecord, MetricsWriter};
 use crate::model::{ModelError, TisaPlanner};
 use crate::schedule::CosineSchedule;
+use crate::set_loss::SetLossWeights;
 use burn::grad_clipping::GradientClippingConfig;
 use burn::module::Module;
 use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer, MultiGradientsParams};
@@ -71,13 +72,32 @@ pub struct TrainReport {
     pub filtered_skipped: u64,
 }
 
-/// Scalars of one step, summed over the threads.
+/// Scalars of one step, summed over the threads (or over the steps of a logging window).
 #[derive(Debug, Clone, Copy, Default)]
 struct StepStats {
     total: f64,
     ce: f64,
     seg: f64,
+    /// The detection set loss and its class and box terms, when the head is trained.
+    det: Option<[f64; 3]>,
     correct: i64,
+}
+
+impl std::ops::AddAssign for StepStats {
+    fn add_assign(&mut self, other: StepStats) {
+        self.total += other.total;
+        self.ce += other.ce;
+        self.seg += other.seg;
+        self.det = match (self.det, other.det) {
+            (Some(a), Some(b)) => Some([a[0] + b[0], a[1] + b[1], a[2] + b[2]]),
+            (a, b) => a.or(b),
+        };
+        self.correct += other.correct;
+    }
+}
+
+fn scalar(t: burn::tensor::Tensor<1>) -> f64 {
+    t.into_scalar::<f32>() as f64
 }
 
 fn adamw(train: &crate::config::TrainConfig) -> ModuleOptimizer {
@@ -109,15 +129,16 @@ fn share_gradients(
     host: &HostBatch,
     range: std::ops::Range<usize>,
     norm: LossNorm,
-    seg_weight: f64,
+    weights: AuxWeights,
     device: &Device,
 ) -> (GradientsParams, StepStats) {
     let batch = host.to_device(range, device);
-    let losses = fork.forward_train(&batch, norm, seg_weight);
+    let losses = fork.forward_train(&batch, norm, weights);
     let stats = StepStats {
-        total: losses.total.clone().into_scalar::<f32>() as f64,
-        ce: losses.ce.into_scalar::<f32>() as f64,
-        seg: losses.seg.map(|s| s.into_scalar::<f32>() as f64).unwrap_or(0.0),
+        total: scalar(losses.total.clone()),
+        ce: scalar(losses.ce),
+        seg: losses.seg.map(scalar).unwrap_or(0.0),
+        det: losses.det.map(|d| [scalar(d.total), scalar(d.class), scalar(d.boxes)]),
         correct: losses.correct.into_scalar::<i64>(),
     };
     let grads = GradientsParams::from_grads(losses.total.backward(), &fork);
@@ -129,12 +150,13 @@ fn batch_gradients(
     model: &TisaPlanner,
     host: &HostBatch,
     threads: usize,
-    seg_weight: f64,
+    weights: AuxWeights,
     device: &Device,
 ) -> Result<(MultiGradientsParams, StepStats), TrainError> {
     let norm = LossNorm {
         tokens: (host.size * host.steps) as f64,
         seg_cells: host.seg_cells(),
+        det: host.det_norm(model.config().detection_queries, &SetLossWeights::DETR),
     };
     let ranges = shares(host.size, threads);
     let results: Vec<(GradientsParams, StepStats)> = if ranges.len() == 1 {
@@ -143,7 +165,7 @@ fn batch_gradients(
             host,
             ranges[0].clone(),
             norm,
-            seg_weight,
+            weights,
             device,
         )]
     } else {
@@ -153,7 +175,7 @@ fn batch_gradients(
                 .map(|r| {
                     let fork = model.clone().fork(device);
                     let r = r.clone();
-                    scope.spawn(move || share_gradients(fork, host, r, norm, seg_weight, device))
+                    scope.spawn(move || share_gradients(fork, host, r, norm, weights, device))
                 })
                 .collect();
             handles
@@ -168,10 +190,7 @@ fn batch_gradients(
     let mut multi = MultiGradientsParams::default();
     let mut stats = StepStats::default();
     for (grads, s) in results {
-        stats.total += s.total;
-        stats.ce += s.ce;
-        stats.seg += s.seg;
-        stats.correct += s.correct;
+        stats += s;
         multi.grads.push((grads, device.clone()));
     }
     Ok((multi, stats))
@@ -204,14 +223,16 @@ fn open_run(run_dir: &Path, preset: &Preset, data: &str) -> Result<RunConfig, Tr
     }
 }
 
-pub(crate) fn progress_bar(show: bool, total: usize, done: usize) -> ProgressBar {
+/// The progress bar template of optimiser steps.
+pub(crate) const STEPS_TEMPLATE: &str = "{elapsed_precise} [{bar:30}] {pos}/{len} {msg} (eta {eta})";
+
+/// A bar at `done` of `total` drawn with `template` (indicatif's syntax), or a hidden one.
+pub(crate) fn progress_bar(show: bool, total: usize, done: usize, template: &str) -> ProgressBar {
     if !show {
         return ProgressBar::hidden();
     }
     let bar = ProgressBar::new(total as u64);
-    if let Ok(style) = ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} {msg} (eta {eta})")
-        .map(|s| s.progress_chars("=> "))
-    {
+    if let Ok(style) = ProgressStyle::with_template(template).map(|s| s.progress_chars("=> ")) {
         bar.set_style(style);
     }
     bar.set_position(done as u64);
@@ -279,13 +300,18 @@ pub fn train(
     let stream = BatchStream::new(source, run.model.clone(), tc.batch_size, state.seed, state.data)?;
     let loader = Loader::spawn(stream, 3);
     let mut metrics = MetricsWriter::<MetricsRecord>::open(&run_dir.join(checkpoint::METRICS_FILE), state.step)?;
-    let bar = progress_bar(opts.progress, total, state.step);
+    let bar = progress_bar(opts.progress, total, state.step, STEPS_TEMPLATE);
     let started = Instant::now();
     let elapsed_before = state.elapsed_s;
     let first_step = state.step;
     let mut samples = 0u64;
     let mut last_loss = f64::NAN;
-    let mut window = (0usize, 0f64, 0f64, 0f64, 0i64, 0usize);
+    let weights = AuxWeights {
+        seg: tc.seg_weight,
+        det: tc.det_weight,
+    };
+    // Sums since the last metrics record: steps, their stats, their action tokens.
+    let mut window = (0usize, StepStats::default(), 0usize);
 
     while state.step < total {
         if opts.stop_after.is_some_and(|n| state.step >= n) {
@@ -293,7 +319,7 @@ pub fn train(
         }
         let loaded = loader.next()?;
         let lr = state.schedule.lr(state.step);
-        let (grads, stats) = batch_gradients(&model, &loaded.batch, threads, tc.seg_weight, &device)?;
+        let (grads, stats) = batch_gradients(&model, &loaded.batch, threads, weights, &device)?;
         if !stats.total.is_finite() {
             return Err(TrainError::Diverged {
                 step: state.step,
@@ -310,29 +336,29 @@ pub fn train(
         samples += loaded.batch.size as u64;
         last_loss = stats.total;
         let tokens = loaded.batch.size * loaded.batch.steps;
-        window = (
-            window.0 + 1,
-            window.1 + stats.total,
-            window.2 + stats.ce,
-            window.3 + stats.seg,
-            window.4 + stats.correct,
-            window.5 + tokens,
-        );
+        window.0 += 1;
+        window.1 += stats;
+        window.2 += tokens;
 
         let elapsed = started.elapsed().as_secs_f64();
         let rate = samples as f64 / elapsed.max(1e-9);
         bar.set_position(state.step as u64);
         bar.set_message(format!("loss {:.3} lr {:.2e} {:.1} samples/s", stats.total, lr, rate));
         if state.step % tc.log_every == 0 || state.step == total {
-            let n = window.0.max(1) as f64;
+            let (steps, sums, tokens) = window;
+            let n = steps.max(1) as f64;
+            let det = sums.det.map(|d| d.map(|v| v / n));
             metrics.write(&MetricsRecord {
                 step: state.step,
                 epoch: state.data.epoch,
                 lr,
-                loss: window.1 / n,
-                ce: window.2 / n,
-                seg: window.3 / n,
-                token_accuracy: window.4 as f64 / window.5.max(1) as f64,
+                loss: sums.total / n,
+                ce: sums.ce / n,
+                seg: sums.seg / n,
+                det: det.map(|d| d[0]),
+                det_class: det.map(|d| d[1]),
+                det_box: det.map(|d| d[2]),
+                token_accuracy: sums.correct as f64 / tokens.max(1) as f64,
                 samples_per_s: rate,
                 elapsed_s: elapsed_before + elapsed,
             })?;

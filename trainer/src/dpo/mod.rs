@@ -32,7 +32,7 @@ use crate::model::TisaPlanner;
 use crate::prefs::select::{select_multi, select_naive, Preference, SelectConfig};
 use crate::prefs::store::{read_prefs, SceneCandidates, StoreError};
 use crate::schedule::CosineSchedule;
-use crate::train::{progress_bar, shares};
+use crate::train::{progress_bar, shares, STEPS_TEMPLATE};
 use burn::grad_clipping::GradientClippingConfig;
 use burn::module::Module;
 use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer, MultiGradientsParams};
@@ -780,7 +780,7 @@ pub fn train_dpo(
         order: Vec::new(),
     };
     let loader = StepLoader::spawn(stream, 2);
-    let bar = progress_bar(opts.progress, total, state.step);
+    let bar = progress_bar(opts.progress, total, state.step, STEPS_TEMPLATE);
     let first_step = state.step;
     let mut window = StepStats::default();
     let mut window_steps = 0usize;

@@ -2,9 +2,8 @@ use super::*;
 use crate::checkpoint::load_model;
 use crate::prefs::store::DataInfo;
 use crate::prefs::{generate_prefs, PrefsOptions};
-use crate::test_scenes::{tiny_run_on_scenes, TinyScenes};
+use crate::test_scenes::{tiny_run_on_scenes, weights, TinyScenes};
 use crate::train::train;
-use burn::store::ModuleSnapshot;
 
 /// The fixture run and 16 candidates for each of its 12 scenes.
 fn fixture(tag: &str) -> (TinyScenes, std::path::PathBuf) {
@@ -36,17 +35,6 @@ fn config(pairing: Pairing, steps: usize) -> DpoConfig {
         lr: 1e-3,
         ..Default::default()
     }
-}
-
-fn weights(run: &Path) -> Vec<(String, Vec<u8>)> {
-    let (_, model) = load_model(run).unwrap();
-    let mut out: Vec<(String, Vec<u8>)> = model
-        .collect(None, None, false)
-        .into_iter()
-        .map(|t| (t.name.clone(), t.to_bytes().unwrap().to_vec()))
-        .collect();
-    out.sort();
-    out
 }
 
 /// The mean margin of every preference scene under the latest weights of `run`.

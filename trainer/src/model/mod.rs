@@ -7,6 +7,7 @@
 pub mod attention;
 pub mod backbone;
 pub mod decoder;
+pub mod detection;
 pub mod init;
 pub mod tisa;
 
@@ -17,6 +18,7 @@ use burn::nn::conv::Conv2d;
 use burn::nn::{LayerNorm, Linear};
 use burn::tensor::{Device, Tensor, TensorData};
 pub use decoder::{DecoderLayer, KeyValue};
+use detection::DetectionHead;
 use init::Init;
 use tisa::{StateMlp, Tisa};
 use tisa_core::actions::JOINT_ACTIONS;
@@ -26,8 +28,6 @@ use tisa_core::ModelConfig;
 pub enum ModelError {
     #[error("invalid model config: {0}")]
     Config(String),
-    #[error("the detection head is not implemented in this trainer; set `detection: false`")]
-    DetectionUnsupported,
 }
 
 /// What the encoder hands the decoder: `ego_token` Ego_t [B, d], the BEV (+ camera) tokens Env_t
@@ -80,6 +80,8 @@ pub struct TisaPlanner {
     pub final_norm: LayerNorm,
     pub head: Linear,
     pub seg_head: Option<Conv2d>,
+    /// Training only (the exporter leaves `det_head.*` out of the graphs).
+    pub det_head: Option<DetectionHead>,
     #[module(skip)]
     pub config: ModelConfig,
 }
@@ -91,8 +93,8 @@ impl TisaPlanner {
     /// A freshly initialised model; the same `seed` gives bit-identical weights.
     pub fn new(config: &ModelConfig, device: &Device, seed: u64) -> Result<Self, ModelError> {
         config.validate().map_err(ModelError::Config)?;
-        if config.detection {
-            return Err(ModelError::DetectionUnsupported);
+        if config.detection && config.detection_queries == 0 {
+            return Err(ModelError::Config("detection needs detection_queries > 0".into()));
         }
         let d = config.d_model;
         let h = config.n_heads;
@@ -133,6 +135,10 @@ impl TisaPlanner {
         let seg_head = config
             .map_segmentation
             .then(|| init.conv(config.backbone.out_channels(), config.seg_classes, 1, 1, 0, true));
+        // Drawn last, so that switching detection on leaves every other initial weight as it was.
+        let det_head = config
+            .detection
+            .then(|| DetectionHead::new(&mut init, d, h, config.d_ffn, config.detection_queries, TOKEN_INIT));
         Ok(Self {
             bev_backbone,
             bev_proj,
@@ -150,6 +156,7 @@ impl TisaPlanner {
             final_norm,
             head,
             seg_head,
+            det_head,
             config: config.clone(),
         })
     }
@@ -262,6 +269,11 @@ impl TisaPlanner {
     /// The map-segmentation logits [B, seg_classes, h, w] of the BEV feature map, if the head is on.
     pub fn segmentation(&self, features: Tensor<4>) -> Option<Tensor<4>> {
         self.seg_head.as_ref().map(|head| head.forward(features))
+    }
+
+    /// The detection head's boxes and class logits over Env_t, if the head is on.
+    pub fn detections(&self, env: Tensor<3>) -> Option<detection::Detections> {
+        self.det_head.as_ref().map(|head| head.forward(env))
     }
 }
 

@@ -1,6 +1,7 @@
 use super::*;
 use crate::config::Preset;
 use crate::model::attention::{attend, merge_heads, split_heads};
+use crate::test_scenes::model_values;
 use burn::store::ModuleSnapshot;
 use burn::tensor::{Distribution, Tolerance};
 
@@ -221,11 +222,55 @@ fn a_camera_appends_its_tokens_and_bad_configs_are_refused() {
     let enc = model.encode(bev, status, Some(cam));
     assert_eq!(enc.env.dims(), [2, 64 + 8 * 2, cfg.d_model]);
     cfg.detection = true;
-    assert_eq!(
-        TisaPlanner::new(&cfg, &device, 5).err(),
-        Some(ModelError::DetectionUnsupported)
-    );
+    cfg.detection_queries = 0;
+    assert!(matches!(TisaPlanner::new(&cfg, &device, 5), Err(ModelError::Config(_))));
     cfg.detection = false;
     cfg.n_heads = 3;
     assert!(matches!(TisaPlanner::new(&cfg, &device, 5), Err(ModelError::Config(_))));
+}
+
+#[test]
+fn detection_off_is_the_model_without_the_head_and_on_adds_only_det_head() {
+    let device = Device::flex();
+    let off = tiny();
+    assert!(!off.detection);
+    let plain = TisaPlanner::new(&off, &device, 9).unwrap();
+    assert!(plain.det_head.is_none());
+    let plain_values = model_values(&plain);
+    assert!(!plain_values.iter().any(|(n, _)| n.starts_with("det_head")));
+    // Queries configured but the head off: still no parameter more.
+    let mut queries_only = off.clone();
+    queries_only.detection_queries = 30;
+    let same = TisaPlanner::new(&queries_only, &device, 9).unwrap();
+    assert_eq!(plain.num_params(), same.num_params());
+
+    let mut on = off.clone();
+    on.detection = true;
+    on.detection_queries = 5;
+    let det = TisaPlanner::new(&on, &device, 9).unwrap();
+    let det_values = model_values(&det);
+    // The head is drawn last: every other weight is the one of the model without it.
+    let rest: Vec<_> = det_values
+        .iter()
+        .filter(|(n, _)| !n.starts_with("det_head."))
+        .cloned()
+        .collect();
+    assert!(rest == plain_values, "switching detection on changed other weights");
+    assert!(det_values.iter().any(|(n, _)| n == "det_head.queries"));
+    assert!(det.num_params() > plain.num_params());
+}
+
+#[test]
+fn the_detection_head_gives_a_box_and_class_logits_per_query() {
+    let mut cfg = tiny();
+    cfg.detection = true;
+    cfg.detection_queries = 7;
+    let device = Device::flex();
+    let model = TisaPlanner::new(&cfg, &device, 4).unwrap();
+    let (bev, status, _) = inputs(&cfg, 3, &device);
+    let enc = model.encode(bev, status, None);
+    let det = model.detections(enc.env).expect("the head is on");
+    assert_eq!(det.boxes.dims(), [3, 7, detection::BOX_DIMS]);
+    assert_eq!(det.logits.dims(), [3, 7, detection::OBJECT_CLASSES + 1]);
+    assert!(to_vec(det.boxes).iter().all(|v| v.is_finite()));
 }

@@ -14,7 +14,7 @@ use crate::checkpoint::{self, latest_checkpoint, read_state, CheckpointError, MO
 use crate::data::{DataError, ExampleSource};
 use crate::infer::{plan_greedy, plan_samples, InferError, SampleRequest, SceneInputs};
 use crate::model::TisaPlanner;
-use indicatif::{ProgressBar, ProgressStyle};
+use crate::train::progress_bar;
 use select::{select_multi, select_naive, CandidateScore, Objective, SelectConfig};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -212,7 +212,12 @@ pub fn generate_prefs(
     };
     let mut writer = PrefsWriter::open(out, &meta)?;
     let resumed_at = writer.done;
-    let bar = progress_bar(opts.progress, scenes, resumed_at);
+    let bar = progress_bar(
+        opts.progress,
+        scenes,
+        resumed_at,
+        "{elapsed_precise} [{bar:30}] {pos}/{len} scenes {msg} (eta {eta})",
+    );
     let scorer = PdmScorer::default();
     let started = Instant::now();
     let threads = opts.threads.max(1);
@@ -252,20 +257,6 @@ pub fn generate_prefs(
         elapsed_s: elapsed,
         scenes_per_s: (scenes - resumed_at) as f64 / elapsed.max(1e-9),
     })
-}
-
-fn progress_bar(show: bool, total: usize, done: usize) -> ProgressBar {
-    if !show {
-        return ProgressBar::hidden();
-    }
-    let bar = ProgressBar::new(total as u64);
-    if let Ok(style) = ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} scenes {msg} (eta {eta})")
-        .map(|s| s.progress_chars("=> "))
-    {
-        bar.set_style(style);
-    }
-    bar.set_position(done as u64);
-    bar
 }
 
 /// What the candidates of a preference file look like and which pairs they give.

@@ -3,7 +3,7 @@ use crate::checkpoint::load_model;
 use crate::data::InMemory;
 use crate::metrics::read_metrics;
 use crate::synthetic;
-use burn::store::ModuleSnapshot;
+use crate::test_scenes::weights;
 
 fn tiny(steps: usize, checkpoint_every: usize, threads: usize) -> Preset {
     let mut p = Preset::builtin("tiny").unwrap();
@@ -17,17 +17,6 @@ fn tiny(steps: usize, checkpoint_every: usize, threads: usize) -> Preset {
 
 fn source(p: &Preset, n: usize) -> Arc<dyn ExampleSource> {
     Arc::new(InMemory(synthetic::examples(&p.model, 11, n)))
-}
-
-fn weights(run: &Path) -> Vec<(String, Vec<u8>)> {
-    let (_, model) = load_model(run).unwrap();
-    let mut out: Vec<(String, Vec<u8>)> = model
-        .collect(None, None, false)
-        .into_iter()
-        .map(|t| (t.name.clone(), t.to_bytes().unwrap().to_vec()))
-        .collect();
-    out.sort();
-    out
 }
 
 #[test]
@@ -94,4 +83,34 @@ fn killed_and_resumed_equals_uninterrupted() {
         .to_string();
     assert!(err.contains("d_model: 32 ≠ 64"), "{err}");
     let _ = std::fs::remove_dir_all(&base);
+}
+
+#[test]
+fn tiny_with_detection_trains_and_its_detection_loss_falls() {
+    let dir = std::env::temp_dir().join(format!("tisa-train-detection-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut p = tiny(40, 40, 2);
+    p.model.detection = true;
+    p.model.detection_queries = 8;
+    p.train.lr = 3e-3;
+    p.train.det_weight = 1.0;
+    let report = train(&dir, &p, "synthetic", source(&p, 64), &TrainOptions::default()).unwrap();
+    assert_eq!(report.steps_done, 40);
+    let m = read_metrics(&dir.join(checkpoint::METRICS_FILE)).unwrap();
+    let det: Vec<f64> = m.iter().map(|r| r.det.expect("detection loss logged")).collect();
+    let first: f64 = det[..5].iter().sum::<f64>() / 5.0;
+    let last: f64 = det[35..].iter().sum::<f64>() / 5.0;
+    assert!(last < 0.7 * first, "detection loss went from {first} to {last}");
+    assert!(m.iter().all(|r| r.det_class.is_some() && r.det_box.is_some()));
+    // The total counts it at its weight.
+    let r = &m[39];
+    let det = r.det.unwrap_or_default();
+    assert!(
+        (r.loss - (r.ce + p.train.seg_weight * r.seg + det)).abs() < 1e-3 * r.loss,
+        "{r:?}"
+    );
+    // The checkpoint holds the head and loads back.
+    let (config, model) = load_model(&dir).unwrap();
+    assert!(config.detection && model.det_head.is_some());
+    let _ = std::fs::remove_dir_all(&dir);
 }
