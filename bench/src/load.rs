@@ -102,6 +102,24 @@ impl LoadReport {
     }
 }
 
+/// Batches served, and plan requests in them, from a server's `/metrics` text (cumulative since
+/// its start; `None` for a server without the batch histogram).
+pub fn batch_counts(metrics: &str) -> Option<(u64, u64)> {
+    let value = |name: &str| {
+        metrics
+            .lines()
+            .find_map(|l| l.strip_prefix(name)?.strip_prefix(' ')?.trim().parse::<u64>().ok())
+    };
+    Some((value("tisa_batch_requests_count")?, value("tisa_batch_requests_sum")?))
+}
+
+/// The mean requests per batch between two `/metrics` readings.
+pub fn mean_batch(before: &str, after: &str) -> Option<f64> {
+    let (b0, r0) = batch_counts(before)?;
+    let (b1, r1) = batch_counts(after)?;
+    (b1 > b0).then(|| (r1 - r0) as f64 / (b1 - b0) as f64)
+}
+
 /// Runs the load and waits for every client thread.
 pub fn run(cfg: &LoadConfig) -> LoadReport {
     let issued = Arc::new(AtomicUsize::new(0));
@@ -182,6 +200,17 @@ mod tests {
         };
         let c = local.checked().unwrap();
         assert_eq!((c.concurrency, c.duration), (MAX_CONCURRENCY, MAX_DURATION));
+    }
+
+    #[test]
+    fn mean_batch_from_two_readings() {
+        let m = |batches: u64, requests: u64| {
+            format!("tisa_batch_requests_bucket{{le=\"1\"}} 3\ntisa_batch_requests_sum {requests}\ntisa_batch_requests_count {batches}\n")
+        };
+        assert_eq!(batch_counts(&m(4, 10)), Some((4, 10)));
+        assert_eq!(mean_batch(&m(4, 10), &m(14, 70)), Some(6.0));
+        assert_eq!(mean_batch(&m(4, 10), &m(4, 10)), None);
+        assert_eq!(batch_counts("tisa_in_flight 0"), None);
     }
 
     #[test]

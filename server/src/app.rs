@@ -1,11 +1,13 @@
 //! The HTTP application: routes, the plan handler with its limits, health, model, metrics.
+//! A validated plan request is planned on its own, or, with batching on, handed to the batcher.
 
+use crate::batcher::{Batched, Batcher, Job};
 use crate::config::ServerConfig;
 use crate::error::ApiError;
 use crate::inputs::{encoder_input, input_shapes};
-use crate::metrics::{Metrics, Stage};
+use crate::metrics::{BatchingInfo, Metrics, Stage};
 use crate::model::ModelFiles;
-use crate::planner::{PlanError, PlanOutput, PlanSpec, Planner};
+use crate::planner::{PlanError, PlanSpec, Planner};
 use crate::request::{self, InputShapes};
 use crate::response::{PlanReply, ReplyContext, SamplingReply, TimingReply};
 use crate::runtime::Runtime;
@@ -31,7 +33,10 @@ pub struct App {
     pub config: ServerConfig,
     pub metrics: Metrics,
     admission: Arc<Semaphore>,
-    workers: Arc<Semaphore>,
+    /// One permit per plan computed at once (a batch takes one).
+    pub(crate) workers: Arc<Semaphore>,
+    /// `None` when batching is off.
+    batcher: Option<Batcher>,
 }
 
 impl App {
@@ -41,8 +46,12 @@ impl App {
             horizon: model.manifest.horizon,
         };
         let shapes = input_shapes(&model);
-        let metrics = Metrics::new(model.model_id(), runtime.kind().name());
+        let metrics = Metrics::new(model.model_id(), runtime.kind().name()).with_batching(BatchingInfo {
+            window_seconds: config.batching.window.as_secs_f64(),
+            max_rows: config.batching.max_rows.max(1),
+        });
         Arc::new(App {
+            batcher: config.batching.enabled().then(|| Batcher::new(config.batching)),
             admission: Arc::new(Semaphore::new(config.max_in_flight)),
             workers: Arc::new(Semaphore::new(config.workers.max(1))),
             model,
@@ -108,6 +117,10 @@ async fn healthz(State(app): State<Arc<App>>) -> Json<serde_json::Value> {
         "model_id": app.model.model_id(),
         "runtime": app.runtime.kind().name(),
         "in_flight": app.metrics.in_flight(),
+        "batching": app.batcher.as_ref().map(|b| serde_json::json!({
+            "window_us": b.config().window.as_micros() as u64,
+            "max_rows": b.config().max_rows,
+        })),
     }))
 }
 
@@ -232,15 +245,6 @@ async fn compute(app: Arc<App>, body: Bytes, cancel: Arc<AtomicBool>, start: Ins
     app.metrics.observe(Stage::Decode, decode_ms / 1e3);
     app.metrics.observe(Stage::Features, features_ms / 1e3);
 
-    let queued = Instant::now();
-    let permit = app
-        .workers
-        .clone()
-        .acquire_owned()
-        .await
-        .map_err(|_| ApiError::internal("the worker pool is closed"))?;
-    let queue_ms = ms(queued);
-    app.metrics.observe(Stage::Queue, queue_ms / 1e3);
     let spec = PlanSpec {
         input,
         initial_speed: status.speed(),
@@ -248,26 +252,20 @@ async fn compute(app: Arc<App>, body: Bytes, cancel: Arc<AtomicBool>, start: Ins
         sampling: req.sampling,
         seed: req.seed,
     };
-    let a = app.clone();
-    let out: PlanOutput = tokio::task::spawn_blocking(move || {
-        let _permit = permit;
-        a.planner.plan(&*a.runtime, &spec, &|| cancel.load(Ordering::Relaxed))
-    })
-    .await
-    .map_err(join_error)?
-    .map_err(|e| match e {
+    let planned = match &app.batcher {
+        Some(batcher) => batched(&app, batcher, spec, cancel).await?,
+        None => alone(&app, spec, cancel).await?,
+    };
+    app.metrics.observe(Stage::Queue, planned.queue_ms / 1e3);
+    let out = planned.result.map_err(|e| match e {
         PlanError::Cancelled(_) => ApiError::new(StatusCode::GATEWAY_TIMEOUT, "request", e.to_string()),
         other => ApiError::internal(other.to_string()),
     })?;
-    app.metrics.observe(Stage::Encoder, out.timing.encoder_ms / 1e3);
-    for s in &out.timing.steps_ms {
-        app.metrics.observe(Stage::Step, s / 1e3);
-    }
     app.metrics.observe(Stage::Sampling, out.timing.sampling_ms / 1e3);
     let timing = TimingReply {
         decode: decode_ms,
         features: features_ms,
-        queue: queue_ms,
+        queue: planned.queue_ms,
         total: ms(start),
         ..Default::default()
     };
@@ -280,8 +278,62 @@ async fn compute(app: Arc<App>, body: Bytes, cancel: Arc<AtomicBool>, start: Ins
             horizon: app.planner.horizon,
             sampling: SamplingReply::new(req.sampling, req.seed, req.samples),
             timing,
+            batch_window_ms: app.batcher.as_ref().map(|_| planned.window_ms),
         },
     ))
+}
+
+/// Plans the request on its own, on a worker.
+async fn alone(app: &Arc<App>, spec: PlanSpec, cancel: Arc<AtomicBool>) -> Result<Batched, ApiError> {
+    let queued = Instant::now();
+    let permit = app
+        .workers
+        .clone()
+        .acquire_owned()
+        .await
+        .map_err(|_| ApiError::internal("the worker pool is closed"))?;
+    let queue_ms = ms(queued);
+    let a = app.clone();
+    let result = tokio::task::spawn_blocking(move || {
+        let _permit = permit;
+        a.planner.plan(&*a.runtime, &spec, &|| cancel.load(Ordering::Relaxed))
+    })
+    .await
+    .map_err(join_error)?;
+    if let Ok(out) = &result {
+        app.metrics.observe_batch(1, out.batch.rows);
+        app.metrics.observe(Stage::Encoder, out.timing.encoder_ms / 1e3);
+        for s in &out.timing.steps_ms {
+            app.metrics.observe(Stage::Step, s / 1e3);
+        }
+    }
+    Ok(Batched {
+        result,
+        window_ms: 0.0,
+        queue_ms,
+    })
+}
+
+/// Hands the request to the batcher and waits for its answer.
+async fn batched(
+    app: &Arc<App>,
+    batcher: &Batcher,
+    spec: PlanSpec,
+    cancel: Arc<AtomicBool>,
+) -> Result<Batched, ApiError> {
+    let (reply, answer) = tokio::sync::oneshot::channel();
+    let job = Job {
+        spec,
+        cancel,
+        arrived: tokio::time::Instant::now(),
+        reply,
+    };
+    batcher.submit(app, job).map_err(ApiError::internal)?;
+    let b = answer
+        .await
+        .map_err(|_| ApiError::internal("the planning task failed"))?;
+    app.metrics.observe(Stage::Window, b.window_ms / 1e3);
+    Ok(b)
 }
 
 #[cfg(test)]

@@ -1,6 +1,7 @@
-//! The server's settings: address, workers, limits.
+//! The server's settings: address, workers, limits, batching.
 
 use crate::request::RequestLimits;
+use crate::runtime::RuntimeKind;
 use std::net::SocketAddr;
 use std::time::Duration;
 
@@ -17,6 +18,51 @@ pub struct ServerConfig {
     /// The `Retry-After` of a 503, seconds.
     pub retry_after_s: u64,
     pub limits: RequestLimits,
+    pub batching: BatchConfig,
+}
+
+/// Dynamic batching: plan requests that arrive within `window` of the first of them share one
+/// encoder call and one step loop, up to `max_rows` decoder rows (the samples of all of them).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BatchConfig {
+    /// How long the first request of a batch waits for others (0: only those already waiting).
+    pub window: Duration,
+    /// Decoder rows of a batch at most; 1 turns batching off. A request with more samples than
+    /// this is planned alone.
+    pub max_rows: usize,
+}
+
+impl BatchConfig {
+    pub const OFF: BatchConfig = BatchConfig {
+        window: Duration::ZERO,
+        max_rows: 1,
+    };
+
+    pub fn enabled(&self) -> bool {
+        self.max_rows > 1
+    }
+
+    /// What pays with each runtime, measured with 16 loopback clients on 2 cores (bench/RESULTS.md):
+    /// ONNX Runtime serves about 1.6× the plans per second when requests already waiting for a
+    /// worker share one batch, so it batches up to 16 rows without waiting (window 0: a lone
+    /// request is not delayed). tract gains nothing (its steps scale badly with the batch, its
+    /// encoder dominates) and is not batch-invariant, so it does not batch.
+    pub fn default_for(kind: RuntimeKind) -> BatchConfig {
+        match kind {
+            RuntimeKind::Ort => BatchConfig {
+                window: Duration::ZERO,
+                max_rows: 16,
+            },
+            RuntimeKind::Tract => BatchConfig::OFF,
+        }
+    }
+}
+
+/// Off: a config built without naming its runtime does not batch.
+impl Default for BatchConfig {
+    fn default() -> Self {
+        BatchConfig::OFF
+    }
 }
 
 impl Default for ServerConfig {
@@ -30,6 +76,21 @@ impl Default for ServerConfig {
             max_body_bytes: 64 << 20,
             retry_after_s: 1,
             limits: RequestLimits::default(),
+            batching: BatchConfig::default(),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn batching_defaults_follow_the_runtime() {
+        assert!(!ServerConfig::default().batching.enabled());
+        assert!(!BatchConfig::default_for(RuntimeKind::Tract).enabled());
+        let ort = BatchConfig::default_for(RuntimeKind::Ort);
+        assert!(ort.enabled());
+        assert_eq!(ort.window, Duration::ZERO);
     }
 }

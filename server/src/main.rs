@@ -1,13 +1,17 @@
-//! `tisa-server --model DIR [--runtime tract|ort] [--addr 127.0.0.1:8080] [--ort-lib PATH]`
+//! `tisa-server --model DIR [--runtime tract|ort] [--addr 127.0.0.1:8080] [--ort-lib PATH]
+//! [--max-batch ROWS --batch-window-us US]`
 
 use clap::Parser;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::time::Duration;
 use tisa_server::app::App;
-use tisa_server::config::ServerConfig;
+use tisa_server::config::{BatchConfig, ServerConfig};
+use tisa_server::inputs::input_shapes;
+use tisa_server::invariance;
 use tisa_server::model::ModelFiles;
-use tisa_server::runtime::{self, RuntimeKind, RuntimeOptions};
+use tisa_server::planner::Planner;
+use tisa_server::runtime::{self, Runtime, RuntimeKind, RuntimeOptions};
 
 /// Serves a TISA planner: POST /v1/plan, GET /healthz, /v1/model, /metrics, /openapi.json.
 #[derive(Debug, Parser)]
@@ -42,6 +46,19 @@ struct Cli {
     /// Threads inside one graph run (ORT only; tract runs a graph on one thread).
     #[arg(long, default_value_t = 1)]
     intra_threads: usize,
+    /// Dynamic batching: plan requests arriving close together share one encoder call and one
+    /// step loop, up to this many decoder rows (the samples of all of them). 1: off. Default: 16
+    /// with ort (where it pays, if the start-up probe finds it exact), off with tract.
+    #[arg(long)]
+    max_batch: Option<usize>,
+    /// With batching: how long the first request of a batch waits for others, microseconds
+    /// (0: batch only the requests already waiting for a worker, delaying none).
+    #[arg(long, default_value_t = 0)]
+    batch_window_us: u64,
+    /// Batch even when the runtime's answers depend on the batch (the start-up probe found a
+    /// request whose plan changed in its last bits when batched; tract does this).
+    #[arg(long)]
+    batch_inexact: bool,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -59,6 +76,16 @@ fn main() -> anyhow::Result<()> {
         ..defaults
     };
     config.limits.max_samples = cli.max_samples.max(1);
+    config.batching = match cli.max_batch {
+        Some(rows) => BatchConfig {
+            window: Duration::from_micros(cli.batch_window_us),
+            max_rows: rows.max(1),
+        },
+        None => BatchConfig {
+            window: Duration::from_micros(cli.batch_window_us),
+            ..BatchConfig::default_for(cli.runtime)
+        },
+    };
 
     let model =
         ModelFiles::load(&cli.model).map_err(|e| anyhow::anyhow!("refusing model {}: {e}", cli.model.display()))?;
@@ -78,6 +105,14 @@ fn main() -> anyhow::Result<()> {
         "graphs loaded and optimised in {:.0} ms",
         started.elapsed().as_secs_f64() * 1e3
     );
+    config.batching = settle_batching(&cli, &model, &*rt, config.batching)?;
+    if config.batching.enabled() {
+        tracing::info!(
+            "batching: up to {} rows, window {} µs",
+            config.batching.max_rows,
+            config.batching.window.as_micros()
+        );
+    }
     let app = App::new(model, rt, config.clone());
     let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
     runtime.block_on(async move {
@@ -87,4 +122,39 @@ fn main() -> anyhow::Result<()> {
         tracing::info!("stopped");
         Ok::<_, anyhow::Error>(())
     })
+}
+
+/// Batching only where it is exact (the probe of `invariance`), unless `--batch-inexact`; when it
+/// is not and batching was not asked for, it is turned off rather than refused.
+fn settle_batching(
+    cli: &Cli,
+    model: &ModelFiles,
+    rt: &dyn Runtime,
+    batching: BatchConfig,
+) -> anyhow::Result<BatchConfig> {
+    if !batching.enabled() {
+        return Ok(batching);
+    }
+    let planner = Planner {
+        bins: model.manifest.actions.clone(),
+        horizon: model.manifest.horizon,
+    };
+    let name = cli.runtime.name();
+    match invariance::check(&planner, rt, &invariance::probe_specs(&input_shapes(model))) {
+        Ok(()) => {
+            tracing::info!("batching is exact with {name}: batched answers are bit-identical");
+            Ok(batching)
+        }
+        Err(e) if cli.batch_inexact => {
+            tracing::warn!("batching with {name} is not exact ({e}): a batched answer may differ from the unbatched one in its last bits");
+            Ok(batching)
+        }
+        Err(e) if cli.max_batch.is_none() => {
+            tracing::warn!("not batching: with {name} it would change answers ({e})");
+            Ok(BatchConfig::OFF)
+        }
+        Err(e) => anyhow::bail!(
+            "batching would change answers with {name}: {e}; serve without --max-batch, with --runtime ort, or pass --batch-inexact"
+        ),
+    }
 }

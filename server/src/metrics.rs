@@ -1,5 +1,6 @@
 //! Prometheus metrics: requests by route and status, in-flight requests, latency histograms per
-//! stage. Rendered as the Prometheus text format (0.0.4) by `GET /metrics`.
+//! stage, and the sizes of the batches planned. Rendered as the Prometheus text format (0.0.4) by
+//! `GET /metrics`.
 
 use std::collections::BTreeMap;
 use std::fmt::Write;
@@ -15,8 +16,11 @@ pub enum Stage {
     Features,
     /// Waiting for a planning worker.
     Queue,
+    /// Waiting for the batch to close (dynamic batching only).
+    Window,
+    /// One encoder call (once per batch when batching).
     Encoder,
-    /// One decoder step (observed T times per plan).
+    /// One decoder step (observed T times per plan, or per batch when batching).
     Step,
     /// Choosing actions and kinematics.
     Sampling,
@@ -25,10 +29,11 @@ pub enum Stage {
 }
 
 impl Stage {
-    pub const ALL: [Stage; 7] = [
+    pub const ALL: [Stage; 8] = [
         Stage::Decode,
         Stage::Features,
         Stage::Queue,
+        Stage::Window,
         Stage::Encoder,
         Stage::Step,
         Stage::Sampling,
@@ -40,6 +45,7 @@ impl Stage {
             Stage::Decode => "decode",
             Stage::Features => "features",
             Stage::Queue => "queue",
+            Stage::Window => "window",
             Stage::Encoder => "encoder",
             Stage::Step => "step",
             Stage::Sampling => "sampling",
@@ -53,10 +59,59 @@ const BUCKETS: [f64; 18] = [
     5e-5, 1e-4, 2.5e-4, 5e-4, 1e-3, 2.5e-3, 5e-3, 1e-2, 2.5e-2, 5e-2, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0,
 ];
 
+/// Bucket upper bounds of the batch sizes (requests, or decoder rows).
+const SIZE_BUCKETS: [usize; 10] = [1, 2, 4, 8, 16, 32, 64, 128, 256, 512];
+
 struct Histogram {
     counts: [AtomicU64; BUCKETS.len()],
     count: AtomicU64,
     sum_ns: AtomicU64,
+}
+
+/// A histogram of whole numbers (batch sizes).
+struct SizeHistogram {
+    counts: [AtomicU64; SIZE_BUCKETS.len()],
+    count: AtomicU64,
+    sum: AtomicU64,
+}
+
+impl SizeHistogram {
+    fn new() -> Self {
+        SizeHistogram {
+            counts: std::array::from_fn(|_| AtomicU64::new(0)),
+            count: AtomicU64::new(0),
+            sum: AtomicU64::new(0),
+        }
+    }
+
+    fn observe(&self, n: usize) {
+        if let Some(i) = SIZE_BUCKETS.iter().position(|&b| n <= b) {
+            self.counts[i].fetch_add(1, Ordering::Relaxed);
+        }
+        self.count.fetch_add(1, Ordering::Relaxed);
+        self.sum.fetch_add(n as u64, Ordering::Relaxed);
+    }
+
+    fn render(&self, out: &mut String, name: &str, help: &str) {
+        let _ = writeln!(out, "# HELP {name} {help}\n# TYPE {name} histogram");
+        let mut cumulative = 0;
+        for (b, c) in SIZE_BUCKETS.iter().zip(&self.counts) {
+            cumulative += c.load(Ordering::Relaxed);
+            let _ = writeln!(out, "{name}_bucket{{le=\"{b}\"}} {cumulative}");
+        }
+        let count = self.count.load(Ordering::Relaxed);
+        let _ = writeln!(out, "{name}_bucket{{le=\"+Inf\"}} {count}");
+        let _ = writeln!(out, "{name}_sum {}", self.sum.load(Ordering::Relaxed));
+        let _ = writeln!(out, "{name}_count {count}");
+    }
+}
+
+/// The batching settings, as `/metrics` shows them.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BatchingInfo {
+    pub window_seconds: f64,
+    /// 1: batching is off.
+    pub max_rows: usize,
 }
 
 impl Histogram {
@@ -82,6 +137,9 @@ pub struct Metrics {
     requests: Mutex<BTreeMap<(String, u16), u64>>,
     in_flight: AtomicI64,
     stages: Vec<Histogram>,
+    batch_requests: SizeHistogram,
+    batch_rows: SizeHistogram,
+    batching: BatchingInfo,
     model_id: String,
     runtime: String,
 }
@@ -92,9 +150,27 @@ impl Metrics {
             requests: Mutex::new(BTreeMap::new()),
             in_flight: AtomicI64::new(0),
             stages: Stage::ALL.iter().map(|_| Histogram::new()).collect(),
+            batch_requests: SizeHistogram::new(),
+            batch_rows: SizeHistogram::new(),
+            batching: BatchingInfo {
+                window_seconds: 0.0,
+                max_rows: 1,
+            },
             model_id: model_id.to_string(),
             runtime: runtime.to_string(),
         }
+    }
+
+    /// The batching settings to report.
+    pub fn with_batching(mut self, batching: BatchingInfo) -> Metrics {
+        self.batching = batching;
+        self
+    }
+
+    /// One planning call: how many requests it served, how many decoder rows it ran.
+    pub fn observe_batch(&self, requests: usize, rows: usize) {
+        self.batch_requests.observe(requests);
+        self.batch_rows.observe(rows);
     }
 
     pub fn count_request(&self, route: &str, status: u16) {
@@ -177,6 +253,26 @@ impl Metrics {
             );
             let _ = writeln!(out, "tisa_stage_seconds_count{{stage=\"{name}\"}} {count}");
         }
+        let _ = writeln!(
+            out,
+            "# HELP tisa_batch_window_seconds How long a plan request waits for others to batch with.\n# TYPE tisa_batch_window_seconds gauge\ntisa_batch_window_seconds {}",
+            self.batching.window_seconds
+        );
+        let _ = writeln!(
+            out,
+            "# HELP tisa_batch_max_rows Decoder rows of a batch at most (1: batching off).\n# TYPE tisa_batch_max_rows gauge\ntisa_batch_max_rows {}",
+            self.batching.max_rows
+        );
+        self.batch_requests.render(
+            &mut out,
+            "tisa_batch_requests",
+            "Plan requests served by one encoder call and step loop.",
+        );
+        self.batch_rows.render(
+            &mut out,
+            "tisa_batch_rows",
+            "Decoder rows of one step loop (samples of all its requests).",
+        );
         out
     }
 }
@@ -204,5 +300,27 @@ mod tests {
         assert!(text.contains("tisa_stage_seconds_count{stage=\"step\"} 0"));
         assert!(text.contains("tisa_model_info{model_id=\"tiny-1\",runtime=\"tract\"} 1"));
         assert_eq!(m.requests("/v1/plan", 200), 2);
+        assert!(text.contains("tisa_batch_max_rows 1"));
+        assert!(text.contains("tisa_batch_requests_count 0"));
+    }
+
+    #[test]
+    fn batch_sizes_are_counted() {
+        let m = Metrics::new("m", "ort").with_batching(BatchingInfo {
+            window_seconds: 0.001,
+            max_rows: 16,
+        });
+        m.observe_batch(1, 1);
+        m.observe_batch(3, 10);
+        m.observe(Stage::Window, 0.0005);
+        let text = m.render();
+        assert!(text.contains("tisa_batch_window_seconds 0.001"));
+        assert!(text.contains("tisa_batch_max_rows 16"));
+        assert!(text.contains("tisa_batch_requests_bucket{le=\"2\"} 1"));
+        assert!(text.contains("tisa_batch_requests_bucket{le=\"4\"} 2"));
+        assert!(text.contains("tisa_batch_requests_sum 4"));
+        assert!(text.contains("tisa_batch_rows_bucket{le=\"8\"} 1"));
+        assert!(text.contains("tisa_batch_rows_bucket{le=\"16\"} 2"));
+        assert!(text.contains("tisa_stage_seconds_count{stage=\"window\"} 1"));
     }
 }

@@ -87,7 +87,9 @@ pub fn document() -> Value {
                 "candidates": {"type": "array", "items": {"$ref": "#/components/schemas/Trajectory"}, "description": "When samples > 1"},
                 "best": {"type": "integer"},
                 "sampling": {"type": "object"},
-                "timing_ms": {"type": "object", "description": "decode, features, queue, encoder, steps[], steps_total, sampling, plan, total"}
+                "timing_ms": {"type": "object", "description": "decode, features, queue, encoder, steps[], steps_total, sampling, plan, total"},
+                "batch": {"type": "object", "description": "With dynamic batching on: requests and rows planned together (encoder and steps in timing_ms are the batch's), window_ms waited for the batch to close", "properties": {
+                    "requests": {"type": "integer"}, "rows": {"type": "integer"}, "window_ms": {"type": "number"}}}
             }},
             "Error": {"type": "object", "properties": {"error": {"type": "object", "properties": {
                 "field": {"type": "string", "description": "Dotted path of the field at fault"}, "message": {"type": "string"}}}}}

@@ -86,6 +86,17 @@ pub struct TimingReply {
     pub total: f64,
 }
 
+/// How the plan shared its encoder call and step loop (present when the server batches).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BatchReply {
+    /// Requests planned together (1: alone); `timing_ms.encoder` and `steps` are the batch's.
+    pub requests: usize,
+    /// Decoder rows of the batch: the samples of all its requests.
+    pub rows: usize,
+    /// Milliseconds this request waited for its batch to close.
+    pub window_ms: f64,
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PlanReply {
     pub model_id: String,
@@ -103,6 +114,8 @@ pub struct PlanReply {
     pub best: usize,
     pub sampling: SamplingReply,
     pub timing_ms: TimingReply,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub batch: Option<BatchReply>,
 }
 
 /// What the handler knows besides the plan.
@@ -113,6 +126,8 @@ pub struct ReplyContext<'a> {
     pub horizon: Horizon,
     pub sampling: SamplingReply,
     pub timing: TimingReply,
+    /// With batching on: how long the request waited for its batch to close, ms.
+    pub batch_window_ms: Option<f64>,
 }
 
 impl PlanReply {
@@ -145,6 +160,11 @@ impl PlanReply {
             best: out.best,
             sampling: ctx.sampling,
             timing_ms: timing,
+            batch: ctx.batch_window_ms.map(|window_ms| BatchReply {
+                requests: out.batch.requests,
+                rows: out.batch.rows,
+                window_ms,
+            }),
         }
     }
 }
@@ -152,7 +172,7 @@ impl PlanReply {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::planner::PlanTiming;
+    use crate::planner::{BatchShare, PlanTiming};
     use tisa_core::kinematics::{Action, EgoState};
 
     #[test]
@@ -178,6 +198,7 @@ mod tests {
                 steps_ms: vec![1.0, 2.0],
                 ..Default::default()
             },
+            batch: BatchShare { requests: 3, rows: 5 },
         };
         let r = PlanReply::new(
             &out,
@@ -195,6 +216,7 @@ mod tests {
                     2,
                 ),
                 timing: TimingReply::default(),
+                batch_window_ms: Some(0.25),
             },
         );
         let v = serde_json::to_value(&r).unwrap();
@@ -204,6 +226,10 @@ mod tests {
         assert_eq!(v["candidates"].as_array().unwrap().len(), 2);
         assert_eq!(v["timing_ms"]["steps_total"], 3.0);
         assert_eq!(v["sampling"]["mode"], "sample");
+        assert_eq!(
+            v["batch"],
+            serde_json::json!({"requests": 3, "rows": 5, "window_ms": 0.25})
+        );
         let back: PlanReply = serde_json::from_value(v).unwrap();
         assert_eq!(back, r);
     }

@@ -45,6 +45,45 @@ impl Tensor {
         Tensor { shape, data }
     }
 
+    /// Concatenates tensors along axis 0; every part must have the same shape after axis 0.
+    pub fn stack(parts: &[&Tensor]) -> Result<Tensor, String> {
+        let first = parts.first().ok_or("nothing to stack")?;
+        let tail = first.shape.get(1..).ok_or("cannot stack scalars")?;
+        let mut rows = 0;
+        for p in parts {
+            if p.shape.get(1..) != Some(tail) {
+                return Err(format!("cannot stack {:?} with {:?}", p.shape, first.shape));
+            }
+            rows += p.shape[0];
+        }
+        let mut shape = first.shape.clone();
+        shape[0] = rows;
+        let mut data = Vec::with_capacity(parts.iter().map(|p| p.data.len()).sum());
+        for p in parts {
+            data.extend_from_slice(&p.data);
+        }
+        Ok(Tensor { shape, data })
+    }
+
+    /// A tensor whose row i is row `rows[i]` of this one (along axis 0).
+    pub fn gather_rows(&self, rows: &[usize]) -> Result<Tensor, String> {
+        let batch = self.batch();
+        let width = self.data.len().checked_div(batch).unwrap_or(0);
+        let mut data = Vec::with_capacity(width * rows.len());
+        for &r in rows {
+            if r >= batch {
+                return Err(format!("row {r} of a batch of {batch}"));
+            }
+            data.extend_from_slice(&self.data[r * width..(r + 1) * width]);
+        }
+        let mut shape = self.shape.clone();
+        if shape.is_empty() {
+            shape.push(1);
+        }
+        shape[0] = rows.len();
+        Ok(Tensor { shape, data })
+    }
+
     /// Puts a batch axis of 1 in front.
     pub fn with_batch_axis(mut self) -> Tensor {
         self.shape.insert(0, 1);
@@ -77,5 +116,21 @@ mod tests {
         assert_eq!(r.batch(), 3);
         assert_eq!(Tensor::zeros(vec![2, 0, 4]).data.len(), 0);
         assert_eq!(t.with_batch_axis().shape, vec![1, 1, 2]);
+    }
+
+    #[test]
+    fn stack_and_gather_move_whole_rows() {
+        let a = Tensor::new(vec![1, 2], vec![1.0, 2.0]).unwrap();
+        let b = Tensor::new(vec![2, 2], vec![3.0, 4.0, 5.0, 6.0]).unwrap();
+        let s = Tensor::stack(&[&a, &b]).unwrap();
+        assert_eq!(s.shape, vec![3, 2]);
+        assert_eq!(s.data, vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
+        assert!(Tensor::stack(&[&a, &Tensor::zeros(vec![1, 3])]).is_err());
+        assert!(Tensor::stack(&[]).is_err());
+        let g = s.gather_rows(&[2, 0, 0]).unwrap();
+        assert_eq!(g.shape, vec![3, 2]);
+        assert_eq!(g.data, vec![5.0, 6.0, 1.0, 2.0, 1.0, 2.0]);
+        assert_eq!(a.gather_rows(&[0, 0, 0]).unwrap(), a.repeat_batch(3));
+        assert!(s.gather_rows(&[3]).is_err());
     }
 }

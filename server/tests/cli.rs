@@ -35,6 +35,9 @@ fn help_lists_the_flags() {
         "--ort-lib",
         "--max-in-flight",
         "--timeout-ms",
+        "--max-batch",
+        "--batch-window-us",
+        "--batch-inexact",
     ] {
         assert!(text.contains(flag), "{flag}");
     }

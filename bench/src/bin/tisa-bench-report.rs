@@ -11,10 +11,10 @@ use std::sync::Arc;
 use std::time::Duration;
 use tisa_bench::floor::{floor_seconds, matmul_rate, memory_bandwidth, step_cost};
 use tisa_bench::latency::{cached_decode, encode_batch, encoder, median_of, one_step, plan, recomputed_decode};
-use tisa_bench::load::{percentile, run, LoadConfig};
+use tisa_bench::load::{mean_batch, percentile, run, LoadConfig};
 use tisa_core::sampling::Sampling;
 use tisa_server::app::App;
-use tisa_server::config::ServerConfig;
+use tisa_server::config::{BatchConfig, ServerConfig};
 use tisa_server::model::ModelFiles;
 use tisa_server::planner::{PlanSpec, Planner};
 use tisa_server::runtime::{self, Runtime, RuntimeKind, RuntimeOptions};
@@ -34,6 +34,12 @@ struct Cli {
     /// Seconds of the HTTP load per runtime (0: skip).
     #[arg(long, default_value_t = 5.0)]
     load_seconds: f64,
+    /// Also run the HTTP load with dynamic batching at each of these windows, µs (comma list).
+    #[arg(long, value_delimiter = ',')]
+    batch_windows_us: Vec<u64>,
+    /// Decoder rows of a batch at most, for --batch-windows-us.
+    #[arg(long, default_value_t = 16)]
+    max_batch: usize,
 }
 
 fn us(d: Duration) -> f64 {
@@ -267,12 +273,21 @@ fn main() -> anyhow::Result<()> {
         )?;
         writeln!(
             md,
-            "| runtime | workers | plans/s | p50 ms | p95 ms | p99 ms | errors |\n|---|---|---|---|---|---|---|"
+            "| runtime | workers | batching | plans/s | p50 ms | p95 ms | p99 ms | errors | mean batch |\n|---|---|---|---|---|---|---|---|---|"
         )?;
         let tokio_rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
-        for kind in [RuntimeKind::Tract, RuntimeKind::Ort] {
+        let mut batchings = vec![BatchConfig::OFF];
+        batchings.extend(cli.batch_windows_us.iter().map(|&w| BatchConfig {
+            window: Duration::from_micros(w),
+            max_rows: cli.max_batch.max(2),
+        }));
+        for (kind, batching) in [RuntimeKind::Tract, RuntimeKind::Ort]
+            .into_iter()
+            .flat_map(|k| batchings.iter().map(move |b| (k, *b)))
+        {
             let config = ServerConfig {
                 addr: "127.0.0.1:0".parse()?,
+                batching,
                 ..ServerConfig::default()
             };
             let Some(rt) = load_runtime(&model, kind, config.workers) else {
@@ -291,13 +306,25 @@ fn main() -> anyhow::Result<()> {
             }
             .checked()
             .map_err(|e| anyhow::anyhow!(e))?;
+            let metrics = || {
+                tisa_server::client::get(server.addr, "/metrics")
+                    .map(|r| r.text())
+                    .unwrap_or_default()
+            };
+            let before = metrics();
             let rep = run(&load);
+            let batch = mean_batch(&before, &metrics()).map_or("–".into(), |b| format!("{b:.2}"));
+            let label = if batching.enabled() {
+                format!("≤ {} rows, {} µs", batching.max_rows, batching.window.as_micros())
+            } else {
+                "off".into()
+            };
             let mut l = rep.latencies.clone();
             l.sort();
             let ms = |p| percentile(&l, p).as_secs_f64() * 1e3;
             writeln!(
                 md,
-                "| {} | {} | {:.1} | {:.2} | {:.2} | {:.2} | {} |",
+                "| {} | {} | {label} | {:.1} | {:.2} | {:.2} | {:.2} | {} | {batch} |",
                 kind.name(),
                 config.workers,
                 rep.throughput(),
@@ -309,7 +336,7 @@ fn main() -> anyhow::Result<()> {
             tokio_rt.block_on(server.shutdown())?;
         }
     }
-    writeln!(md, "\n## Not measured here\n\n- burn's step latency (the bench links no burn); TISA on vs off (needs a second export with `tisa: false`); dynamic batching (not built).")?;
+    writeln!(md, "\n## Not measured here\n\n- burn's step latency (the bench links no burn); TISA on vs off (needs a second export with `tisa: false`); dynamic batching unless `--batch-windows-us` is given (tract batches inexactly: see `tisa_server::invariance`).")?;
     if let Some(parent) = cli.out.parent() {
         std::fs::create_dir_all(parent)?;
     }

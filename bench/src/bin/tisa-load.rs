@@ -72,8 +72,21 @@ fn main() -> anyhow::Result<()> {
         cfg.addr,
         cfg.path
     );
+    let metrics = || {
+        tisa_server::client::get(cfg.addr, "/metrics")
+            .map(|r| r.text())
+            .unwrap_or_default()
+    };
+    let before = metrics();
     let report = run(&cfg);
-    println!("{}", report.summary());
+    let batch = tisa_bench::load::mean_batch(&before, &metrics());
+    println!(
+        "{}{}",
+        report.summary(),
+        batch
+            .map(|b| format!(" | mean batch {b:.2} requests"))
+            .unwrap_or_default()
+    );
     if cli.json {
         let mut l = report.latencies.clone();
         l.sort();
@@ -82,7 +95,7 @@ fn main() -> anyhow::Result<()> {
             "{}",
             serde_json::json!({"concurrency": cfg.concurrency, "ok": report.ok(), "failed": report.failed(), "transport_errors": report.errors,
                 "seconds": report.elapsed.as_secs_f64(), "throughput": report.throughput(), "p50_ms": ms(50.0), "p95_ms": ms(95.0), "p99_ms": ms(99.0),
-                "statuses": report.statuses})
+                "statuses": report.statuses, "mean_batch": batch})
         );
     }
     Ok(())
