@@ -1,7 +1,11 @@
 //! The planning loop: the encoder once, then T single steps with the KV cache. Each step's logits
 //! give an action (greedy or sampled, `tisa_core::sampling`), `tisa_core` kinematics (f64) give
 //! the next state, whose f32 form is the next step's `state` input. Several samples run as one
-//! batch; sample i draws from `sample_rng(seed, i)`, so a seed gives the same plan at any batch.
+//! batch; sample i draws from `sample_rng(seed, i)`, so the same request gives the same plan. Its
+//! random draws do not depend on the batch either, but a runtime's numbers may: ORT's rows are
+//! bit-identical at any batch size and position, tract's can differ in the last bits with the
+//! row's position (its matmul kernels treat edge rows differently), which is why the server
+//! batches requests only where the start-up probe (`invariance`) finds them exact.
 
 use crate::runtime::{Encoded, EncoderInput, Runtime, RuntimeError};
 use crate::tensor::Tensor;
