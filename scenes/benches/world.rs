@@ -43,6 +43,14 @@ fn sensors(c: &mut Criterion) {
             tisa_scenes::camera::render(&scenes[i], cam.camera.as_ref().expect("camera config"))
         })
     });
+    g.bench_function("all sensors: LiDAR + BEV + camera 1024x256", |b| {
+        b.iter(|| {
+            i = (i + 1) % scenes.len();
+            let bev = example::lidar_bev(&scenes[i], &cam);
+            let img = tisa_scenes::camera::render(&scenes[i], cam.camera.as_ref().expect("camera config"));
+            (bev, img)
+        })
+    });
     g.finish();
     c.bench_function("generate one scene", |b| {
         let mut seed = 0;

@@ -127,6 +127,14 @@ impl RayBox {
     pub(crate) fn may_hit(&self, az: f64) -> bool {
         tisa_core::se2::wrap_angle(az - self.az).abs() <= self.half_angle
     }
+
+    /// The nearest and farthest horizontal distance from `(x, y)` that a point of the box can
+    /// have (by its circumscribed circle), and its height.
+    pub(crate) fn reach_from(&self, x: f64, y: f64) -> (f64, f64, f64) {
+        let r = (self.cx - x).hypot(self.cy - y);
+        let radius = self.half_l.hypot(self.half_w);
+        ((r - radius).max(0.0), r + radius, self.height)
+    }
 }
 
 /// Slab test: the entry distance of the ray into the box, if it hits in front of the origin,

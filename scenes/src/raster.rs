@@ -33,8 +33,30 @@ impl EgoGrid {
     }
 
     /// The cell of an ego-frame position: the BEV raster's own layout, so the two align.
+    ///
+    /// The same arithmetic as `tisa_core::bev::grid_cell`, with `floor` replaced by a
+    /// truncating cast behind the range checks (equal for every non-negative quotient, and a
+    /// quotient is in range exactly when its floor is): without SSE4.1 `floor` is a library
+    /// call, and the camera makes several of these per pixel. A test pins the equality.
+    #[inline]
     pub fn cell(&self, x: f64, y: f64) -> Option<(usize, usize)> {
-        tisa_core::bev::grid_cell(self.size, self.resolution, x, y)
+        let r = self.size as f64 * self.resolution / 2.0;
+        let row = (r - x) / self.resolution;
+        let col = (r - y) / self.resolution;
+        let n = self.size as f64;
+        (row >= 0.0 && row < n && col >= 0.0 && col < n).then_some((row as usize, col as usize))
+    }
+
+    /// A cell lookup for many positions, without divisions.
+    pub fn finder(&self) -> CellFinder {
+        let n = self.size as f64;
+        CellFinder {
+            half: n * self.resolution / 2.0,
+            resolution: self.resolution,
+            inverse: 1.0 / self.resolution,
+            n,
+            slack: (n + 1.0) * 1e-12,
+        }
     }
 
     /// The value at an ego-frame position, 0 outside.
@@ -85,6 +107,7 @@ impl EgoGrid {
     /// measured from the polyline's start.
     pub fn stroke(&mut self, pts: &[P2], width: f64, dashed: bool, value: u8) {
         let step = (self.resolution * 0.5).min(width.max(0.05));
+        let find = self.finder();
         let mut s0 = 0.0;
         let r = self.range() + 1.0;
         for w in pts.windows(2) {
@@ -107,13 +130,54 @@ impl EgoGrid {
                 for m in 0..n_across {
                     let off = (m as f64 + 0.5) / n_across as f64 * width - width / 2.0;
                     let (x, y) = (a[0] + ux * t - uy * off, a[1] + uy * t + ux * off);
-                    if let Some((row, col)) = self.cell(x, y) {
+                    if let Some((row, col)) = find.cell(x, y) {
                         self.data[row * self.size + col] = value;
                     }
                 }
             }
             s0 += len;
         }
+    }
+}
+
+/// [`EgoGrid::cell`] with the divisions by the resolution turned into multiplications by its
+/// inverse. The product differs from the quotient by a few units in the last place, which only
+/// matters within that much of a cell edge; there the division decides, so the cell is always
+/// the one `EgoGrid::cell` gives (a test pins it).
+#[derive(Debug, Clone, Copy)]
+pub struct CellFinder {
+    half: f64,
+    resolution: f64,
+    inverse: f64,
+    n: f64,
+    /// Far above the product's error (≈ 3.4e-16 · quotient) over the whole grid.
+    slack: f64,
+}
+
+impl CellFinder {
+    /// The index along one axis of the offset `a` from the grid's far edge.
+    #[inline]
+    fn index(&self, a: f64) -> Option<usize> {
+        let q = a * self.inverse;
+        // Also rejects NaN; the quotient is outside too, as it is within rounding of q.
+        if !(q > -0.5 && q < self.n + 0.5) {
+            return None;
+        }
+        let whole = q as i64; // truncates; q is small here
+        let frac = q - whole as f64;
+        if frac.abs() < self.slack || frac > 1.0 - self.slack {
+            let q = a / self.resolution;
+            return (q >= 0.0 && q < self.n).then_some(q as usize);
+        }
+        // Not near an edge: the quotient is on the same side of every integer as q.
+        (q >= 0.0 && (whole as f64) < self.n).then_some(whole as usize)
+    }
+
+    #[inline]
+    pub fn cell(&self, x: f64, y: f64) -> Option<(usize, usize)> {
+        let row = self.index(self.half - x);
+        let col = self.index(self.half - y);
+        row.zip(col)
     }
 }
 
@@ -181,6 +245,34 @@ mod tests {
         assert_eq!(set, vec![(2, 3), (2, 4), (3, 3), (3, 4)]);
         assert_eq!(g.at(1.5, 0.5), 1);
         assert_eq!(g.at(-1.5, 0.5), 0);
+    }
+
+    #[test]
+    fn cell_agrees_with_the_bev_layout() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        for (size, res) in [(960, 0.1), (800, 0.1), (7, 0.3), (256, 0.25)] {
+            let g = EgoGrid::new(size, res);
+            let r = g.range();
+            // Random points, and points on and next to every cell boundary of a few lines.
+            let mut pts: Vec<(f64, f64)> = (0..20_000)
+                .map(|_| (rng.random_range(-1.2 * r..1.2 * r), rng.random_range(-1.2 * r..1.2 * r)))
+                .collect();
+            for k in 0..=size {
+                let b = r - k as f64 * res;
+                for e in [-1e-12, 0.0, 1e-12] {
+                    pts.push((b + e, 0.3 * b));
+                    pts.push((0.7 * b, b + e));
+                }
+            }
+            pts.extend([(-0.0, 0.0), (f64::NAN, 0.0), (0.0, f64::INFINITY)]);
+            let finder = g.finder();
+            for (x, y) in pts {
+                let want = tisa_core::bev::grid_cell(size, res, x, y);
+                assert_eq!(g.cell(x, y), want, "{x} {y}");
+                assert_eq!(finder.cell(x, y), want, "finder: {x} {y}");
+            }
+        }
     }
 
     #[test]
