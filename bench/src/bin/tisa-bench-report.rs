@@ -188,9 +188,8 @@ fn main() -> anyhow::Result<()> {
     writeln!(md, "- date: {}\n- machine: {}\n- model: `{}` (preset `{}`, d = {}, {} layers, cross-attention {}, TISA {}, {} env tokens) from `{}`", today(), machine(), model.model_id(), cfg.preset, cfg.d_model, cfg.decoder_layers, cfg.cross_attention, cfg.tisa, cfg.env_tokens(), dir.display())?;
     writeln!(
         md,
-        "- command: `cargo run --release -p tisa-bench --bin tisa-bench-report -- --model {} --reps {}`",
-        dir.display(),
-        cli.reps
+        "- command: `cargo run --release -p tisa-bench --bin tisa-bench-report -- {}`",
+        std::env::args().skip(1).collect::<Vec<_>>().join(" ")
     )?;
     writeln!(md, "- medians of {} runs after a warm-up; one thread per graph run (tract is built single-threaded; ORT with 1 intra-op thread)", cli.reps)?;
     writeln!(
