@@ -184,7 +184,7 @@ fn main() -> anyhow::Result<()> {
     let peak = peak_flops();
     let burn = BurnStep::new(&cfg, &input).map_err(|e| anyhow::anyhow!("burn: {e}"))?;
     let mut md = String::new();
-    writeln!(md, "# tisa-bench results\n")?;
+    writeln!(md, "# tisa-bench results: preset `{}`\n", cfg.preset)?;
     writeln!(md, "- date: {}\n- machine: {}\n- model: `{}` (preset `{}`, d = {}, {} layers, cross-attention {}, TISA {}, {} env tokens) from `{}`", today(), machine(), model.model_id(), cfg.preset, cfg.d_model, cfg.decoder_layers, cfg.cross_attention, cfg.tisa, cfg.env_tokens(), dir.display())?;
     writeln!(
         md,
