@@ -1,4 +1,4 @@
-//! `tisa-bench-report [--model DIR] [--tisa-off DIR] [--out bench/RESULTS.md] [--reps N]
+//! `tisa-bench-report [--model DIR] [--tisa-off DIR] [--out bench/RESULTS-<preset>.md] [--reps N]
 //! [--load-seconds S]`: measures, side by side in one run, per-step latency (tract, ORT and burn,
 //! batch 1/16/128, past 0…T-1) against the step's floor, TISA on vs off per step, the KV cache
 //! against `decoder_full` recompute, the encoder, whole plans at 1/16/128 samples, and
@@ -28,8 +28,10 @@ struct Cli {
     /// The model directory (default: TISA_BENCH_MODEL, else models/default).
     #[arg(long)]
     model: Option<PathBuf>,
-    #[arg(long, default_value = "bench/RESULTS.md")]
-    out: PathBuf,
+    /// Where the report goes (default: bench/RESULTS-<preset>.md; bench/RESULTS.md is the
+    /// hand-written summary over those).
+    #[arg(long)]
+    out: Option<PathBuf>,
     /// Repetitions per measurement (the median is reported).
     #[arg(long, default_value_t = 15)]
     reps: usize,
@@ -412,11 +414,15 @@ fn main() -> anyhow::Result<()> {
     if cli.batch_windows_us.is_empty() {
         writeln!(md, "\n## Not measured here\n\n- dynamic batching (give `--batch-windows-us`; tract batches inexactly: see `tisa_server::invariance`).")?;
     }
-    if let Some(parent) = cli.out.parent() {
+    let out = cli
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("bench/RESULTS-{}.md", cfg.preset)));
+    if let Some(parent) = out.parent() {
         std::fs::create_dir_all(parent)?;
     }
-    std::fs::write(&cli.out, &md)?;
+    std::fs::write(&out, &md)?;
     println!("{md}");
-    eprintln!("wrote {}", cli.out.display());
+    eprintln!("wrote {}", out.display());
     Ok(())
 }
