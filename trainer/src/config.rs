@@ -140,6 +140,19 @@ mod tests {
     use super::*;
 
     #[test]
+    fn ablation_presets_parse_validate_and_name_themselves_by_file() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("presets/ablations");
+        let mut seen = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            let p = Preset::load(path.to_str().unwrap()).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            assert_eq!(Some(p.model.preset.as_str()), path.file_stem().and_then(|s| s.to_str()));
+            seen += 1;
+        }
+        assert!(seen >= 5, "{seen} ablation presets");
+    }
+
+    #[test]
     fn builtin_presets_parse_and_validate() {
         for name in PRESET_NAMES {
             let p = Preset::builtin(name).unwrap();
