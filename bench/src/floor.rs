@@ -45,8 +45,10 @@ pub fn step_cost(cfg: &ModelConfig, batch: usize, past: usize) -> StepCost {
 }
 
 /// Bytes per second of reading a working set of `bytes` over and over (resident in the caches
-/// when it fits, as a step's weights are in steady state; from memory when it does not), with
-/// 32-byte loads and independent sums. An upper bound of what a kernel reading that much can get.
+/// when it fits, as a step's weights are in steady state; from memory when it does not), with 64
+/// independent sums the compiler vectorises (16-byte loads on the baseline target: about 32 bytes
+/// a cycle, more than any level past L1 delivers here, so beyond L1 the figure is the cache's or
+/// memory's own rate, which a kernel reading that much cannot beat).
 pub fn read_bandwidth(bytes: usize) -> f64 {
     let n = (bytes / 4).max(1 << 14).next_multiple_of(64);
     let v: Vec<f32> = (0..n).map(|i| (i % 7) as f32).collect();
