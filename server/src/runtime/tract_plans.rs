@@ -2,8 +2,9 @@
 //!
 //! The graphs leave `batch` and the sequence axes symbolic. tract optimises a graph far better
 //! when those sizes are known: it folds the shape arithmetic, picks matmul kernels for the real
-//! sizes and packs operands once. Measured on `models/default` (2-core Xeon, release): encoder
-//! at batch 1 7.6 → 2.2 ms, one step at batch 128 and past 3 23 → 11 ms. So each graph keeps its
+//! sizes and packs operands once. Measured (`bench/RESULTS.md`, 2-core Xeon): the encoder at
+//! batch 1 went 11.35 → 2.08 ms on the small preset and 2,012 → 726 ms on the paper preset, a
+//! batch-1 step 221 → 164 µs. So each graph keeps its
 //! decluttered symbolic model and makes one optimised plan per set of axis sizes it meets
 //! (batch 1 at load, the rest on first use), each with its own pool of states.
 //!
