@@ -27,27 +27,13 @@ fn benches(c: &mut Criterion) {
             b.iter_custom(|iters| (0..iters).map(|_| encoder(&*rt, &input).expect("encoder runs")).sum())
         });
         g.finish();
-        let mut g = c.benchmark_group(format!("step/{name}"));
-        g.sample_size(20)
-            .warm_up_time(Duration::from_millis(300))
-            .measurement_time(Duration::from_secs(2));
-        for batch in [1usize, 16, 128] {
-            let encoded = encode_batch(&*rt, &input, batch).expect("encoder runs");
-            for past in 0..steps {
-                g.bench_with_input(
-                    BenchmarkId::new(format!("batch{batch}"), format!("past{past}")),
-                    &past,
-                    |b, &past| {
-                        b.iter_custom(|iters| {
-                            (0..iters)
-                                .map(|_| one_step(&*rt, &encoded, past).expect("step runs"))
-                                .sum()
-                        })
-                    },
-                );
-            }
-        }
-        g.finish();
+        step_group(
+            c,
+            &format!("step/{name}"),
+            steps,
+            |batch| encode_batch(&*rt, &input, batch).expect("encoder runs"),
+            |encoded, past| one_step(&*rt, encoded, past).expect("step runs"),
+        );
     }
     let burn = match BurnStep::new(&model.manifest.config, &input) {
         Ok(b) => b,
@@ -56,23 +42,34 @@ fn benches(c: &mut Criterion) {
             return;
         }
     };
-    let mut g = c.benchmark_group("step/burn");
+    step_group(
+        c,
+        "step/burn",
+        steps,
+        |batch| burn.encoding(batch),
+        |encoded, past| burn.one_step(encoded, past).expect("burn step runs"),
+    );
+}
+
+/// One step's latency at batch 1, 16, 128 and every past length, for one way of running it.
+fn step_group<E>(
+    c: &mut Criterion,
+    group: &str,
+    steps: usize,
+    encode: impl Fn(usize) -> E,
+    step: impl Fn(&E, usize) -> Duration,
+) {
+    let mut g = c.benchmark_group(group);
     g.sample_size(20)
         .warm_up_time(Duration::from_millis(300))
         .measurement_time(Duration::from_secs(2));
     for batch in [1usize, 16, 128] {
-        let encoded = burn.encoding(batch);
+        let encoded = encode(batch);
         for past in 0..steps {
             g.bench_with_input(
                 BenchmarkId::new(format!("batch{batch}"), format!("past{past}")),
                 &past,
-                |b, &past| {
-                    b.iter_custom(|iters| {
-                        (0..iters)
-                            .map(|_| burn.one_step(&encoded, past).expect("burn step runs"))
-                            .sum()
-                    })
-                },
+                |b, &past| b.iter_custom(|iters| (0..iters).map(|_| step(&encoded, past)).sum()),
             );
         }
     }

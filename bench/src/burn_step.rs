@@ -52,8 +52,7 @@ impl BurnStep {
     }
 
     fn state(&self, batch: usize, k: usize) -> Tensor<2> {
-        let row = [4.0 * k as f32, 0.0, 8.0, 0.0];
-        let data: Vec<f32> = (0..batch).flat_map(|_| row).collect();
+        let data: Vec<f32> = crate::latency::straight(batch, k).into_iter().flatten().collect();
         Tensor::from_data(TensorData::new(data, [batch, 4]), &self.model.device())
     }
 

@@ -12,7 +12,8 @@ pub fn encode_batch(rt: &dyn Runtime, input: &EncoderInput, batch: usize) -> Res
     Ok(if batch > 1 { e.repeat_batch(batch) } else { e })
 }
 
-fn straight(batch: usize, k: usize) -> Vec<[f32; 4]> {
+/// The states of step `k` of a straight rollout at 8 m/s, for `batch` rows.
+pub fn straight(batch: usize, k: usize) -> Vec<[f32; 4]> {
     vec![[4.0 * k as f32, 0.0, 8.0, 0.0]; batch]
 }
 
