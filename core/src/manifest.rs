@@ -178,7 +178,8 @@ pub struct Graphs {
     pub decoder_full: GraphFile,
 }
 
-/// One parity measurement: a graph run in a runtime against the burn model.
+/// One parity measurement: a graph run in a runtime against the burn model. What each figure
+/// means is written beside the records, in [`Parity::measures`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ParityRecord {
     pub graph: String,
@@ -186,7 +187,30 @@ pub struct ParityRecord {
     /// `random` or `scenes`.
     pub inputs: String,
     pub cases: usize,
+    /// The largest |runtime − reference| over every output value and case.
     pub max_abs_diff: f64,
+    /// The largest |reference| over the same values.
+    pub max_abs_reference: f64,
+    /// max |Δ| / max |reference| of each output tensor, the largest over tensors and batches.
+    pub max_rel_diff: f64,
+}
+
+impl ParityRecord {
+    /// Whether the record is over logits (every graph but the encoder, whose outputs are
+    /// features held to a relative bound).
+    pub fn is_logits(&self) -> bool {
+        self.graph != "encoder"
+    }
+}
+
+/// The bounds the exporter held every record to (keys in the order the exporter has always
+/// written them).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct ParityCriteria {
+    pub encoder_max_rel_diff: f64,
+    /// What greedy plans must share across runtimes.
+    pub greedy_plans: String,
+    pub logits_max_abs_diff: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
@@ -195,6 +219,9 @@ pub struct Parity {
     /// Greedy plans whose 8 action indices agree in every runtime, out of `plans_compared`.
     pub plans_agreeing: usize,
     pub plans_compared: usize,
+    pub criteria: ParityCriteria,
+    /// What each record's figures mean, in words.
+    pub measures: String,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -326,6 +353,22 @@ mod tests {
             blocks_per_stage: vec![1, 1],
         };
         assert_eq!(small.stride(), 8);
+    }
+
+    #[test]
+    fn the_shipped_manifests_round_trip_through_the_schema_byte_for_byte() {
+        // Every field the exporter writes is in the schema, and every float reads back to the
+        // value written (serde_json's `float_roundtrip`; without it the action bins came back
+        // an ulp off): reading and writing again changes nothing.
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        for file in ["models/default/manifest.json", "import-check/golden/manifest.json"] {
+            let text = std::fs::read_to_string(root.join(file)).expect("a shipped manifest");
+            let m: Manifest = serde_json::from_str(&text).expect("parses");
+            let again = serde_json::to_string_pretty(&m).expect("serialises") + "\n";
+            assert!(again == text, "{file} does not round-trip");
+            assert!(m.parity.records.iter().all(|r| r.max_abs_reference > 0.0), "{file}");
+            assert_eq!(m.parity.criteria.logits_max_abs_diff, 1e-4, "{file}");
+        }
     }
 
     #[test]

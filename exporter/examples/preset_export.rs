@@ -65,19 +65,25 @@ fn main() -> ExitCode {
     match export_model(&model, std::path::Path::new(&args[1]), &opts) {
         Ok(r) => {
             let worst = r
-                .parity_figures
+                .manifest
+                .parity
+                .records
                 .iter()
                 .filter(|p| p.is_logits())
                 .map(|p| p.max_abs_diff)
                 .fold(0.0, f64::max);
             let enc = r
-                .parity_figures
+                .manifest
+                .parity
+                .records
                 .iter()
                 .filter(|p| !p.is_logits())
                 .map(|p| p.max_abs_diff)
                 .fold(0.0, f64::max);
             let enc_rel = r
-                .parity_figures
+                .manifest
+                .parity
+                .records
                 .iter()
                 .filter(|p| !p.is_logits())
                 .map(|p| p.max_rel_diff)

@@ -5,7 +5,7 @@ use crate::error::ExportError;
 use crate::graphs::{build_graphs, GraphSet};
 use crate::manifest::{build_manifest, manifest_json, model_id, MANIFEST_FILE, PRODUCER};
 use crate::onnx::{ModelMeta, Opset, DEFAULT_OPSET};
-use crate::parity::{self, Figure, ParityOptions};
+use crate::parity::{self, ParityOptions};
 use crate::runtime::{BurnModel, Engine};
 use crate::weights::from_burn::{batch_norm_eps, weights_of};
 use std::path::{Path, PathBuf};
@@ -64,8 +64,6 @@ pub struct ExportReport {
     /// Number of parameter values in the checkpoint.
     pub parameters: usize,
     pub manifest: Manifest,
-    /// The manifest's parity records with their relative figures (same order).
-    pub parity_figures: Vec<Figure>,
     pub timings: Timings,
 }
 
@@ -176,7 +174,7 @@ pub fn export_model(model: &TisaPlanner, out_dir: &Path, opts: &ExportOptions) -
         opts.parity.random_cases, opts.parity.plan_cases, opts.scene_cases
     ));
     let run = parity::check(&mut engines, &cfg, &opts.parity, &scenes)?;
-    for r in &run.figures {
+    for r in &run.parity.records {
         progress.say(&format!(
             "  {:<22} {:<12} {:<7} {:>4} cases  max |Δ| {:.2e}  max |ref| {:.2e}  rel {:.2e}",
             r.graph, r.runtime, r.inputs, r.cases, r.max_abs_diff, r.max_abs_reference, r.max_rel_diff
@@ -196,7 +194,7 @@ pub fn export_model(model: &TisaPlanner, out_dir: &Path, opts: &ExportOptions) -
 
     let manifest = build_manifest(&cfg, &id, opts.opset, &graphs, run.parity);
     manifest.check().map_err(ExportError::Config)?;
-    let text = manifest_json(&manifest, &run.figures)?;
+    let text = manifest_json(&manifest)?;
     write_atomic(&manifest_path, text.as_bytes())?;
     progress.say(&format!("wrote {} ({})", manifest_path.display(), id));
 
@@ -222,7 +220,6 @@ pub fn export_model(model: &TisaPlanner, out_dir: &Path, opts: &ExportOptions) -
         files,
         parameters,
         manifest,
-        parity_figures: run.figures,
         timings: Timings {
             load_s: 0.0,
             build_s,

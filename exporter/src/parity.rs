@@ -7,7 +7,7 @@ use crate::plan::{greedy_plans, memory_of};
 use crate::runtime::{find, Engine, Named, TensorF32};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use tisa_core::manifest::{Parity, ParityRecord};
+use tisa_core::manifest::{Parity, ParityCriteria, ParityRecord};
 use tisa_core::ModelConfig;
 
 /// The contract: max |Δ| of logits between any runtime and burn.
@@ -28,36 +28,6 @@ and batches (a norm-wise relative error, not element-wise). The reference is the
 (decoder_full for step-vs-decoder_full). Graphs are fed burn's own intermediate results \
 (step and decoder_full take burn's encoder outputs); plan(encoder+step) runs each runtime on its \
 own results, so it includes the encoder's rounding.";
-
-/// One parity measurement with its absolute and relative figures (the manifest's
-/// `ParityRecord` carries the absolute one; [`crate::manifest`] writes all three).
-#[derive(Debug, Clone, PartialEq)]
-pub struct Figure {
-    pub graph: String,
-    pub runtime: String,
-    pub inputs: String,
-    pub cases: usize,
-    pub max_abs_diff: f64,
-    pub max_abs_reference: f64,
-    pub max_rel_diff: f64,
-}
-
-impl Figure {
-    pub fn record(&self) -> ParityRecord {
-        ParityRecord {
-            graph: self.graph.clone(),
-            runtime: self.runtime.clone(),
-            inputs: self.inputs.clone(),
-            cases: self.cases,
-            max_abs_diff: self.max_abs_diff,
-        }
-    }
-
-    /// Whether the figure is over logits (every graph but the encoder).
-    pub fn is_logits(&self) -> bool {
-        self.graph != "encoder"
-    }
-}
 
 /// max |Δ|, max |reference| and their ratio over some tensors (ratios per tensor, then the max).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -252,10 +222,8 @@ fn chains_diff(a: &[TensorF32], b: &[TensorF32]) -> Diff {
 /// What a parity run measured.
 #[derive(Debug, Clone, Default)]
 pub struct ParityRun {
-    /// The manifest's records (absolute figures) and plan counts.
+    /// The manifest's records, plan counts and criteria.
     pub parity: Parity,
-    /// The same records with their relative figures, in the same order.
-    pub figures: Vec<Figure>,
     /// Greedy plans that differed: (inputs kind, case index, runtime).
     pub disagreements: Vec<String>,
 }
@@ -279,7 +247,7 @@ fn compare_batch(
     let chain_ref = step_chain(burn, cfg, &enc_ref, states)?;
     let full_ref = full_logits(burn, cfg, &enc_ref, states)?;
     let mut rec = |graph: &str, runtime: &str, d: Diff| {
-        run.figures.push(Figure {
+        run.parity.records.push(ParityRecord {
             graph: graph.into(),
             runtime: runtime.into(),
             inputs: kind.into(),
@@ -318,7 +286,7 @@ fn compare_batch(
         for (a, b) in plan_ref.step_logits.iter().zip(&p.step_logits) {
             worst = worst.max(Diff::of(a, b));
         }
-        run.figures.push(Figure {
+        run.parity.records.push(ParityRecord {
             graph: "plan(encoder+step)".into(),
             runtime: e.name().into(),
             inputs: kind.into(),
@@ -333,10 +301,10 @@ fn compare_batch(
     Ok(())
 }
 
-/// Merges figures of the same graph, runtime and inputs (cases add up, each max is kept).
-fn merge(figures: Vec<Figure>) -> Vec<Figure> {
-    let mut out: Vec<Figure> = Vec::new();
-    for r in figures {
+/// Merges records of the same graph, runtime and inputs (cases add up, each max is kept).
+fn merge(records: Vec<ParityRecord>) -> Vec<ParityRecord> {
+    let mut out: Vec<ParityRecord> = Vec::new();
+    for r in records {
         match out
             .iter_mut()
             .find(|o| o.graph == r.graph && o.runtime == r.runtime && o.inputs == r.inputs)
@@ -405,8 +373,13 @@ pub fn check(
         let states = random_states(cfg, n, &mut rng);
         compare_batch(engines, cfg, inputs, &states, "scenes", &mut run, true)?;
     }
-    run.figures = merge(std::mem::take(&mut run.figures));
-    run.parity.records = run.figures.iter().map(Figure::record).collect();
+    run.parity.records = merge(std::mem::take(&mut run.parity.records));
+    run.parity.criteria = ParityCriteria {
+        encoder_max_rel_diff: ENCODER_REL_TOLERANCE,
+        greedy_plans: "identical action indices in every runtime".into(),
+        logits_max_abs_diff: LOGIT_TOLERANCE,
+    };
+    run.parity.measures = MEASURES.into();
     Ok(run)
 }
 
@@ -421,7 +394,8 @@ pub fn enforce(run: &ParityRun) -> Result<(), ExportError> {
     // burn against itself (cached steps vs the whole sequence) first: when the reference cannot
     // agree with itself to the tolerance, the model is ill-conditioned, whatever the export does.
     if let Some(r) = run
-        .figures
+        .parity
+        .records
         .iter()
         .find(|r| r.runtime == "burn" && !within(r.max_abs_diff, LOGIT_TOLERANCE))
     {
@@ -433,7 +407,7 @@ pub fn enforce(run: &ParityRun) -> Result<(), ExportError> {
             r.max_abs_diff, r.max_rel_diff, r.inputs
         )));
     }
-    for r in &run.figures {
+    for r in &run.parity.records {
         let how = format!(
             "max |Δ| {:.3e}, max |reference| {:.3e}, relative {:.3e}",
             r.max_abs_diff, r.max_abs_reference, r.max_rel_diff
@@ -470,8 +444,8 @@ mod tests {
         TensorF32::new(vec![data.len()], data.to_vec()).unwrap()
     }
 
-    fn fig(graph: &str, runtime: &str, abs: f64, reference: f64) -> Figure {
-        Figure {
+    fn fig(graph: &str, runtime: &str, abs: f64, reference: f64) -> ParityRecord {
+        ParityRecord {
             graph: graph.into(),
             runtime: runtime.into(),
             inputs: "random".into(),
@@ -482,10 +456,12 @@ mod tests {
         }
     }
 
-    fn run_of(figures: Vec<Figure>) -> ParityRun {
+    fn run_of(records: Vec<ParityRecord>) -> ParityRun {
         ParityRun {
-            parity: Parity::default(),
-            figures,
+            parity: Parity {
+                records,
+                ..Parity::default()
+            },
             disagreements: Vec::new(),
         }
     }

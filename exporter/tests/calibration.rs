@@ -95,8 +95,7 @@ fn a_calibrated_deep_backbone_exports_with_relative_figures_in_the_manifest() {
         progress: false,
     };
     let r = export_model(&model, &out, &opts).expect("export");
-    assert_eq!(r.parity_figures.len(), r.manifest.parity.records.len());
-    for f in &r.parity_figures {
+    for f in &r.manifest.parity.records {
         if f.is_logits() {
             assert!(f.max_abs_diff <= LOGIT_TOLERANCE, "{f:?}");
         } else {
@@ -107,8 +106,8 @@ fn a_calibrated_deep_backbone_exports_with_relative_figures_in_the_manifest() {
     let text = std::fs::read_to_string(out.join("manifest.json")).expect("manifest");
     let v: serde_json::Value = serde_json::from_str(&text).expect("json");
     let records = v["parity"]["records"].as_array().expect("records");
-    assert_eq!(records.len(), r.parity_figures.len());
-    for (j, f) in records.iter().zip(&r.parity_figures) {
+    assert_eq!(records.len(), r.manifest.parity.records.len());
+    for (j, f) in records.iter().zip(&r.manifest.parity.records) {
         assert_eq!(j["graph"], f.graph.as_str());
         // serde_json parses floats to within an ulp or so
         let close = |key: &str, x: f64| {
@@ -127,7 +126,7 @@ fn a_calibrated_deep_backbone_exports_with_relative_figures_in_the_manifest() {
         .as_str()
         .expect("measures")
         .contains("max_rel_diff"));
-    // In the schema's key order, the additions beside the schema's fields.
+    // In the schema's key order.
     assert!(
         text.trim_start().starts_with("{\n  \"format_version\""),
         "{}",
@@ -135,6 +134,7 @@ fn a_calibrated_deep_backbone_exports_with_relative_figures_in_the_manifest() {
     );
     let r0 = text.find("\"max_abs_diff\"").expect("a record");
     assert!(r0 < text.find("\"max_abs_reference\"").expect("reference") && text.find("\"graph\"").expect("graph") < r0);
-    // The core schema still reads it.
-    tisa_core::manifest::Manifest::load(&out.join("manifest.json")).expect("loads");
+    // The core schema reads it back as written.
+    let back = tisa_core::manifest::Manifest::load(&out.join("manifest.json")).expect("loads");
+    assert_eq!(back.parity.criteria, r.manifest.parity.criteria);
 }

@@ -37,8 +37,8 @@ fn export_writes_a_valid_manifest_and_is_byte_identical_twice() {
             assert!(r.max_abs_diff <= 1e-4, "{r:?}");
         }
     }
-    assert_eq!(ra.parity_figures.len(), m.parity.records.len());
-    for f in &ra.parity_figures {
+    assert_eq!(ra.manifest.parity.records.len(), m.parity.records.len());
+    for f in &ra.manifest.parity.records {
         if !f.is_logits() {
             assert!(f.max_rel_diff <= tisa_exporter::parity::ENCODER_REL_TOLERANCE, "{f:?}");
         }

@@ -30,7 +30,7 @@ fn the_untrained_paper_preset_exports_with_parity() {
         progress: true,
     };
     let r = export_model(&model, &out, &opts).expect("the paper preset exports with parity");
-    for f in &r.parity_figures {
+    for f in &r.manifest.parity.records {
         eprintln!("{f:?}");
         if f.is_logits() {
             assert!(f.max_abs_diff <= LOGIT_TOLERANCE, "{f:?}");

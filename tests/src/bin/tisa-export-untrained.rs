@@ -71,9 +71,9 @@ fn main() -> Result<(), String> {
     for f in &report.files {
         eprintln!("  {:<18} {:>12} bytes", f.file, f.bytes);
     }
-    let logits = report.parity_figures.iter().filter(|f| f.is_logits());
-    let encoder = report.parity_figures.iter().filter(|f| !f.is_logits());
-    let worst = |it: &mut dyn Iterator<Item = &tisa_exporter::parity::Figure>| {
+    let logits = report.manifest.parity.records.iter().filter(|f| f.is_logits());
+    let encoder = report.manifest.parity.records.iter().filter(|f| !f.is_logits());
+    let worst = |it: &mut dyn Iterator<Item = &tisa_core::manifest::ParityRecord>| {
         it.fold((0.0f64, 0.0f64), |(a, r), f| {
             (a.max(f.max_abs_diff), r.max(f.max_rel_diff))
         })
