@@ -1,4 +1,5 @@
-//! Curves as PNG (plotters): the loss curve of a run, and a generic multi-series plot.
+//! Curves as PNG (plotters draws into a buffer, `image` writes it): the loss curve of a run, and
+//! a generic multi-series plot.
 
 use crate::checkpoint::{LOSS_CURVE_FILE, METRICS_FILE};
 use crate::metrics::read_metrics;
@@ -53,7 +54,11 @@ pub fn plot(path: &Path, title: &str, x_label: &str, y_label: &str, series: &[Se
         x1 = x0 + 1.0;
     }
     let pad = ((y1 - y0) * 0.05).max(1e-6);
-    let root = BitMapBackend::new(path, (900, 560)).into_drawing_area();
+    // Drawn into memory and written by `image` (plotters' own PNG encoder would build a second,
+    // older `image`).
+    let (width, height) = (900u32, 560u32);
+    let mut pixels = vec![0u8; (width * height * 3) as usize];
+    let root = BitMapBackend::with_buffer(&mut pixels, (width, height)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(&e))?;
     let mut chart = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 22))
@@ -86,7 +91,10 @@ pub fn plot(path: &Path, title: &str, x_label: &str, y_label: &str, series: &[Se
         .draw()
         .map_err(|e| err(&e))?;
     root.present().map_err(|e| err(&e))?;
-    Ok(())
+    drop(chart);
+    drop(root);
+    let picture = image::RgbImage::from_raw(width, height, pixels).ok_or_else(|| err(&"pixel buffer size"))?;
+    picture.save(path).map_err(|e| err(&e))
 }
 
 /// `RUN/loss.png` from `RUN/metrics.jsonl`: total, action CE, segmentation and (with the head)
