@@ -1,15 +1,17 @@
 //! `trainer eval`: greedy closed-form plans of a run's latest checkpoint on a scenes split,
 //! compared with the GT future (L2 at each second, ADE, FDE), the imitation metrics
 //! (teacher-forced CE and accuracy on the unfiltered examples), the PDM score of each plan with
-//! every sub-metric (`tisa_scenes::score`, NAVSIM v1.1 rules), and timing.
+//! every sub-metric (`tisa_scenes::score`, NAVSIM v1.1 rules), the detection head's AP when the
+//! model has one (`detection_ap`), and timing.
 
-use crate::batch::HostBatch;
+use crate::batch::{Batch, HostBatch};
 use crate::checkpoint::{self, latest_checkpoint, read_state, CheckpointError};
 use crate::data::{DataError, ExampleSource};
+use crate::detection_ap::{predictions, ApAccumulator, DetectionSummary, GroundBox, Truth};
 use crate::infer::{plan_greedy, InferError, Plan, SceneInputs};
 use crate::loss::{AuxWeights, LossNorm};
 use crate::model::TisaPlanner;
-use indicatif::ProgressBar;
+use crate::train::{progress_bar, SCENES_TEMPLATE};
 use serde::Serialize;
 use std::path::Path;
 use std::time::Instant;
@@ -83,6 +85,8 @@ pub struct EvalReport {
     /// PDM score of the greedy plans (means over the scenes, as NAVSIM averages them); `None`
     /// when the source holds no scenes to score against.
     pub pdm: Option<PdmSummary>,
+    /// The detection head's AP and box errors (`None` for a model without the head).
+    pub detection: Option<DetectionSummary>,
     pub plans_per_s: f64,
 }
 
@@ -111,6 +115,23 @@ impl EvalReport {
             s.push_str(&format!(
                 "| NC | {:.3} |\n| DAC | {:.3} |\n| TTC | {:.3} |\n| C | {:.3} |\n| EP | {:.3} |\n| PDMS | {:.3} |\n",
                 p.nc, p.dac, p.ttc, p.c, p.ep, p.pdms
+            ));
+        }
+        if let Some(d) = &self.detection {
+            let ap: Vec<String> = d
+                .ap_per_class
+                .iter()
+                .map(|a| a.map_or("–".into(), |v| format!("{v:.3}")))
+                .collect();
+            let or_dash = |v: Option<f64>| v.map_or("–".into(), |v| format!("{v:.3}"));
+            s.push_str(&format!(
+                "| detection mAP (centre distance 0.5/1/2/4 m) | {:.3} |\n| AP vehicle / pedestrian / cyclist | {} |\n\
+                 | translation error @ 2 m (m) | {} |\n| orientation error @ 2 m (rad) | {} |\n| size error @ 2 m (1 − IoU) | {} |\n",
+                d.map,
+                ap.join(" / "),
+                or_dash(d.translation_error_m),
+                or_dash(d.orientation_error_rad),
+                or_dash(d.size_error),
             ));
         }
         s.push_str(&format!("| plans/s | {:.1} |\n", self.plans_per_s));
@@ -151,11 +172,7 @@ pub fn evaluate_model(
             (k >= 1 && k <= t).then_some((s, k - 1))
         })
         .collect();
-    let bar = if opts.progress {
-        ProgressBar::new(n as u64)
-    } else {
-        ProgressBar::hidden()
-    };
+    let bar = progress_bar(opts.progress, n, 0, SCENES_TEMPLATE);
     let device = model.device();
     let mut sums = Sums {
         l2: vec![0.0; seconds.len()],
@@ -165,6 +182,7 @@ pub fn evaluate_model(
     let mut plan_time = 0.0;
     let scorer = PdmScorer::default();
     let mut pdm: Vec<PdmResult> = Vec::new();
+    let mut detection = model.det_head.as_ref().map(|_| ApAccumulator::new());
     let mut start = 0;
     while start < n {
         let end = (start + opts.batch).min(n);
@@ -213,6 +231,9 @@ pub fn evaluate_model(
         if opts.imitation_metrics {
             teacher_forced(model, &examples, &config, &mut sums)?;
         }
+        if let Some(acc) = detection.as_mut() {
+            detect(model, &batch, config.bev.range(), acc)?;
+        }
         bar.inc((end - start) as u64);
         start = end;
     }
@@ -236,6 +257,7 @@ pub fn evaluate_model(
         ce: sums.ce_sum / sums.tokens.max(1) as f64,
         token_accuracy: sums.correct as f64 / sums.tokens.max(1) as f64,
         pdm: (!pdm.is_empty()).then(|| PdmSummary::of(&pdm)),
+        detection: detection.map(|acc| acc.summary()),
         plans_per_s: sums.scenes as f64 / plan_time.max(1e-9),
     })
 }
@@ -250,6 +272,29 @@ fn write_picture(dir: &Path, index: usize, scene: &tisa_scenes::Scene, plan: &Pl
     crate::pictures::plan_picture(scene, plan, dt, 512, 40.0)
         .save(&path)
         .map_err(|e| err(e.to_string()))
+}
+
+/// The head's predictions on `batch` against its targets, into `acc`.
+fn detect(model: &TisaPlanner, batch: &Batch, range: f64, acc: &mut ApAccumulator) -> Result<(), EvalError> {
+    let Some(targets) = &batch.det else {
+        return Ok(());
+    };
+    let enc = model.encode(batch.bev.clone(), batch.status.clone(), batch.camera.clone());
+    let Some(det) = model.detections(enc.env) else {
+        return Ok(());
+    };
+    let predicted = predictions(&det, range).map_err(|e| EvalError::Infer(InferError::Read(e)))?;
+    for (p, t) in predicted.iter().zip(targets) {
+        let truth: Vec<Truth> = t
+            .iter()
+            .map(|t| Truth {
+                class: t.class,
+                bbox: GroundBox::from_params(&t.params, range),
+            })
+            .collect();
+        acc.add_scene(p, &truth);
+    }
+    Ok(())
 }
 
 #[derive(Default)]

@@ -8,6 +8,7 @@ pub mod checkpoint;
 pub mod config;
 pub mod curves;
 pub mod data;
+pub mod detection_ap;
 pub mod dpo;
 pub mod eval;
 pub mod infer;

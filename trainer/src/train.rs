@@ -226,6 +226,9 @@ fn open_run(run_dir: &Path, preset: &Preset, data: &str) -> Result<RunConfig, Tr
 /// The progress bar template of optimiser steps.
 pub(crate) const STEPS_TEMPLATE: &str = "{elapsed_precise} [{bar:30}] {pos}/{len} {msg} (eta {eta})";
 
+/// The progress bar template of scenes (preference mining, evaluation).
+pub(crate) const SCENES_TEMPLATE: &str = "{elapsed_precise} [{bar:30}] {pos}/{len} scenes {msg} (eta {eta})";
+
 /// A bar at `done` of `total` drawn with `template` (indicatif's syntax), or a hidden one.
 pub(crate) fn progress_bar(show: bool, total: usize, done: usize, template: &str) -> ProgressBar {
     if !show {

@@ -14,7 +14,7 @@ use crate::checkpoint::{self, latest_checkpoint, read_state, CheckpointError, MO
 use crate::data::{DataError, ExampleSource};
 use crate::infer::{plan_greedy, plan_samples, InferError, SampleRequest, SceneInputs};
 use crate::model::TisaPlanner;
-use crate::train::progress_bar;
+use crate::train::{progress_bar, SCENES_TEMPLATE};
 use select::{select_multi, select_naive, CandidateScore, Objective, SelectConfig};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -212,12 +212,7 @@ pub fn generate_prefs(
     };
     let mut writer = PrefsWriter::open(out, &meta)?;
     let resumed_at = writer.done;
-    let bar = progress_bar(
-        opts.progress,
-        scenes,
-        resumed_at,
-        "{elapsed_precise} [{bar:30}] {pos}/{len} scenes {msg} (eta {eta})",
-    );
+    let bar = progress_bar(opts.progress, scenes, resumed_at, SCENES_TEMPLATE);
     let scorer = PdmScorer::default();
     let started = Instant::now();
     let threads = opts.threads.max(1);

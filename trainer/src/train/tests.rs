@@ -112,5 +112,23 @@ fn tiny_with_detection_trains_and_its_detection_loss_falls() {
     // The checkpoint holds the head and loads back.
     let (config, model) = load_model(&dir).unwrap();
     assert!(config.detection && model.det_head.is_some());
+    // `trainer eval` scores the head: every object of the examples is a ground-truth box and
+    // every query a prediction.
+    let data = source(&p, 64);
+    let opts = crate::eval::EvalOptions {
+        limit: Some(16),
+        batch: 8,
+        ..Default::default()
+    };
+    let r = crate::eval::evaluate_model(&model, "tiny-detection", 40, &*data, &opts).unwrap();
+    let d = r
+        .detection
+        .as_ref()
+        .expect("a model with the head gets detection figures");
+    let objects: usize = (0..16).map(|i| data.example(i).unwrap().objects.len()).sum();
+    assert!(objects > 0);
+    assert_eq!((d.ground_truth, d.predictions), (objects, 16 * 8));
+    assert!((0.0..=1.0).contains(&d.map), "{d:?}");
+    assert!(r.table().contains("detection mAP"));
     let _ = std::fs::remove_dir_all(&dir);
 }
