@@ -196,7 +196,7 @@ fn main() -> anyhow::Result<()> {
     writeln!(md, "- medians of {} runs after a warm-up; one thread per graph run (tract is built single-threaded; ORT with 1 intra-op thread)", cli.reps)?;
     writeln!(
         md,
-        "- probes (one thread, upper bounds of what a kernel can reach): f32 FMA peak {:.1} GFLOP/s (registers only, widest vectors); read bandwidth at the working-set size of each step (cache-resident where it fits) {:.1} GB/s at 1 MiB, {:.1} GB/s at 256 MiB",
+        "- probes (one thread, upper bounds of what a kernel can reach): f32 FMA peak {:.1} GFLOP/s (registers only, widest vectors); read bandwidth at the working-set size of each batch's first step (cache-resident where it fits; later steps read a little more, no faster) {:.1} GB/s at 1 MiB, {:.1} GB/s at 256 MiB",
         peak / 1e9,
         read_bandwidth(1 << 20) / 1e9,
         read_bandwidth(256 << 20) / 1e9
@@ -230,6 +230,9 @@ fn main() -> anyhow::Result<()> {
             .map(|r| encode_batch(&**r, &input, batch))
             .collect::<Result<_, _>>()?;
         let burn_encoded = burn.encoding(batch);
+        // One bandwidth probe per batch, at the smallest working set of its rows (past 0): a
+        // larger set reads no faster, so the floor stays a lower bound for every row.
+        let bandwidth = read_bandwidth(step_cost(&cfg, batch, 0).bytes as usize);
         for past in 0..steps {
             let t: Vec<f64> = rts
                 .iter()
@@ -240,8 +243,8 @@ fn main() -> anyhow::Result<()> {
                 us(median_of(cli.reps, || burn.one_step(&burn_encoded, past)).map_err(|e| anyhow::anyhow!(e))?);
             let cost = step_cost(&cfg, batch, past);
             // The slower of doing the FLOPs at the FMA peak and reading the bytes at the
-            // bandwidth of a working set that size.
-            let floor = floor_seconds(cost, peak, read_bandwidth(cost.bytes as usize)) * 1e6;
+            // bandwidth measured above.
+            let floor = floor_seconds(cost, peak, bandwidth) * 1e6;
             let mut row = format!("| {batch} | {past} |");
             for x in &t {
                 row += &format!(" {x:.1} |");
