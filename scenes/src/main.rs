@@ -104,17 +104,23 @@ fn main() -> Result<()> {
                     .context("progress style")?,
             );
             let start = std::time::Instant::now();
-            let files = shard::generate_shards(&out, split, count, seed, &tisa_scenes::GenConfig::default(), &|n| {
-                bar.set_position(n)
-            })?;
+            let generated =
+                shard::generate_shards(&out, split, count, seed, &tisa_scenes::GenConfig::default(), &|n| {
+                    bar.set_position(n)
+                })?;
             bar.finish();
+            let files = &generated.files;
             let bytes: u64 = files
                 .iter()
                 .filter_map(|f| std::fs::metadata(f).ok())
                 .map(|m| m.len())
                 .sum();
+            let kept = match generated.kept {
+                0 => String::new(),
+                k => format!(", {k} of them kept from an earlier run"),
+            };
             println!(
-                "wrote {count} {} scenes in {} shard(s) to {} ({:.1} MB) in {:.1} s",
+                "wrote {count} {} scenes in {} shard(s){kept} to {} ({:.1} MB) in {:.1} s",
                 split.name(),
                 files.len(),
                 out.display(),

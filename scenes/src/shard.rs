@@ -410,8 +410,38 @@ impl Dataset {
     }
 }
 
+/// What [`generate_shards`] wrote.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Generated {
+    /// Every shard of the split, in order.
+    pub files: Vec<PathBuf>,
+    /// Of those, shards an earlier run had finished and that were kept.
+    pub kept: usize,
+}
+
+/// Whether `path` is a finished shard of exactly these scenes in the current format, every record
+/// verified: what an interrupted run left behind and a new one may keep. (Shards are only
+/// renamed into place once complete, so a partial one never has the name.)
+fn finished_shard(path: &Path, split: Split, seed: u64, first_index: usize, count: usize) -> bool {
+    let Ok(r) = ShardReader::open(path) else {
+        return false;
+    };
+    let h = r.header;
+    h.format == FORMAT_VERSION
+        && h.split == split
+        && h.seed == seed
+        && h.first_index == first_index as u64
+        && h.count as usize == count
+        && (0..r.len()).all(|i| r.record(i).is_ok())
+}
+
 /// Generates `count` scenes of `split` into `out` (shards of `SCENES_PER_SHARD`), in parallel
 /// on rayon's pool; `progress` is called with the number of scenes finished so far.
+///
+/// Resumable: a shard an earlier run finished (same split, seed, scene range and format, every
+/// record verified) is kept rather than generated again, so an interrupted run picks up at its
+/// first missing shard. Shards record the seed but not `cfg`: generate with another `cfg` into
+/// another folder.
 pub fn generate_shards(
     out: &Path,
     split: Split,
@@ -419,7 +449,7 @@ pub fn generate_shards(
     seed: u64,
     cfg: &crate::GenConfig,
     progress: &(dyn Fn(u64) + Sync),
-) -> Result<Vec<PathBuf>, SceneError> {
+) -> Result<Generated, SceneError> {
     use rayon::prelude::*;
     if seed > MAX_SEED {
         return Err(SceneError::Config(format!(
@@ -429,8 +459,17 @@ pub fn generate_shards(
     std::fs::create_dir_all(out).map_err(|e| SceneError::io(out, e))?;
     let done = std::sync::atomic::AtomicU64::new(0);
     let mut written = vec![];
+    let mut kept = 0;
     for (k, start) in (0..count).step_by(SCENES_PER_SHARD).enumerate() {
         let end = (start + SCENES_PER_SHARD).min(count);
+        let path = out.join(format!("{}-s{seed:08}-{k:05}.{EXTENSION}", split.name()));
+        if finished_shard(&path, split, seed, start, end - start) {
+            let n = done.fetch_add((end - start) as u64, std::sync::atomic::Ordering::Relaxed);
+            progress(n + (end - start) as u64);
+            written.push(path);
+            kept += 1;
+            continue;
+        }
         let records: Vec<Vec<u8>> = (start..end)
             .into_par_iter()
             .map(|i| {
@@ -440,14 +479,13 @@ pub fn generate_shards(
                 codec::encode(&scene)
             })
             .collect();
-        let path = out.join(format!("{}-s{seed:08}-{k:05}.{EXTENSION}", split.name()));
         let mut w = ShardWriter::create(&path, split, seed, start as u64)?;
         for r in &records {
             w.push_encoded(r)?;
         }
         written.push(w.finish()?);
     }
-    Ok(written)
+    Ok(Generated { files: written, kept })
 }
 
 #[cfg(test)]
@@ -455,7 +493,45 @@ mod tests {
     use super::*;
 
     fn make(dir: &Path, count: usize) -> Vec<PathBuf> {
-        generate_shards(dir, Split::Val, count, 5, &crate::GenConfig::default(), &|_| {}).unwrap()
+        generate_shards(dir, Split::Val, count, 5, &crate::GenConfig::default(), &|_| {})
+            .unwrap()
+            .files
+    }
+
+    #[test]
+    fn a_rerun_keeps_finished_shards_and_redoes_damaged_or_different_ones() {
+        let dir = tempfile::tempdir().unwrap();
+        let gen = |count, seed| {
+            generate_shards(
+                dir.path(),
+                Split::Val,
+                count,
+                seed,
+                &crate::GenConfig::default(),
+                &|_| {},
+            )
+            .unwrap()
+        };
+        let first = gen(3, 5);
+        assert_eq!(first.kept, 0);
+        let good = std::fs::read(&first.files[0]).unwrap();
+        // The same request again keeps the shard.
+        assert_eq!(
+            gen(3, 5),
+            Generated {
+                files: first.files.clone(),
+                kept: 1
+            }
+        );
+        // A damaged record, another count or another seed is generated again.
+        let mut bad = good.clone();
+        bad[200] ^= 0x40;
+        std::fs::write(&first.files[0], &bad).unwrap();
+        assert_eq!(gen(3, 5).kept, 0);
+        assert_eq!(std::fs::read(&first.files[0]).unwrap(), good);
+        assert_eq!(gen(4, 5).kept, 0);
+        assert_eq!(gen(4, 6).kept, 0);
+        assert_eq!(gen(4, 6).kept, 1);
     }
 
     #[test]
