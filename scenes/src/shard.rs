@@ -363,6 +363,35 @@ impl Dataset {
                 ),
             ));
         }
+        // The same scenes twice (two runs of one seed with different counts into one folder)
+        // would weigh them double: refused, naming both files.
+        let mut ranges: Vec<(u64, u64, u64, &ShardReader)> = shards
+            .iter()
+            .map(|s| {
+                (
+                    s.header.seed,
+                    s.header.first_index,
+                    s.header.first_index + s.len() as u64,
+                    s,
+                )
+            })
+            .collect();
+        ranges.sort_by_key(|r| (r.0, r.1));
+        if let Some(w) = ranges.windows(2).find(|w| w[0].0 == w[1].0 && w[1].1 < w[0].2) {
+            return Err(SceneError::shard(
+                w[1].3.path(),
+                format!(
+                    "holds scenes {}..{} of seed {}, which {} holds too (scenes {}..{}): one of them is left \
+                     from another run",
+                    w[1].1,
+                    w[1].2,
+                    w[1].0,
+                    w[0].3.path().display(),
+                    w[0].1,
+                    w[0].2
+                ),
+            ));
+        }
         let mut starts = vec![0];
         for s in &shards {
             starts.push(starts[starts.len() - 1] + s.len());
@@ -496,6 +525,30 @@ mod tests {
         generate_shards(dir, Split::Val, count, 5, &crate::GenConfig::default(), &|_| {})
             .unwrap()
             .files
+    }
+
+    #[test]
+    fn a_folder_holding_the_same_scenes_twice_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let first = make(dir.path(), 3).remove(0);
+        // Another copy of scenes 1..3 of the same seed, under another name.
+        let mut w = ShardWriter::create(&dir.path().join("z.tshard"), Split::Val, 5, 1).unwrap();
+        for i in 1..3 {
+            w.push(&crate::generate(scene_seed(Split::Val, 5, i))).unwrap();
+        }
+        w.finish().unwrap();
+        let msg = Dataset::open(dir.path()).map(|_| ()).unwrap_err().to_string();
+        assert!(
+            msg.contains("z.tshard") && msg.contains(&first.display().to_string()),
+            "{msg}"
+        );
+        assert!(msg.contains("scenes 1..3 of seed 5"), "{msg}");
+        // Another seed's scenes beside them are a larger dataset, not a duplicate.
+        std::fs::remove_file(dir.path().join("z.tshard")).unwrap();
+        let mut w = ShardWriter::create(&dir.path().join("z.tshard"), Split::Val, 6, 0).unwrap();
+        w.push(&crate::generate(scene_seed(Split::Val, 6, 0))).unwrap();
+        w.finish().unwrap();
+        assert_eq!(Dataset::open(dir.path()).unwrap().len(), 4);
     }
 
     #[test]
