@@ -464,6 +464,35 @@ fn finished_shard(path: &Path, split: Split, seed: u64, first_index: usize, coun
         && (0..r.len()).all(|i| r.record(i).is_ok())
 }
 
+/// Refuses a folder that holds shards of this split and seed beyond the first `count` scenes:
+/// an earlier, larger run left them, and the folder read as a dataset would include them.
+fn refuse_stale_shards(out: &Path, split: Split, seed: u64, count: usize) -> Result<(), SceneError> {
+    let entries = std::fs::read_dir(out).map_err(|e| SceneError::io(out, e))?;
+    for e in entries {
+        let p = e.map_err(|e| SceneError::io(out, e))?.path();
+        if p.extension().is_none_or(|x| x != EXTENSION) {
+            continue;
+        }
+        // A shard that does not open is overwritten if it is ours, and reported by any reader
+        // otherwise; only readable ones can be stale.
+        let Ok(r) = ShardReader::open(&p) else { continue };
+        let h = r.header;
+        if h.split == split && h.seed == seed && h.first_index >= count as u64 {
+            return Err(SceneError::shard(
+                &p,
+                format!(
+                    "holds {} scenes {}..{} of seed {seed}, beyond the {count} asked for (left by an \
+                     earlier, larger run): remove it, or generate into a fresh folder",
+                    split.name(),
+                    h.first_index,
+                    h.first_index + h.count as u64
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// Generates `count` scenes of `split` into `out` (shards of `SCENES_PER_SHARD`), in parallel
 /// on rayon's pool; `progress` is called with the number of scenes finished so far.
 ///
@@ -486,6 +515,7 @@ pub fn generate_shards(
         )));
     }
     std::fs::create_dir_all(out).map_err(|e| SceneError::io(out, e))?;
+    refuse_stale_shards(out, split, seed, count)?;
     let done = std::sync::atomic::AtomicU64::new(0);
     let mut written = vec![];
     let mut kept = 0;
@@ -585,6 +615,27 @@ mod tests {
         assert_eq!(gen(4, 5).kept, 0);
         assert_eq!(gen(4, 6).kept, 0);
         assert_eq!(gen(4, 6).kept, 1);
+    }
+
+    #[test]
+    fn shards_beyond_the_count_asked_for_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        // As if an earlier run of 2 × SCENES_PER_SHARD had written its second shard.
+        let stale = dir.path().join(format!("val-s00000005-00001.{EXTENSION}"));
+        let mut w = ShardWriter::create(&stale, Split::Val, 5, SCENES_PER_SHARD as u64).unwrap();
+        w.push(&crate::generate(scene_seed(Split::Val, 5, SCENES_PER_SHARD as u64)))
+            .unwrap();
+        w.finish().unwrap();
+        let msg = generate_shards(dir.path(), Split::Val, 3, 5, &crate::GenConfig::default(), &|_| {})
+            .unwrap_err()
+            .to_string();
+        assert!(
+            msg.contains("val-s00000005-00001") && msg.contains("beyond the 3 asked for"),
+            "{msg}"
+        );
+        // Another seed's shards are no concern of this run.
+        let other = generate_shards(dir.path(), Split::Val, 3, 6, &crate::GenConfig::default(), &|_| {}).unwrap();
+        assert_eq!(other.files.len(), 1);
     }
 
     #[test]
