@@ -60,49 +60,58 @@ const BUCKETS: [f64; 18] = [
 ];
 
 /// Bucket upper bounds of the batch sizes (requests, or decoder rows).
-const SIZE_BUCKETS: [usize; 10] = [1, 2, 4, 8, 16, 32, 64, 128, 256, 512];
+const SIZE_BUCKETS: [f64; 10] = [1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0, 128.0, 256.0, 512.0];
 
+/// A Prometheus histogram: a count per bucket upper bound, the count and the sum. The sum is
+/// kept in whole units of `1 / sum_scale` (nanoseconds for seconds, 1 for sizes) so that it can
+/// be an atomic integer.
 struct Histogram {
-    counts: [AtomicU64; BUCKETS.len()],
-    count: AtomicU64,
-    sum_ns: AtomicU64,
-}
-
-/// A histogram of whole numbers (batch sizes).
-struct SizeHistogram {
-    counts: [AtomicU64; SIZE_BUCKETS.len()],
+    bounds: &'static [f64],
+    counts: Vec<AtomicU64>,
     count: AtomicU64,
     sum: AtomicU64,
+    sum_scale: f64,
 }
 
-impl SizeHistogram {
-    fn new() -> Self {
-        SizeHistogram {
-            counts: std::array::from_fn(|_| AtomicU64::new(0)),
+impl Histogram {
+    fn new(bounds: &'static [f64], sum_scale: f64) -> Self {
+        Histogram {
+            bounds,
+            counts: bounds.iter().map(|_| AtomicU64::new(0)).collect(),
             count: AtomicU64::new(0),
             sum: AtomicU64::new(0),
+            sum_scale,
         }
     }
 
-    fn observe(&self, n: usize) {
-        if let Some(i) = SIZE_BUCKETS.iter().position(|&b| n <= b) {
+    fn observe(&self, value: f64) {
+        let v = if value.is_finite() { value.max(0.0) } else { 0.0 };
+        if let Some(i) = self.bounds.iter().position(|&b| v <= b) {
             self.counts[i].fetch_add(1, Ordering::Relaxed);
         }
         self.count.fetch_add(1, Ordering::Relaxed);
-        self.sum.fetch_add(n as u64, Ordering::Relaxed);
+        self.sum.fetch_add((v * self.sum_scale) as u64, Ordering::Relaxed);
     }
 
-    fn render(&self, out: &mut String, name: &str, help: &str) {
-        let _ = writeln!(out, "# HELP {name} {help}\n# TYPE {name} histogram");
+    /// The `_bucket`, `_sum` and `_count` lines of `name`, with `labels` (`key="value",…`, or
+    /// empty) on each.
+    fn render(&self, out: &mut String, name: &str, labels: &str) {
+        let sep = if labels.is_empty() { "" } else { "," };
         let mut cumulative = 0;
-        for (b, c) in SIZE_BUCKETS.iter().zip(&self.counts) {
+        for (b, c) in self.bounds.iter().zip(&self.counts) {
             cumulative += c.load(Ordering::Relaxed);
-            let _ = writeln!(out, "{name}_bucket{{le=\"{b}\"}} {cumulative}");
+            let _ = writeln!(out, "{name}_bucket{{{labels}{sep}le=\"{b}\"}} {cumulative}");
         }
         let count = self.count.load(Ordering::Relaxed);
-        let _ = writeln!(out, "{name}_bucket{{le=\"+Inf\"}} {count}");
-        let _ = writeln!(out, "{name}_sum {}", self.sum.load(Ordering::Relaxed));
-        let _ = writeln!(out, "{name}_count {count}");
+        let _ = writeln!(out, "{name}_bucket{{{labels}{sep}le=\"+Inf\"}} {count}");
+        let braced = if labels.is_empty() {
+            String::new()
+        } else {
+            format!("{{{labels}}}")
+        };
+        let sum = self.sum.load(Ordering::Relaxed) as f64 / self.sum_scale;
+        let _ = writeln!(out, "{name}_sum{braced} {sum}");
+        let _ = writeln!(out, "{name}_count{braced} {count}");
     }
 }
 
@@ -114,31 +123,12 @@ pub struct BatchingInfo {
     pub max_rows: usize,
 }
 
-impl Histogram {
-    fn new() -> Self {
-        Histogram {
-            counts: std::array::from_fn(|_| AtomicU64::new(0)),
-            count: AtomicU64::new(0),
-            sum_ns: AtomicU64::new(0),
-        }
-    }
-
-    fn observe(&self, seconds: f64) {
-        let s = if seconds.is_finite() { seconds.max(0.0) } else { 0.0 };
-        if let Some(i) = BUCKETS.iter().position(|&b| s <= b) {
-            self.counts[i].fetch_add(1, Ordering::Relaxed);
-        }
-        self.count.fetch_add(1, Ordering::Relaxed);
-        self.sum_ns.fetch_add((s * 1e9) as u64, Ordering::Relaxed);
-    }
-}
-
 pub struct Metrics {
     requests: Mutex<BTreeMap<(String, u16), u64>>,
     in_flight: AtomicI64,
     stages: Vec<Histogram>,
-    batch_requests: SizeHistogram,
-    batch_rows: SizeHistogram,
+    batch_requests: Histogram,
+    batch_rows: Histogram,
     batching: BatchingInfo,
     model_id: String,
     runtime: String,
@@ -149,9 +139,9 @@ impl Metrics {
         Metrics {
             requests: Mutex::new(BTreeMap::new()),
             in_flight: AtomicI64::new(0),
-            stages: Stage::ALL.iter().map(|_| Histogram::new()).collect(),
-            batch_requests: SizeHistogram::new(),
-            batch_rows: SizeHistogram::new(),
+            stages: Stage::ALL.iter().map(|_| Histogram::new(&BUCKETS, 1e9)).collect(),
+            batch_requests: Histogram::new(&SIZE_BUCKETS, 1.0),
+            batch_rows: Histogram::new(&SIZE_BUCKETS, 1.0),
             batching: BatchingInfo {
                 window_seconds: 0.0,
                 max_rows: 1,
@@ -169,8 +159,8 @@ impl Metrics {
 
     /// One planning call: how many requests it served, how many decoder rows it ran.
     pub fn observe_batch(&self, requests: usize, rows: usize) {
-        self.batch_requests.observe(requests);
-        self.batch_rows.observe(rows);
+        self.batch_requests.observe(requests as f64);
+        self.batch_rows.observe(rows as f64);
     }
 
     pub fn count_request(&self, route: &str, status: u16) {
@@ -235,23 +225,7 @@ impl Metrics {
             "# HELP tisa_stage_seconds Latency of each planning stage.\n# TYPE tisa_stage_seconds histogram"
         );
         for (stage, h) in Stage::ALL.iter().zip(&self.stages) {
-            let name = stage.name();
-            let mut cumulative = 0;
-            for (b, c) in BUCKETS.iter().zip(&h.counts) {
-                cumulative += c.load(Ordering::Relaxed);
-                let _ = writeln!(
-                    out,
-                    "tisa_stage_seconds_bucket{{stage=\"{name}\",le=\"{b}\"}} {cumulative}"
-                );
-            }
-            let count = h.count.load(Ordering::Relaxed);
-            let _ = writeln!(out, "tisa_stage_seconds_bucket{{stage=\"{name}\",le=\"+Inf\"}} {count}");
-            let _ = writeln!(
-                out,
-                "tisa_stage_seconds_sum{{stage=\"{name}\"}} {}",
-                h.sum_ns.load(Ordering::Relaxed) as f64 / 1e9
-            );
-            let _ = writeln!(out, "tisa_stage_seconds_count{{stage=\"{name}\"}} {count}");
+            h.render(&mut out, "tisa_stage_seconds", &format!("stage=\"{}\"", stage.name()));
         }
         let _ = writeln!(
             out,
@@ -263,16 +237,23 @@ impl Metrics {
             "# HELP tisa_batch_max_rows Decoder rows of a batch at most (1: batching off).\n# TYPE tisa_batch_max_rows gauge\ntisa_batch_max_rows {}",
             self.batching.max_rows
         );
-        self.batch_requests.render(
-            &mut out,
-            "tisa_batch_requests",
-            "Plan requests served by one encoder call and step loop.",
-        );
-        self.batch_rows.render(
-            &mut out,
-            "tisa_batch_rows",
-            "Decoder rows of one step loop (samples of all its requests).",
-        );
+        let sizes = [
+            (
+                &self.batch_requests,
+                "tisa_batch_requests",
+                "Plan requests served by one encoder call and step loop.",
+            ),
+            (
+                &self.batch_rows,
+                "tisa_batch_rows",
+                "Decoder rows of one step loop (samples of all its requests).",
+            ),
+        ];
+        for (h, name, help) in sizes {
+            let _ = writeln!(out, "# HELP {name} {help}\n# TYPE {name} histogram");
+            h.render(&mut out, name, "");
+        }
+
         out
     }
 }
