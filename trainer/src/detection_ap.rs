@@ -9,6 +9,7 @@
 //! nuScenes' clipping of the lowest recall and precision.
 
 use crate::model::detection::{Detections, BOX_DIMS, OBJECT_CLASSES, SIZE_SCALE};
+use crate::set_loss::softmax_rows;
 use serde::Serialize;
 
 /// Centre-distance thresholds (m) of a match.
@@ -85,27 +86,24 @@ pub fn predictions(det: &Detections, range: f64) -> Result<Vec<Vec<Prediction>>,
     let [b, q, _] = det.boxes.dims();
     let read = |t: burn::tensor::Tensor<3>| t.into_data().try_to_vec::<f32>().map_err(|e| format!("{e:?}"));
     let boxes = read(det.boxes.clone())?;
-    let logits = read(det.logits.clone())?;
     let width = OBJECT_CLASSES + 1;
+    let probs = softmax_rows(&read(det.logits.clone())?, width);
     let mut out = Vec::with_capacity(b);
     for i in 0..b {
         let mut scene = Vec::with_capacity(q);
         for j in 0..q {
-            let row = &logits[(i * q + j) * width..(i * q + j + 1) * width];
-            let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-            let exp: Vec<f64> = row.iter().map(|v| ((v - max) as f64).exp()).collect();
-            let sum: f64 = exp.iter().sum();
-            let (class, p) = exp[..OBJECT_CLASSES]
+            let row = &probs[(i * q + j) * width..(i * q + j + 1) * width];
+            let (class, p) = row[..OBJECT_CLASSES]
                 .iter()
                 .enumerate()
                 .fold(
-                    (0, f64::NEG_INFINITY),
-                    |best, (c, &e)| if e > best.1 { (c, e) } else { best },
+                    (0, f32::NEG_INFINITY),
+                    |best, (c, &p)| if p > best.1 { (c, p) } else { best },
                 );
             let at = (i * q + j) * BOX_DIMS;
             scene.push(Prediction {
                 class,
-                score: p / sum,
+                score: p as f64,
                 bbox: GroundBox::from_params(&boxes[at..at + BOX_DIMS], range),
             });
         }

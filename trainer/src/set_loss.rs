@@ -76,7 +76,7 @@ pub struct SetLoss {
 }
 
 /// Softmax of each row of `logits` (`width` values per row).
-fn softmax_rows(logits: &[f32], width: usize) -> Vec<f32> {
+pub(crate) fn softmax_rows(logits: &[f32], width: usize) -> Vec<f32> {
     let mut out = Vec::with_capacity(logits.len());
     for row in logits.chunks(width) {
         let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
