@@ -3,11 +3,13 @@
 //! Frames are ego-centric (rear axle at time t, x forward, y left, heading counter-clockwise),
 //! units are metres, seconds and radians. Nothing here depends on an ML framework or on async:
 //! the trainer, the exporter, the scorer and the server all link this crate and get the same
-//! numbers from it.
+//! numbers from it. The graph contract (`graph`) names every tensor the exported graphs take and
+//! give, for the exporter that writes them and the runtimes that read them.
 
 pub mod actions;
 pub mod bev;
 pub mod example;
+pub mod graph;
 pub mod kinematics;
 pub mod labels;
 pub mod manifest;
