@@ -1,0 +1,232 @@
+use super::*;
+use crate::encoding::Encoded;
+use crate::runtime::StepDecoder;
+use crate::tensor::Tensor;
+
+/// A stand-in model whose rows are independent: the encoder's token is (speed, Σ BEV) of each
+/// scene; a step's logits peak where the token and the state put them, and are NaN for a scene
+/// with a negative speed (a scene the model cannot plan). The loop's bookkeeping (rows, random
+/// streams, failures, cancellation) is what these tests check; the shipped model runs through the
+/// same loop in `tests/plan_loop.rs`.
+struct PeakModel;
+
+struct PeakDecoder {
+    tokens: Vec<[f32; 2]>,
+    logits: Vec<f32>,
+    past: usize,
+}
+
+impl StepDecoder for PeakDecoder {
+    fn step(&mut self, states: &[[f32; 4]]) -> Result<&[f32], RuntimeError> {
+        if states.len() != self.tokens.len() {
+            return Err(RuntimeError::new("peak", "batch"));
+        }
+        self.logits.clear();
+        for (t, s) in self.tokens.iter().zip(states) {
+            let peak = (t[0] * 300.0 + t[1] * 7.0 + s[0] * 50.0).rem_euclid(JOINT_ACTIONS as f32);
+            self.logits.extend((0..JOINT_ACTIONS).map(|j| {
+                if t[0] < 0.0 {
+                    f32::NAN
+                } else {
+                    -((j as f32 - peak) / 40.0).powi(2)
+                }
+            }));
+        }
+        self.past += 1;
+        Ok(&self.logits)
+    }
+
+    fn past_len(&self) -> usize {
+        self.past
+    }
+}
+
+impl Runtime for PeakModel {
+    fn name(&self) -> &'static str {
+        "peak"
+    }
+
+    fn encode(&self, input: &EncoderInput) -> Result<Encoded, RuntimeError> {
+        let b = input.lidar_bev.batch();
+        let width = input.lidar_bev.data.len() / b;
+        let mut data = Vec::with_capacity(2 * b);
+        for i in 0..b {
+            data.push(input.status.data[i * 8 + 4]);
+            data.push(input.lidar_bev.data[i * width..(i + 1) * width].iter().sum());
+        }
+        Ok(Encoded {
+            ego_token: Tensor::new(vec![b, 2], data).map_err(|m| RuntimeError::new("peak", m))?,
+            memory: vec![],
+        })
+    }
+
+    fn decoder<'a>(&'a self, encoded: &Encoded, rows: &[usize]) -> Result<Box<dyn StepDecoder + 'a>, RuntimeError> {
+        let picked = encoded.select_rows(rows).map_err(|m| RuntimeError::new("peak", m))?;
+        let tokens = picked.ego_token.data.chunks_exact(2).map(|c| [c[0], c[1]]).collect();
+        Ok(Box::new(PeakDecoder {
+            tokens,
+            logits: vec![],
+            past: 0,
+        }))
+    }
+
+    fn decode_full(&self, _: &Encoded, _: &Tensor) -> Result<Tensor, RuntimeError> {
+        Err(RuntimeError::new("peak", "no decoder_full"))
+    }
+}
+
+fn planner() -> Planner {
+    Planner {
+        bins: ActionBins::default(),
+        horizon: Horizon::default(),
+    }
+}
+
+/// Scene k: a sparse pattern and a status at `speed`.
+fn scene(k: usize, speed: f32) -> EncoderInput {
+    let bev = (0..18).map(|i| f32::from((i * 7 + k * 13) % 19 == 0)).collect();
+    EncoderInput {
+        lidar_bev: Tensor::new(vec![1, 2, 3, 3], bev).unwrap(),
+        camera: None,
+        status: Tensor::new(vec![1, 8], vec![0.0, 1.0, 0.0, 0.0, speed, 0.0, 0.0, 0.0]).unwrap(),
+    }
+}
+
+/// Greedy and sampled scenes, with several samples, a temperature or a top-k.
+fn mix() -> (Vec<EncoderInput>, Vec<PlanSpec>) {
+    let sample = |temperature, top_k| Sampling::Sample { temperature, top_k };
+    let asks = [
+        (8.0, 1, Sampling::Greedy, 0),
+        (3.0, 3, sample(1.0, 0), 11),
+        (8.0, 1, Sampling::Greedy, 0),
+        (12.0, 4, sample(0.7, 20), 5),
+        (0.0, 2, sample(1.5, 0), 5),
+    ];
+    asks.iter()
+        .enumerate()
+        .map(|(k, &(speed, samples, sampling, seed))| {
+            (
+                scene(k, speed),
+                PlanSpec {
+                    initial_speed: speed as f64,
+                    samples,
+                    sampling,
+                    seed,
+                },
+            )
+        })
+        .unzip()
+}
+
+fn stacked(inputs: &[EncoderInput]) -> EncoderInput {
+    EncoderInput::stack(&inputs.iter().collect::<Vec<_>>()).unwrap()
+}
+
+fn tasks(specs: &[PlanSpec]) -> Vec<SceneTask<'_>> {
+    specs.iter().map(SceneTask::new).collect()
+}
+
+#[test]
+fn a_batch_plans_each_scene_as_if_alone() {
+    let (inputs, specs) = mix();
+    let rows: usize = specs.iter().map(PlanSpec::rows).sum();
+    let out = planner().plan_scenes(&PeakModel, &stacked(&inputs), &tasks(&specs)).unwrap();
+    for ((input, spec), b) in inputs.iter().zip(&specs).zip(out) {
+        let b = b.unwrap();
+        assert_eq!(b.batch, BatchShare { requests: 5, rows });
+        assert_eq!(b.timing.steps_ms.len(), 8);
+        let alone = planner().plan(&PeakModel, input, SceneTask::new(spec)).unwrap();
+        assert_eq!(
+            alone.batch,
+            BatchShare {
+                requests: 1,
+                rows: spec.rows()
+            }
+        );
+        assert_eq!(b.candidates, alone.candidates);
+        assert_eq!(b.best, alone.best);
+        assert_eq!(b.candidates.len(), spec.rows());
+        assert!(b.candidates.iter().all(|c| c.states.len() == 8 && c.initial.v == spec.initial_speed));
+    }
+}
+
+#[test]
+fn samples_follow_their_seed_and_the_plan_is_the_most_likely() {
+    let (inputs, specs) = mix();
+    let again = planner().plan(&PeakModel, &inputs[3], SceneTask::new(&specs[3])).unwrap();
+    let once = planner().plan(&PeakModel, &inputs[3], SceneTask::new(&specs[3])).unwrap();
+    assert_eq!(once.candidates, again.candidates);
+    let other_seed = PlanSpec { seed: 6, ..specs[3] };
+    let other = planner().plan(&PeakModel, &inputs[3], SceneTask::new(&other_seed)).unwrap();
+    assert_ne!(once.candidates, other.candidates);
+    assert_eq!(once.best, MostLikely.select(&once.candidates).unwrap());
+}
+
+/// Chooses the last candidate: another selection than the loop's default.
+struct Last;
+
+impl Select for Last {
+    fn select(&self, candidates: &[Candidate]) -> Result<usize, String> {
+        candidates.len().checked_sub(1).ok_or_else(|| "none".to_string())
+    }
+}
+
+#[test]
+fn the_selection_is_each_scenes_own() {
+    let (inputs, specs) = mix();
+    let mut t = tasks(&specs);
+    t[3].select = &Last;
+    let out = planner().plan_scenes(&PeakModel, &stacked(&inputs), &t).unwrap();
+    assert_eq!(out[3].as_ref().unwrap().best, 3);
+    assert_eq!(out[1].as_ref().unwrap().best, MostLikely.select(&out[1].as_ref().unwrap().candidates).unwrap());
+}
+
+#[test]
+fn a_scene_the_model_cannot_plan_fails_alone() {
+    let (mut inputs, specs) = mix();
+    // A negative speed makes the stand-in model's logits NaN.
+    inputs[1].status.data[4] = -1.0;
+    let out = planner().plan_scenes(&PeakModel, &stacked(&inputs), &tasks(&specs)).unwrap();
+    for (i, r) in out.iter().enumerate() {
+        match (i, r) {
+            (1, Err(PlanError::BadOutput(m))) => assert!(m.contains("non-finite"), "{m}"),
+            (1, other) => panic!("{other:?}"),
+            (_, r) => {
+                let alone = planner().plan(&PeakModel, &inputs[i], SceneTask::new(&specs[i])).unwrap();
+                assert_eq!(r.as_ref().unwrap().candidates, alone.candidates, "scene {i}");
+            }
+        }
+    }
+}
+
+#[test]
+fn a_cancelled_scene_stops_alone() {
+    let (inputs, specs) = mix();
+    let yes = || true;
+    let mut t = tasks(&specs);
+    t[2].cancelled = &yes;
+    let out = planner().plan_scenes(&PeakModel, &stacked(&inputs), &t).unwrap();
+    assert!(matches!(out[2], Err(PlanError::Cancelled(0))));
+    assert_eq!(out.iter().filter(|r| r.is_ok()).count(), 4);
+    // All cancelled: no step runs.
+    for task in &mut t {
+        task.cancelled = &yes;
+    }
+    let out = planner().plan_scenes(&PeakModel, &stacked(&inputs), &t).unwrap();
+    assert!(out.iter().all(|r| matches!(r, Err(PlanError::Cancelled(0)))));
+}
+
+#[test]
+fn the_observer_sees_every_steps_logits_and_a_mismatched_batch_is_refused() {
+    let (inputs, specs) = mix();
+    let rows: usize = specs.iter().map(PlanSpec::rows).sum();
+    let mut seen = Vec::new();
+    planner()
+        .plan_scenes_observed(&PeakModel, &stacked(&inputs), &tasks(&specs), &mut |k, logits| {
+            seen.push((k, logits.len()))
+        })
+        .unwrap();
+    assert_eq!(seen, (0..8).map(|k| (k, rows * JOINT_ACTIONS)).collect::<Vec<_>>());
+    let e = planner().plan_scenes(&PeakModel, &inputs[0], &tasks(&specs)).unwrap_err();
+    assert!(e.to_string().contains("1 scenes in the input for 5 tasks"), "{e}");
+}
