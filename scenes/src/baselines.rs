@@ -5,7 +5,7 @@ use crate::scene::{Scene, SCENE_DT};
 use tisa_core::{Pose2, Trajectory};
 
 /// Which baseline to plan with.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Planner {
     /// The expert's recorded future (the ground truth).
@@ -19,6 +19,9 @@ pub enum Planner {
 }
 
 impl Planner {
+    pub const ALL: [Planner; 4] = [Planner::Expert, Planner::PdmClosed, Planner::ConstantVelocity, Planner::Stop];
+    pub const NAMES: [&'static str; 4] = ["expert", "pdm-closed", "constant-velocity", "stop"];
+
     pub fn name(self) -> &'static str {
         match self {
             Planner::Expert => "expert",
@@ -26,6 +29,16 @@ impl Planner {
             Planner::ConstantVelocity => "constant-velocity",
             Planner::Stop => "stop",
         }
+    }
+}
+
+impl std::str::FromStr for Planner {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Planner, String> {
+        Planner::ALL
+            .into_iter()
+            .find(|p| p.name() == s)
+            .ok_or_else(|| format!("unknown planner {s:?} ({})", Planner::NAMES.join(", ")))
     }
 }
 

@@ -7,7 +7,7 @@ use crate::raster::{lane_lines, to_ego, EgoGrid};
 use crate::scene::{Scene, SCENE_DT};
 use serde::{Deserialize, Serialize};
 use tisa_core::example::{Example, ObjectBox, SEG_AGENT, SEG_DRIVABLE, SEG_LANE_MARKING};
-use tisa_core::{bev, infer_labels, ActionBins, BevConfig, Horizon, LabelConfig, Pose2, StatusVector};
+use tisa_core::{bev, infer_labels, ActionBins, BevConfig, Horizon, LabelConfig, ModelConfig, Pose2, StatusVector};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ExampleConfig {
@@ -38,6 +38,27 @@ impl Default for ExampleConfig {
 }
 
 impl ExampleConfig {
+    /// The sensor settings a model takes (its BEV raster, camera size and horizon; labels at its
+    /// Δt; the segmentation target when the model has that head). The trainer, the exporter's
+    /// parity scenes and the server's `scene` input all render with these.
+    pub fn for_model(model: &ModelConfig) -> ExampleConfig {
+        ExampleConfig {
+            bev: model.bev.clone(),
+            horizon: model.horizon,
+            labels: LabelConfig {
+                dt: model.horizon.dt,
+                ..LabelConfig::default()
+            },
+            seg_target: model.map_segmentation,
+            camera: model.camera.as_ref().map(|c| crate::camera::CameraRenderConfig {
+                width: c.width,
+                height: c.height,
+                ..Default::default()
+            }),
+            ..ExampleConfig::default()
+        }
+    }
+
     pub fn validate(&self) -> Result<(), SceneError> {
         self.bev.validate().map_err(SceneError::Config)?;
         self.lidar.validate().map_err(SceneError::Config)?;

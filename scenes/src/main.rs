@@ -24,7 +24,7 @@ enum Cmd {
         #[arg(long)]
         out: PathBuf,
         /// train, val or test: each split draws from its own seed range.
-        #[arg(long, value_enum)]
+        #[arg(long, value_parser = one_of::<Split>(&Split::NAMES))]
         split: Split,
         #[arg(long)]
         count: usize,
@@ -47,7 +47,8 @@ enum Cmd {
     Score {
         #[arg(long)]
         data: PathBuf,
-        #[arg(long, value_enum)]
+        /// expert (the GT), pdm-closed, constant-velocity or stop.
+        #[arg(long, value_parser = one_of::<tisa_scenes::baselines::Planner>(&tisa_scenes::baselines::Planner::NAMES))]
         planner: tisa_scenes::baselines::Planner,
         /// Score only the first N scenes.
         #[arg(long)]
@@ -69,6 +70,15 @@ enum Cmd {
         #[arg(long)]
         out: PathBuf,
     },
+}
+
+/// A parser that lists `names` in the help and parses the chosen one with `T`'s `FromStr`.
+fn one_of<T>(names: &'static [&'static str]) -> impl clap::builder::TypedValueParser<Value = T>
+where
+    T: std::str::FromStr<Err = String> + Clone + Send + Sync + 'static,
+{
+    use clap::builder::TypedValueParser;
+    clap::builder::PossibleValuesParser::new(names).try_map(|s| s.parse::<T>())
 }
 
 fn load_scene(data: &Option<PathBuf>, index: usize, seed: Option<u64>) -> Result<tisa_scenes::Scene> {

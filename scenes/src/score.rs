@@ -243,14 +243,13 @@ fn segment_hits_quad(a: P2, b: P2, q: &[P2; 4]) -> bool {
 }
 
 impl SceneScorer {
-    /// Prepares `scene` and plans PDM-Closed, the EP normaliser.
-    pub fn new(scene: &Scene, cfg: &PdmConfig) -> Result<SceneScorer, SceneError> {
-        let mut s = SceneScorer::without_reference(scene, cfg)?;
-        let plan = crate::pdm_closed::plan_with(scene, &s, &crate::pdm_closed::PdmClosedConfig::default());
-        let raw = s.raw(&plan)?;
-        s.reference_progress = Some(raw.progress * raw.multiplier());
-        s.reference = Some(plan);
-        Ok(s)
+    /// The scorer with `plan` as the EP normaliser: PDM-Closed's plan, made outside the scorer
+    /// (`crate::pdm_score`), as NAVSIM passes PDM-Closed's proposals in.
+    pub fn with_reference(mut self, plan: Trajectory) -> Result<SceneScorer, SceneError> {
+        let raw = self.raw(&plan)?;
+        self.reference_progress = Some(raw.progress * raw.multiplier());
+        self.reference = Some(plan);
+        Ok(self)
     }
 
     /// Prepares `scene` without a PDM-Closed reference (EP is then normalised by the plan's
@@ -317,7 +316,7 @@ impl SceneScorer {
         })
     }
 
-    /// PDM-Closed's plan, when prepared with [`SceneScorer::new`].
+    /// The EP normaliser's plan, when given with [`SceneScorer::with_reference`].
     pub fn reference(&self) -> Option<&Trajectory> {
         self.reference.as_ref()
     }
@@ -639,32 +638,6 @@ pub fn comfort_checks(states: &[PlanState], dt: f64) -> [bool; 6] {
     ]
 }
 
-/// The scorer's entry point: prepares a scene (with PDM-Closed) and scores plans against it.
-#[derive(Debug, Clone, Default)]
-pub struct PdmScorer {
-    pub config: PdmConfig,
-}
-
-impl PdmScorer {
-    pub fn new(config: PdmConfig) -> PdmScorer {
-        PdmScorer { config }
-    }
-
-    /// Prepares a scene for repeated scoring (builds PDM-Closed once).
-    pub fn prepare(&self, scene: &Scene) -> Result<SceneScorer, SceneError> {
-        SceneScorer::new(scene, &self.config)
-    }
-
-    pub fn score(&self, scene: &Scene, traj: &Trajectory) -> Result<PdmResult, SceneError> {
-        self.prepare(scene)?.score(traj)
-    }
-
-    /// Scores many candidates of one scene (DPO's 128, the server's samples).
-    pub fn score_batch(&self, scene: &Scene, trajs: &[Trajectory]) -> Result<Vec<PdmResult>, SceneError> {
-        self.prepare(scene)?.score_batch(trajs)
-    }
-}
-
 /// Means over scenes, as NAVSIM averages: each sub-metric and the PDMS per scene.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct PdmSummary {
@@ -697,6 +670,7 @@ impl PdmSummary {
 mod tests {
     //! The hand-built cases of NAVSIM's rules, each asserting an exact value.
     use super::*;
+    use crate::pdm_score::PdmScorer;
     use crate::scene::{Agent, Ego, Lane, LineType, Map, TrackState};
     use tisa_core::kinematics::{rollout, Action, EgoState};
 

@@ -29,7 +29,7 @@ const HEADER_LEN: u64 = 64;
 /// Scenes per shard file written by `generate`.
 pub const SCENES_PER_SHARD: usize = 1000;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Split {
     Train,
@@ -38,6 +38,9 @@ pub enum Split {
 }
 
 impl Split {
+    pub const ALL: [Split; 3] = [Split::Train, Split::Val, Split::Test];
+    pub const NAMES: [&'static str; 3] = ["train", "val", "test"];
+
     pub fn index(self) -> u8 {
         match self {
             Split::Train => 0,
@@ -47,11 +50,21 @@ impl Split {
     }
 
     pub fn from_index(i: u8) -> Option<Split> {
-        [Split::Train, Split::Val, Split::Test].get(i as usize).copied()
+        Split::ALL.get(i as usize).copied()
     }
 
     pub fn name(self) -> &'static str {
-        ["train", "val", "test"][self.index() as usize]
+        Self::NAMES[self.index() as usize]
+    }
+}
+
+impl std::str::FromStr for Split {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Split, String> {
+        Split::ALL
+            .into_iter()
+            .find(|x| x.name() == s)
+            .ok_or_else(|| format!("unknown split {s:?} (train, val or test)"))
     }
 }
 
