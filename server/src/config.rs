@@ -1,7 +1,7 @@
 //! The server's settings: address, workers, limits, batching.
 
-use crate::request::RequestLimits;
-use crate::runtime::RuntimeKind;
+use crate::http::request::RequestLimits;
+use tisa_runtime::RuntimeKind;
 use std::net::SocketAddr;
 use std::time::Duration;
 

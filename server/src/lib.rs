@@ -1,29 +1,14 @@
 //! `tisa-server`: serves a TISA planner over HTTP.
 //!
-//! The runtimes (tract, ONNX Runtime) run the exported graphs; the planning loop runs the encoder
-//! once and then T single steps with the KV cache, choosing actions with `tisa_core::sampling` and
-//! advancing the state with `tisa_core` kinematics. The HTTP layer (axum) validates every field,
-//! bounds the body, the concurrency and the time of each request, and reports metrics. With
-//! dynamic batching on, requests arriving within a short window share one encoder call and one
-//! step loop (`batcher`).
-//! The server links `tisa-core` and the runtimes, never burn.
+//! Three layers, each reaching only down: [`http`] (routes, request parsing and validation,
+//! replies, limits) → [`planning`] (the runtime's plan loop behind a pool of workers, dynamic
+//! batching where it is exact) and [`inputs`] (a request's features, sensors or scene → encoder
+//! inputs) → `tisa-runtime` (tract or ONNX Runtime, and the plan loop itself). [`config`] and
+//! [`metrics`] are shared by the layers. The server links `tisa-core`, `tisa-runtime` and
+//! `tisa-scenes` (to render the `scene` input), never burn.
 
-pub mod app;
-pub mod batcher;
-pub mod client;
 pub mod config;
-pub mod error;
+pub mod http;
 pub mod inputs;
-pub mod invariance;
-pub mod json_fields;
 pub mod metrics;
-pub mod model;
-pub mod openapi;
-pub mod planner;
-pub mod request;
-pub mod response;
-pub mod runtime;
-pub mod scene;
-pub mod sensors;
-pub mod serve;
-pub mod tensor;
+pub mod planning;

@@ -5,13 +5,10 @@ use clap::Parser;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::time::Duration;
-use tisa_server::app::App;
+use tisa_runtime::{InputShapes, ModelFiles, Planner, Runtime, RuntimeKind, RuntimeOptions};
 use tisa_server::config::{BatchConfig, ServerConfig};
-use tisa_server::inputs::input_shapes;
-use tisa_server::invariance;
-use tisa_server::model::ModelFiles;
-use tisa_server::planner::Planner;
-use tisa_server::runtime::{self, Runtime, RuntimeKind, RuntimeOptions};
+use tisa_server::http::App;
+use tisa_server::planning::invariance;
 
 /// Serves a TISA planner: POST /v1/plan, GET /healthz, /v1/model, /metrics, /openapi.json.
 #[derive(Debug, Parser)]
@@ -96,7 +93,7 @@ fn main() -> anyhow::Result<()> {
         ort_lib: cli.ort_lib.clone(),
     };
     let started = std::time::Instant::now();
-    let rt = runtime::load(&model, &options)
+    let rt = tisa_runtime::load(&model.graphs(), &options)
         .map_err(|e| anyhow::anyhow!("cannot load the model into {}: {e}", cli.runtime.name()))?;
     tracing::info!(
         model = %model.model_id(),
@@ -118,7 +115,7 @@ fn main() -> anyhow::Result<()> {
     runtime.block_on(async move {
         let listener = tokio::net::TcpListener::bind(config.addr).await?;
         tracing::info!("listening on http://{}", listener.local_addr()?);
-        tisa_server::serve::serve(app, listener, tisa_server::serve::shutdown_signal()).await?;
+        tisa_server::http::serve::serve(app, listener, tisa_server::http::serve::shutdown_signal()).await?;
         tracing::info!("stopped");
         Ok::<_, anyhow::Error>(())
     })
@@ -135,12 +132,10 @@ fn settle_batching(
     if !batching.enabled() {
         return Ok(batching);
     }
-    let planner = Planner {
-        bins: model.manifest.actions.clone(),
-        horizon: model.manifest.horizon,
-    };
+    let planner = Planner::of(&model.manifest);
     let name = cli.runtime.name();
-    match invariance::check(&planner, rt, &invariance::probe_specs(&input_shapes(model))) {
+    let probe = invariance::probe_requests(&InputShapes::of(&model.manifest.config));
+    match invariance::check(&planner, rt, &probe) {
         Ok(()) => {
             tracing::info!("batching is exact with {name}: batched answers are bit-identical");
             Ok(batching)

@@ -7,14 +7,13 @@ use std::net::SocketAddr;
 use std::path::Path;
 use std::sync::{Arc, Barrier};
 use std::time::Duration;
-use tisa_server::app::App;
-use tisa_server::client::{self, HttpResponse};
+use tisa_runtime::{ModelFiles, RuntimeKind, RuntimeOptions};
 use tisa_server::config::{BatchConfig, ServerConfig};
-use tisa_server::json_fields::encode_f32;
-use tisa_server::model::ModelFiles;
-use tisa_server::response::PlanReply;
-use tisa_server::runtime::{self, RuntimeKind, RuntimeOptions};
-use tisa_server::serve::RunningServer;
+use tisa_server::http::client::{self, HttpResponse};
+use tisa_server::http::json_fields::encode_f32;
+use tisa_server::http::response::PlanReply;
+use tisa_server::http::serve::RunningServer;
+use tisa_server::http::App;
 
 struct Server {
     addr: SocketAddr,
@@ -37,7 +36,7 @@ impl Server {
             prepared: config.workers,
             ..Default::default()
         };
-        let rt_model = match runtime::load(&model, &options) {
+        let rt_model = match tisa_runtime::load(&model.graphs(), &options) {
             Ok(r) => r,
             Err(e) if kind == RuntimeKind::Ort => {
                 eprintln!("skipping ort: {e}");
@@ -117,7 +116,7 @@ fn on(window_ms: u64, max_rows: usize) -> BatchConfig {
 /// A features request of the shipped model's shapes; `k` varies the scene.
 fn request(k: usize, extra: Value) -> Value {
     let model = ModelFiles::load(&model_dir()).expect("the shipped model");
-    let shape = tisa_server::inputs::input_shapes(&model).lidar_bev;
+    let shape = tisa_runtime::InputShapes::of(&model.manifest.config).lidar_bev;
     let n: usize = shape.iter().product();
     let bev: Vec<f32> = (0..n)
         .map(|i| if (i * 7 + k * 13).is_multiple_of(19) { 1.0 } else { 0.0 })

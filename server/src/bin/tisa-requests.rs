@@ -6,7 +6,7 @@
 use clap::Parser;
 use serde_json::json;
 use std::path::PathBuf;
-use tisa_server::json_fields::encode_f32;
+use tisa_server::http::json_fields::encode_f32;
 
 #[derive(Debug, Parser)]
 #[command(name = "tisa-requests")]
@@ -51,8 +51,8 @@ fn main() -> anyhow::Result<()> {
         &json!({"sensors": {"lidar": {"shape": [lidar.len(), 4], "points": encode_f32(&flat)}}, "ego": ego}),
     )?;
     if let Some(dir) = &cli.model {
-        let model = tisa_server::model::ModelFiles::load(dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
-        let cfg = tisa_server::scene::example_config(&model);
+        let model = tisa_runtime::ModelFiles::load(dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
+        let cfg = tisa_server::inputs::scene::example_config(&model);
         let bev = tisa_scenes::example::lidar_bev(&scene, &cfg);
         write(
             "plan_features.json",

@@ -1,32 +1,32 @@
 //! Dynamic batching: validated plan requests that arrive within a short window share one encoder
-//! call and one step loop ([`Planner::plan_batch`](crate::planner::Planner::plan_batch)).
+//! call and one step loop ([`plan_requests`](super::requests::plan_requests)).
 //!
 //! One collector task takes the requests in arrival order. A batch closes when the window of its
 //! first request has passed or its rows are full; it then waits for a planning worker, takes in
 //! whatever queued meanwhile (up to the rows), and runs on a blocking thread. Each request gets its
-//! own answer back; one that has given up (timed out) is left out.
+//! own answer back; one that has given up (timed out) is left out. The batcher only gathers: what
+//! runs a batch, and the workers it waits for, are a [`BatchRunner`]'s.
 
-use crate::app::App;
+use super::requests::SceneRequest;
+use super::Planned;
 use crate::config::BatchConfig;
-use crate::metrics::Stage;
-use crate::planner::{BatchItem, PlanError, PlanOutput, PlanSpec};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, Weak};
-use tokio::sync::{mpsc, oneshot};
+use tokio::sync::{mpsc, oneshot, Semaphore};
 use tokio::time::Instant;
 
 /// One request waiting to be batched.
 pub struct Job {
-    pub spec: PlanSpec,
+    pub request: SceneRequest,
     /// Set when the request has given up; polled before every step.
     pub cancel: Arc<AtomicBool>,
     pub arrived: Instant,
-    pub reply: oneshot::Sender<Batched>,
+    pub reply: oneshot::Sender<Planned>,
 }
 
 impl Job {
-    fn rows(&self) -> usize {
-        self.spec.rows()
+    pub fn rows(&self) -> usize {
+        self.request.rows()
     }
 
     fn gone(&self) -> bool {
@@ -34,13 +34,13 @@ impl Job {
     }
 }
 
-/// A request's answer from its batch.
-pub struct Batched {
-    pub result: Result<PlanOutput, PlanError>,
-    /// Waiting for the batch to close, ms.
-    pub window_ms: f64,
-    /// Then waiting for a planning worker, ms.
-    pub queue_ms: f64,
+/// What runs the batches the collector closes.
+pub trait BatchRunner: Send + Sync + 'static {
+    /// The planning workers: a closed batch runs once it holds one of their permits.
+    fn workers(&self) -> &Arc<Semaphore>;
+
+    /// Plans one batch and answers each of its jobs (called on a blocking thread).
+    fn run(&self, batch: Vec<Job>, closed: Instant);
 }
 
 /// The requests in arrival order, cut into batches.
@@ -131,16 +131,16 @@ impl Batcher {
         self.config
     }
 
-    /// Queues a validated request of `app` (whose batcher this is); the answer comes on the job's
-    /// reply channel. Must be called from within a tokio runtime. `Err` when the collector has
-    /// stopped (the job is dropped, so its reply channel closes).
-    pub fn submit(&self, app: &Arc<App>, job: Job) -> Result<(), String> {
+    /// Queues a validated request for `runner` (whose batcher this is); the answer comes on the
+    /// job's reply channel. Must be called from within a tokio runtime. `Err` when the collector
+    /// has stopped (the job is dropped, so its reply channel closes).
+    pub fn submit<R: BatchRunner>(&self, runner: &Arc<R>, job: Job) -> Result<(), String> {
         let mut tx = self.tx.lock().unwrap_or_else(|p| p.into_inner());
         let sender = match tx.as_ref() {
             Some(s) if !s.is_closed() => s.clone(),
             _ => {
                 let (s, rx) = mpsc::unbounded_channel();
-                tokio::spawn(collect(Arc::downgrade(app), Queue::new(rx, self.config)));
+                tokio::spawn(collect(Arc::downgrade(runner), Queue::new(rx, self.config)));
                 *tx = Some(s.clone());
                 s
             }
@@ -150,12 +150,12 @@ impl Batcher {
 }
 
 /// The collector: batches in turn, each run on a blocking thread once a worker is free. It holds
-/// the app weakly, so that it ends with the app (whose batcher holds the sender).
-async fn collect(app: Weak<App>, mut queue: Queue) {
+/// the runner weakly, so that it ends with it (whose batcher holds the sender).
+async fn collect<R: BatchRunner>(runner: Weak<R>, mut queue: Queue) {
     while let Some(mut batch) = queue.next_batch().await {
-        let Some(app) = app.upgrade() else { return };
+        let Some(runner) = runner.upgrade() else { return };
         let closed = Instant::now();
-        let Ok(permit) = app.workers.clone().acquire_owned().await else {
+        let Ok(permit) = runner.workers().clone().acquire_owned().await else {
             return;
         };
         queue.top_up(&mut batch);
@@ -165,80 +165,36 @@ async fn collect(app: Weak<App>, mut queue: Queue) {
         }
         tokio::task::spawn_blocking(move || {
             let _permit = permit;
-            run(&app, batch, closed);
+            runner.run(batch, closed);
         });
-    }
-}
-
-fn ms(d: std::time::Duration) -> f64 {
-    d.as_secs_f64() * 1e3
-}
-
-/// Plans one batch and answers each of its requests.
-fn run(app: &App, batch: Vec<Job>, closed: Instant) {
-    let started = Instant::now();
-    let cancels: Vec<_> = batch
-        .iter()
-        .map(|j| {
-            let c = j.cancel.clone();
-            move || c.load(Ordering::Relaxed)
-        })
-        .collect();
-    let items: Vec<BatchItem<'_>> = batch
-        .iter()
-        .zip(&cancels)
-        .map(|(j, c)| BatchItem {
-            spec: &j.spec,
-            cancelled: c,
-        })
-        .collect();
-    let results = app.planner.plan_batch(&*app.runtime, &items);
-    drop(items);
-    let rows = batch.iter().map(Job::rows).sum();
-    app.metrics.observe_batch(batch.len(), rows);
-    // The encoder and the steps are the batch's: observed once, from the first answer that has them.
-    if let Some(out) = results.iter().find_map(|r| r.as_ref().ok()) {
-        app.metrics.observe(Stage::Encoder, out.timing.encoder_ms / 1e3);
-        for s in &out.timing.steps_ms {
-            app.metrics.observe(Stage::Step, s / 1e3);
-        }
-    }
-    for (job, result) in batch.into_iter().zip(results) {
-        // A job that joined at the top-up arrived after the batch closed: no window, only queue.
-        let joined = job.arrived.max(closed);
-        let answer = Batched {
-            result,
-            window_ms: ms(joined - job.arrived),
-            queue_ms: ms(started.saturating_duration_since(joined)),
-        };
-        // The request may have given up meanwhile; then nobody is waiting for the answer.
-        let _ = job.reply.send(answer);
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::runtime::EncoderInput;
-    use crate::tensor::Tensor;
     use std::time::Duration;
     use tisa_core::sampling::Sampling;
+    use tisa_runtime::{EncoderInput, MostLikely, PlanSpec, Tensor};
 
-    fn job(samples: usize) -> (Job, oneshot::Receiver<Batched>) {
+    fn job(samples: usize) -> (Job, oneshot::Receiver<Planned>) {
         let (reply, rx) = oneshot::channel();
-        let spec = PlanSpec {
+        let request = SceneRequest {
             input: EncoderInput {
                 lidar_bev: Tensor::zeros(vec![1, 1, 2, 2]),
                 camera: None,
                 status: Tensor::zeros(vec![1, 8]),
             },
-            initial_speed: 0.0,
-            samples,
-            sampling: Sampling::Greedy,
-            seed: samples as u64,
+            spec: PlanSpec {
+                initial_speed: 0.0,
+                samples,
+                sampling: Sampling::Greedy,
+                seed: samples as u64,
+            },
+            select: Arc::new(MostLikely),
         };
         let job = Job {
-            spec,
+            request,
             cancel: Arc::new(AtomicBool::new(false)),
             arrived: Instant::now(),
             reply,
@@ -256,7 +212,7 @@ mod tests {
     }
 
     fn seeds(batch: &[Job]) -> Vec<u64> {
-        batch.iter().map(|j| j.spec.seed).collect()
+        batch.iter().map(|j| j.request.spec.seed).collect()
     }
 
     // Real time: the lower bounds are exact, the upper ones leave room for a busy machine (a

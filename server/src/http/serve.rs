@@ -1,6 +1,6 @@
 //! Running the app: bind, serve, and shut down gracefully (in-flight requests finish first).
 
-use crate::app::{router, App};
+use super::app::{router, App};
 use std::future::Future;
 use std::net::SocketAddr;
 use std::sync::Arc;

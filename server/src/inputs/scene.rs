@@ -5,47 +5,35 @@
 //! `tisa_scenes::example::status`. These are the sensor parts of `build_example`, which
 //! itself also needs the expert future for labels, a scene at serving time has none.
 
-use crate::error::ApiError;
-use crate::inputs::status_tensor;
-use crate::model::ModelFiles;
-use crate::runtime::EncoderInput;
-use crate::tensor::Tensor;
+use super::status::status_tensor;
+use super::InputError;
 use tisa_core::status::StatusVector;
-use tisa_scenes::camera::CameraRenderConfig;
+use tisa_runtime::{EncoderInput, ModelFiles, Tensor};
 use tisa_scenes::example::ExampleConfig;
 use tisa_scenes::{Scene, SceneError};
 
 /// Parses and checks the scene; errors name the field under `scene`.
-pub fn parse_scene(v: &serde_json::Value) -> Result<Scene, ApiError> {
+pub fn parse_scene(v: &serde_json::Value) -> Result<Scene, InputError> {
     let scene: Scene = serde_json::from_value(v.clone())
-        .map_err(|e| ApiError::invalid("scene", format!("is not a valid scene: {e}")))?;
+        .map_err(|e| InputError::invalid("scene", format!("is not a valid scene: {e}")))?;
     scene.validate().map_err(|e| match e {
-        SceneError::Invalid { field, reason } => ApiError::invalid(format!("scene.{field}"), reason),
-        other => ApiError::invalid("scene", other.to_string()),
+        SceneError::Invalid { field, reason } => InputError::invalid(format!("scene.{field}"), reason),
+        other => InputError::invalid("scene", other.to_string()),
     })?;
     Ok(scene)
 }
 
-/// The sensor configuration the model was trained with: the manifest's BEV and camera size,
-/// the world's default LiDAR and camera models otherwise.
+/// The sensor configuration the model was trained with (no labels: a scene at serving time has
+/// no future).
 pub fn example_config(model: &ModelFiles) -> ExampleConfig {
-    let cfg = &model.manifest.config;
     ExampleConfig {
-        bev: cfg.bev.clone(),
-        horizon: model.manifest.horizon,
-        bins: model.manifest.actions.clone(),
         seg_target: false,
-        camera: cfg.camera.as_ref().map(|c| CameraRenderConfig {
-            width: c.width,
-            height: c.height,
-            ..Default::default()
-        }),
-        ..Default::default()
+        ..ExampleConfig::for_model(&model.manifest.config)
     }
 }
 
 /// Renders the scene's sensors for the ego at t.
-pub fn render(v: &serde_json::Value, model: &ModelFiles) -> Result<(EncoderInput, StatusVector), ApiError> {
+pub fn render(v: &serde_json::Value, model: &ModelFiles) -> Result<(EncoderInput, StatusVector), InputError> {
     let scene = parse_scene(v)?;
     let cfg = example_config(model);
     let bev = tisa_scenes::example::lidar_bev(&scene, &cfg);
@@ -78,14 +66,15 @@ mod tests {
     #[test]
     fn bad_scenes_name_the_field() {
         assert_eq!(
-            parse_scene(&serde_json::json!({"agents": []})).unwrap_err().field,
-            "scene"
+            parse_scene(&serde_json::json!({"agents": []})).unwrap_err()
+                .field(),
+            Some("scene")
         );
         let e = parse_scene(
             &serde_json::json!({"ego": {}, "map": {"lanes": [{"id": 1, "centerline": [[0.0, 0.0]], "width": 3.5}]}}),
         )
         .unwrap_err();
-        assert_eq!(e.field, "scene.map.lanes[0].centerline");
+        assert_eq!(e.field(), Some("scene.map.lanes[0].centerline"));
         assert!(parse_scene(&serde_json::json!({"ego": {"velocity": [5.0, 0.0]}})).is_ok());
     }
 }

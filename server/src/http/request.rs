@@ -1,9 +1,10 @@
 //! The `POST /v1/plan` request: parsed and validated field by field against the model's shapes
 //! and the server's limits. Nothing here panics on input; every refusal names its field.
 
-use crate::error::ApiError;
-use crate::json_fields::{base64_bytes, base64_f32, number, numbers, object, only_keys, shape, string, uint, Obj};
-use crate::tensor::Tensor;
+use super::error::ApiError;
+use super::json_fields::{base64_bytes, base64_f32, number, numbers, object, only_keys, shape, string, uint, Obj};
+use crate::inputs::Input;
+use tisa_runtime::{InputShapes, Tensor};
 use serde_json::Value;
 use tisa_core::bev::LidarPoint;
 use tisa_core::sampling::Sampling;
@@ -32,39 +33,6 @@ impl Default for RequestLimits {
             max_temperature: 100.0,
             max_speed: 70.0,
             max_accel: 30.0,
-        }
-    }
-}
-
-/// The shapes the model takes, without the batch axis.
-#[derive(Debug, Clone, PartialEq)]
-pub struct InputShapes {
-    /// [C, H, W] of `lidar_bev`.
-    pub lidar_bev: Vec<usize>,
-    /// [3, H, W] of `camera`, where the model takes one.
-    pub camera: Option<Vec<usize>>,
-}
-
-/// Where the encoder's inputs come from.
-#[derive(Debug, Clone)]
-pub enum Input {
-    /// Ready tensors, each [1, …] as the encoder takes them.
-    Features { lidar_bev: Tensor, camera: Option<Tensor> },
-    /// LiDAR points in the ego frame and an encoded (PNG/JPEG) camera image.
-    Sensors {
-        points: Vec<LidarPoint>,
-        camera: Option<Vec<u8>>,
-    },
-    /// A structured scene (tisa-scenes `Scene` JSON), rendered with the training sensor model.
-    Scene(Box<Value>),
-}
-
-impl Input {
-    pub fn kind(&self) -> &'static str {
-        match self {
-            Input::Features { .. } => "features",
-            Input::Sensors { .. } => "sensors",
-            Input::Scene(_) => "scene",
         }
     }
 }
@@ -341,7 +309,7 @@ fn parse_sensors(v: &Value, shapes: &InputShapes, limits: &RequestLimits) -> Res
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::json_fields::encode_f32;
+    use super::super::json_fields::encode_f32;
     use serde_json::json;
 
     fn shapes() -> InputShapes {

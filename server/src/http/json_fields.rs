@@ -1,6 +1,6 @@
 //! Reading fields out of a JSON request, each failure a 422 that names the field's path.
 
-use crate::error::ApiError;
+use super::error::ApiError;
 use base64::Engine;
 use serde_json::{Map, Value};
 

@@ -1,6 +1,6 @@
 //! The `POST /v1/plan` reply. It deserialises too, for clients, the load generator and tests.
 
-use crate::planner::{Candidate, PlanOutput};
+use tisa_runtime::{Candidate, PlanOutput};
 use serde::{Deserialize, Serialize};
 use tisa_core::sampling::Sampling;
 use tisa_core::trajectory::Horizon;
@@ -26,7 +26,7 @@ impl From<&Candidate> for TrajectoryReply {
             poses: c.states.iter().map(|s| [s.x, s.y, s.heading]).collect(),
             speeds: c.states.iter().map(|s| s.v).collect(),
             actions: c.actions.iter().map(|a| [a.accel, a.yaw_rate]).collect(),
-            action_indices: c.action_indices.clone(),
+            action_indices: c.action_indices.iter().map(|a| a.joint()).collect(),
             log_prob: c.log_prob,
         }
     }
@@ -172,12 +172,14 @@ impl PlanReply {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::planner::{BatchShare, PlanTiming};
+    use tisa_core::actions::ActionIndex;
     use tisa_core::kinematics::{Action, EgoState};
+    use tisa_runtime::{BatchShare, PlanTiming};
 
     #[test]
     fn reply_shape_round_trips() {
         let c = Candidate {
+            initial: EgoState::initial(2.0),
             states: vec![EgoState {
                 x: 1.0,
                 y: 0.5,
@@ -188,7 +190,7 @@ mod tests {
                 accel: 1.0,
                 yaw_rate: 0.2,
             }],
-            action_indices: vec![4100],
+            action_indices: vec![ActionIndex(4100)],
             log_prob: -3.5,
         };
         let out = PlanOutput {
@@ -223,6 +225,7 @@ mod tests {
         assert_eq!(v["poses"], serde_json::json!([[1.0, 0.5, 0.1]]));
         assert_eq!(v["actions"], serde_json::json!([[1.0, 0.2]]));
         assert_eq!(v["speeds"], serde_json::json!([2.0]));
+        assert_eq!(v["action_indices"], serde_json::json!([4100]));
         assert_eq!(v["candidates"].as_array().unwrap().len(), 2);
         assert_eq!(v["timing_ms"]["steps_total"], 3.0);
         assert_eq!(v["sampling"]["mode"], "sample");

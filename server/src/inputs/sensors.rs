@@ -1,8 +1,8 @@
 //! Raw sensors → the encoder's image inputs: LiDAR points through `tisa_core`'s BEV builder, a
 //! PNG/JPEG camera image decoded, resized to the model's camera size and scaled to [0, 1].
 
-use crate::error::ApiError;
-use crate::tensor::Tensor;
+use super::InputError;
+use tisa_runtime::Tensor;
 use image::imageops::FilterType;
 use tisa_core::bev::{build_bev, BevConfig, LidarPoint};
 
@@ -20,13 +20,13 @@ pub const MAX_IMAGE_SIDE: u32 = 8192;
 
 /// Decodes a PNG or JPEG and returns the `camera` input [1, 3, height, width], RGB in [0, 1]
 /// (resized with a triangle filter when the image is not already that size).
-pub fn camera_tensor(bytes: &[u8], width: usize, height: usize, field: &str) -> Result<Tensor, ApiError> {
+pub fn camera_tensor(bytes: &[u8], width: usize, height: usize, field: &str) -> Result<Tensor, InputError> {
     let mut reader = image::ImageReader::new(std::io::Cursor::new(bytes))
         .with_guessed_format()
-        .map_err(|e| ApiError::invalid(field, format!("cannot read the image: {e}")))?;
+        .map_err(|e| InputError::invalid(field, format!("cannot read the image: {e}")))?;
     match reader.format() {
         Some(image::ImageFormat::Png | image::ImageFormat::Jpeg) => {}
-        _ => return Err(ApiError::invalid(field, "must be a PNG or JPEG image")),
+        _ => return Err(InputError::invalid(field, "must be a PNG or JPEG image")),
     }
     let mut limits = image::Limits::default();
     limits.max_image_width = Some(MAX_IMAGE_SIDE);
@@ -35,7 +35,7 @@ pub fn camera_tensor(bytes: &[u8], width: usize, height: usize, field: &str) -> 
     reader.limits(limits);
     let img = reader
         .decode()
-        .map_err(|e| ApiError::invalid(field, format!("cannot decode the image: {e}")))?;
+        .map_err(|e| InputError::invalid(field, format!("cannot decode the image: {e}")))?;
     let rgb = img.to_rgb8();
     let rgb = if rgb.width() as usize == width && rgb.height() as usize == height {
         rgb
@@ -83,8 +83,8 @@ mod tests {
         assert_eq!(
             camera_tensor(b"not an image", 4, 2, "sensors.camera")
                 .unwrap_err()
-                .field,
-            "sensors.camera"
+                .field(),
+            Some("sensors.camera")
         );
         let mut broken = png(4, 2);
         broken.truncate(30);

@@ -4,11 +4,10 @@
 //! not (a row's logits can differ in their last bits with its position in the batch, from the
 //! third step on), so the server probes the runtime it serves before it batches.
 
-use crate::planner::{BatchItem, PlanSpec, Planner};
-use crate::request::InputShapes;
-use crate::runtime::{EncoderInput, Runtime};
-use crate::tensor::Tensor;
+use super::requests::{plan_requests, BatchItem, SceneRequest};
+use std::sync::Arc;
 use tisa_core::sampling::Sampling;
+use tisa_runtime::{EncoderInput, InputShapes, MostLikely, PlanSpec, Planner, Runtime, Tensor};
 
 /// A sparse BEV-like pattern (about 5 % of the values set), different for every `k`.
 fn pattern(n: usize, k: usize) -> Vec<f32> {
@@ -25,7 +24,7 @@ fn one_scene(shape: &[usize], data: Vec<f32>) -> Tensor {
 
 /// A mix of requests over different scenes of the model's shapes: greedy ones, and sampled ones
 /// with several samples, a temperature or a top-k, so that rows sit at many batch positions.
-pub fn probe_specs(shapes: &InputShapes) -> Vec<PlanSpec> {
+pub fn probe_requests(shapes: &InputShapes) -> Vec<SceneRequest> {
     let sample = |temperature, top_k| Sampling::Sample { temperature, top_k };
     let asks = [
         (8.0, 1, Sampling::Greedy, 0),
@@ -40,7 +39,7 @@ pub fn probe_specs(shapes: &InputShapes) -> Vec<PlanSpec> {
         .map(|(k, &(speed, samples, sampling, seed))| {
             // Status: command straight, velocity (speed, 0), no acceleration.
             let status = vec![0.0, 1.0, 0.0, 0.0, speed, 0.0, 0.0, 0.0];
-            PlanSpec {
+            SceneRequest {
                 input: EncoderInput {
                     lidar_bev: one_scene(&shapes.lidar_bev, pattern(lidar, k)),
                     camera: shapes
@@ -52,10 +51,13 @@ pub fn probe_specs(shapes: &InputShapes) -> Vec<PlanSpec> {
                         data: status,
                     },
                 },
-                initial_speed: speed as f64,
-                samples,
-                sampling,
-                seed,
+                spec: PlanSpec {
+                    initial_speed: speed as f64,
+                    samples,
+                    sampling,
+                    seed,
+                },
+                select: Arc::new(MostLikely),
             }
         })
         .collect()
@@ -65,20 +67,21 @@ fn never() -> bool {
     false
 }
 
-/// Plans `specs` one by one and as one batch. `Err` says which request's answer differed (or why
-/// a plan failed); `Ok` means they were bit-identical.
-pub fn check(planner: &Planner, runtime: &dyn Runtime, specs: &[PlanSpec]) -> Result<(), String> {
-    let items: Vec<BatchItem<'_>> = specs
+/// Plans `requests` one by one and as one batch. `Err` says which request's answer differed (or
+/// why a plan failed); `Ok` means they were bit-identical.
+pub fn check(planner: &Planner, runtime: &dyn Runtime, requests: &[SceneRequest]) -> Result<(), String> {
+    let items: Vec<BatchItem<'_>> = requests
         .iter()
-        .map(|spec| BatchItem {
-            spec,
+        .map(|request| BatchItem {
+            request,
             cancelled: &never,
         })
         .collect();
-    let batched = planner.plan_batch(runtime, &items);
-    for (i, (spec, b)) in specs.iter().zip(batched).enumerate() {
-        let alone = planner
-            .plan(runtime, spec, &never)
+    let batched = plan_requests(planner, runtime, &items);
+    for (i, (item, b)) in items.iter().zip(batched).enumerate() {
+        let alone = plan_requests(planner, runtime, std::slice::from_ref(item))
+            .pop()
+            .unwrap_or_else(|| Err(tisa_runtime::PlanError::BadOutput("no plan".into())))
             .map_err(|e| format!("probe request {i} alone: {e}"))?;
         let b = b.map_err(|e| format!("probe request {i} in a batch: {e}"))?;
         if b.candidates != alone.candidates {
@@ -90,8 +93,8 @@ pub fn check(planner: &Planner, runtime: &dyn Runtime, specs: &[PlanSpec]) -> Re
                 .fold(0.0, f64::max);
             return Err(format!(
                 "probe request {i} ({} samples) differs when batched with {} others (log-probability by up to {worst:.1e})",
-                spec.rows(),
-                specs.len() - 1
+                item.request.rows(),
+                requests.len() - 1
             ));
         }
     }
@@ -101,7 +104,7 @@ pub fn check(planner: &Planner, runtime: &dyn Runtime, specs: &[PlanSpec]) -> Re
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::runtime::RuntimeKind;
+    use tisa_runtime::{ModelFiles, RuntimeKind, RuntimeOptions};
 
     #[test]
     fn probes_are_scenes_of_the_model() {
@@ -109,10 +112,10 @@ mod tests {
             lidar_bev: vec![2, 4, 4],
             camera: Some(vec![3, 2, 8]),
         };
-        let specs = probe_specs(&shapes);
-        assert_eq!(specs.len(), 5);
-        assert_ne!(specs[0].input.lidar_bev.data, specs[1].input.lidar_bev.data);
-        for s in &specs {
+        let requests = probe_requests(&shapes);
+        assert_eq!(requests.len(), 5);
+        assert_ne!(requests[0].input.lidar_bev.data, requests[1].input.lidar_bev.data);
+        for s in &requests {
             assert_eq!(s.input.lidar_bev.shape, vec![1, 2, 4, 4]);
             assert_eq!(s.input.lidar_bev.data.len(), 32);
             assert_eq!(s.input.camera.as_ref().map(|c| c.shape.clone()), Some(vec![1, 3, 2, 8]));
@@ -124,18 +127,15 @@ mod tests {
     #[test]
     fn the_shipped_model_in_each_runtime() {
         let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/default");
-        let model = crate::model::ModelFiles::load(&dir).unwrap();
-        let planner = Planner {
-            bins: model.manifest.actions.clone(),
-            horizon: model.manifest.horizon,
-        };
-        let specs = probe_specs(&crate::inputs::input_shapes(&model));
+        let model = ModelFiles::load(&dir).unwrap();
+        let planner = Planner::of(&model.manifest);
+        let requests = probe_requests(&InputShapes::of(&model.manifest.config));
         for kind in [RuntimeKind::Tract, RuntimeKind::Ort] {
-            let options = crate::runtime::RuntimeOptions {
+            let options = RuntimeOptions {
                 kind,
                 ..Default::default()
             };
-            let rt = match crate::runtime::load(&model, &options) {
+            let rt = match tisa_runtime::load(&model.graphs(), &options) {
                 Ok(rt) => rt,
                 Err(e) if kind == RuntimeKind::Ort => {
                     eprintln!("skipping ort: {e}");
@@ -143,7 +143,7 @@ mod tests {
                 }
                 Err(e) => panic!("{e}"),
             };
-            match (kind, check(&planner, &*rt, &specs)) {
+            match (kind, check(&planner, &*rt, &requests)) {
                 (RuntimeKind::Ort, r) => r.unwrap(),
                 (RuntimeKind::Tract, Ok(())) => eprintln!("tract batches exactly"),
                 (RuntimeKind::Tract, Err(e)) => {

@@ -1,16 +1,14 @@
 //! The HTTP application: routes, the plan handler with its limits, health, model, metrics.
-//! A validated plan request is planned on its own, or, with batching on, handed to the batcher.
+//! A validated plan request becomes encoder inputs (`inputs`) and is planned (`planning`).
 
-use crate::batcher::{Batched, Batcher, Job};
+use super::error::ApiError;
+use super::request;
+use super::response::{PlanReply, ReplyContext, SamplingReply, TimingReply};
 use crate::config::ServerConfig;
-use crate::error::ApiError;
-use crate::inputs::{encoder_input, input_shapes};
+use crate::inputs::encoder_input;
 use crate::metrics::{BatchingInfo, Metrics, Stage};
-use crate::model::ModelFiles;
-use crate::planner::{PlanError, PlanSpec, Planner};
-use crate::request::{self, InputShapes};
-use crate::response::{PlanReply, ReplyContext, SamplingReply, TimingReply};
-use crate::runtime::Runtime;
+use crate::planning::requests::SceneRequest;
+use crate::planning::{Planned, Planning};
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
 use axum::extract::{DefaultBodyLimit, Request, State};
@@ -22,45 +20,43 @@ use axum::{Json, Router};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
+use tisa_runtime::{InputShapes, MostLikely, ModelFiles, PlanError, Planner, Runtime};
 use tokio::sync::Semaphore;
 
 /// Everything a request needs, shared by all of them.
 pub struct App {
     pub model: ModelFiles,
-    pub runtime: Box<dyn Runtime>,
-    pub planner: Planner,
+    pub planning: Arc<Planning>,
     pub shapes: InputShapes,
     pub config: ServerConfig,
-    pub metrics: Metrics,
+    pub metrics: Arc<Metrics>,
     admission: Arc<Semaphore>,
-    /// One permit per plan computed at once (a batch takes one).
-    pub(crate) workers: Arc<Semaphore>,
-    /// `None` when batching is off.
-    batcher: Option<Batcher>,
 }
 
 impl App {
     pub fn new(model: ModelFiles, runtime: Box<dyn Runtime>, config: ServerConfig) -> Arc<App> {
-        let planner = Planner {
-            bins: model.manifest.actions.clone(),
-            horizon: model.manifest.horizon,
-        };
-        let shapes = input_shapes(&model);
-        let metrics = Metrics::new(model.model_id(), runtime.kind().name()).with_batching(BatchingInfo {
-            window_seconds: config.batching.window.as_secs_f64(),
-            max_rows: config.batching.max_rows.max(1),
-        });
+        let planner = Planner::of(&model.manifest);
+        let shapes = InputShapes::of(&model.manifest.config);
+        let metrics = Arc::new(
+            Metrics::new(model.model_id(), runtime.name()).with_batching(BatchingInfo {
+                window_seconds: config.batching.window.as_secs_f64(),
+                max_rows: config.batching.max_rows.max(1),
+            }),
+        );
+        let planning = Planning::new(runtime, planner, config.workers, config.batching, metrics.clone());
         Arc::new(App {
-            batcher: config.batching.enabled().then(|| Batcher::new(config.batching)),
             admission: Arc::new(Semaphore::new(config.max_in_flight)),
-            workers: Arc::new(Semaphore::new(config.workers.max(1))),
             model,
-            runtime,
-            planner,
+            planning,
             shapes,
             config,
             metrics,
         })
+    }
+
+    /// The name of the runtime that plans (`tract`, `ort`).
+    pub fn runtime_name(&self) -> &'static str {
+        self.planning.runtime.name()
     }
 }
 
@@ -115,11 +111,11 @@ async fn healthz(State(app): State<Arc<App>>) -> Json<serde_json::Value> {
     Json(serde_json::json!({
         "status": "ok",
         "model_id": app.model.model_id(),
-        "runtime": app.runtime.kind().name(),
+        "runtime": app.runtime_name(),
         "in_flight": app.metrics.in_flight(),
-        "batching": app.batcher.as_ref().map(|b| serde_json::json!({
-            "window_us": b.config().window.as_micros() as u64,
-            "max_rows": b.config().max_rows,
+        "batching": app.planning.batching().map(|b| serde_json::json!({
+            "window_us": b.window.as_micros() as u64,
+            "max_rows": b.max_rows,
         })),
     }))
 }
@@ -137,7 +133,7 @@ async fn metrics(State(app): State<Arc<App>>) -> Response {
 }
 
 async fn openapi() -> Json<serde_json::Value> {
-    Json(crate::openapi::document())
+    Json(super::openapi::document())
 }
 
 /// Sets the flag when dropped: a request that times out (its future dropped) stops its plan.
@@ -203,6 +199,13 @@ fn join_error(e: tokio::task::JoinError) -> ApiError {
     ApiError::internal(format!("the planning task failed: {e}"))
 }
 
+fn plan_error(e: PlanError) -> ApiError {
+    match e {
+        PlanError::Cancelled(_) => ApiError::new(StatusCode::GATEWAY_TIMEOUT, "request", e.to_string()),
+        other => ApiError::internal(other.to_string()),
+    }
+}
+
 async fn plan_request(
     app: &Arc<App>,
     headers: &HeaderMap,
@@ -237,7 +240,7 @@ async fn compute(app: Arc<App>, body: Bytes, cancel: Arc<AtomicBool>, start: Ins
         let req = request::parse(&body, &a.shapes, &a.config.limits)?;
         let decode_ms = ms(t);
         let t = Instant::now();
-        let (input, status) = encoder_input(&req, &a.model, &a.shapes, &crate::scene::render)?;
+        let (input, status) = encoder_input(&req.input, req.ego, &a.model, &a.shapes)?;
         Ok::<_, ApiError>((req, input, status, decode_ms, ms(t)))
     })
     .await
@@ -245,22 +248,23 @@ async fn compute(app: Arc<App>, body: Bytes, cancel: Arc<AtomicBool>, start: Ins
     app.metrics.observe(Stage::Decode, decode_ms / 1e3);
     app.metrics.observe(Stage::Features, features_ms / 1e3);
 
-    let spec = PlanSpec {
+    let request = SceneRequest {
         input,
-        initial_speed: status.speed(),
-        samples: req.samples,
-        sampling: req.sampling,
-        seed: req.seed,
+        spec: tisa_runtime::PlanSpec {
+            initial_speed: status.speed(),
+            samples: req.samples,
+            sampling: req.sampling,
+            seed: req.seed,
+        },
+        select: Arc::new(MostLikely),
     };
-    let planned = match &app.batcher {
-        Some(batcher) => batched(&app, batcher, spec, cancel).await?,
-        None => alone(&app, spec, cancel).await?,
-    };
+    let planned: Planned = app
+        .planning
+        .plan(request, cancel)
+        .await
+        .map_err(|e| ApiError::internal(e.to_string()))?;
     app.metrics.observe(Stage::Queue, planned.queue_ms / 1e3);
-    let out = planned.result.map_err(|e| match e {
-        PlanError::Cancelled(_) => ApiError::new(StatusCode::GATEWAY_TIMEOUT, "request", e.to_string()),
-        other => ApiError::internal(other.to_string()),
-    })?;
+    let out = planned.result.map_err(plan_error)?;
     app.metrics.observe(Stage::Sampling, out.timing.sampling_ms / 1e3);
     let timing = TimingReply {
         decode: decode_ms,
@@ -273,67 +277,14 @@ async fn compute(app: Arc<App>, body: Bytes, cancel: Arc<AtomicBool>, start: Ins
         &out,
         ReplyContext {
             model_id: app.model.model_id(),
-            runtime: app.runtime.kind().name(),
+            runtime: app.runtime_name(),
             input: req.input.kind(),
-            horizon: app.planner.horizon,
+            horizon: app.planning.planner.horizon,
             sampling: SamplingReply::new(req.sampling, req.seed, req.samples),
             timing,
-            batch_window_ms: app.batcher.as_ref().map(|_| planned.window_ms),
+            batch_window_ms: app.planning.batching().map(|_| planned.window_ms),
         },
     ))
-}
-
-/// Plans the request on its own, on a worker.
-async fn alone(app: &Arc<App>, spec: PlanSpec, cancel: Arc<AtomicBool>) -> Result<Batched, ApiError> {
-    let queued = Instant::now();
-    let permit = app
-        .workers
-        .clone()
-        .acquire_owned()
-        .await
-        .map_err(|_| ApiError::internal("the worker pool is closed"))?;
-    let queue_ms = ms(queued);
-    let a = app.clone();
-    let result = tokio::task::spawn_blocking(move || {
-        let _permit = permit;
-        a.planner.plan(&*a.runtime, &spec, &|| cancel.load(Ordering::Relaxed))
-    })
-    .await
-    .map_err(join_error)?;
-    if let Ok(out) = &result {
-        app.metrics.observe_batch(1, out.batch.rows);
-        app.metrics.observe(Stage::Encoder, out.timing.encoder_ms / 1e3);
-        for s in &out.timing.steps_ms {
-            app.metrics.observe(Stage::Step, s / 1e3);
-        }
-    }
-    Ok(Batched {
-        result,
-        window_ms: 0.0,
-        queue_ms,
-    })
-}
-
-/// Hands the request to the batcher and waits for its answer.
-async fn batched(
-    app: &Arc<App>,
-    batcher: &Batcher,
-    spec: PlanSpec,
-    cancel: Arc<AtomicBool>,
-) -> Result<Batched, ApiError> {
-    let (reply, answer) = tokio::sync::oneshot::channel();
-    let job = Job {
-        spec,
-        cancel,
-        arrived: tokio::time::Instant::now(),
-        reply,
-    };
-    batcher.submit(app, job).map_err(ApiError::internal)?;
-    let b = answer
-        .await
-        .map_err(|_| ApiError::internal("the planning task failed"))?;
-    app.metrics.observe(Stage::Window, b.window_ms / 1e3);
-    Ok(b)
 }
 
 #[cfg(test)]

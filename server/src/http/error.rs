@@ -67,6 +67,17 @@ impl ApiError {
     }
 }
 
+/// A request whose input gives no encoder inputs: 422 naming its field, or 500 when the model and
+/// the sensor model disagree.
+impl From<crate::inputs::InputError> for ApiError {
+    fn from(e: crate::inputs::InputError) -> Self {
+        match e {
+            crate::inputs::InputError::Invalid { field, message } => ApiError::invalid(field, message),
+            crate::inputs::InputError::Model(message) => ApiError::internal(message),
+        }
+    }
+}
+
 impl std::fmt::Display for ApiError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(f, "{} {}: {}", self.status.as_u16(), self.field, self.message)

@@ -1,0 +1,14 @@
+//! The HTTP layer: routes and handlers with their limits (`app`), the request and its parsing
+//! (`request`, `json_fields`), the reply (`response`), errors, the OpenAPI document, serving
+//! with graceful shutdown, and a small loopback client for tests and the load generator.
+
+pub mod app;
+pub mod client;
+pub mod error;
+pub mod json_fields;
+pub mod openapi;
+pub mod request;
+pub mod response;
+pub mod serve;
+
+pub use app::App;

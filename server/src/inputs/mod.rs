@@ -1,0 +1,113 @@
+//! A request's input → the encoder's inputs for one scene (batch 1) and the ego status: ready
+//! tensors (`features`), raw sensors (`sensors`: LiDAR points, a camera image) or a structured
+//! scene rendered with the training sensor model (`scene`).
+
+pub mod scene;
+pub mod sensors;
+pub mod status;
+
+use serde_json::Value;
+use status::status_tensor;
+use tisa_core::bev::LidarPoint;
+use tisa_core::status::StatusVector;
+use tisa_runtime::{EncoderInput, InputShapes, ModelFiles, Tensor};
+
+/// Where the encoder's inputs come from.
+#[derive(Debug, Clone)]
+pub enum Input {
+    /// Ready tensors, each [1, …] as the encoder takes them.
+    Features { lidar_bev: Tensor, camera: Option<Tensor> },
+    /// LiDAR points in the ego frame and an encoded (PNG/JPEG) camera image.
+    Sensors {
+        points: Vec<LidarPoint>,
+        camera: Option<Vec<u8>>,
+    },
+    /// A structured scene (tisa-scenes `Scene` JSON), rendered with the training sensor model.
+    Scene(Box<Value>),
+}
+
+impl Input {
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Input::Features { .. } => "features",
+            Input::Sensors { .. } => "sensors",
+            Input::Scene(_) => "scene",
+        }
+    }
+}
+
+/// Why a request's input gives no encoder inputs.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum InputError {
+    /// A field of the request (a dotted path such as `scene.map.lanes[0]`) holds what cannot be
+    /// turned into inputs.
+    #[error("{field}: {message}")]
+    Invalid { field: String, message: String },
+    /// The model's inputs and the sensor model disagree: the server's fault, not the request's.
+    #[error("{0}")]
+    Model(String),
+}
+
+impl InputError {
+    pub fn invalid(field: impl Into<String>, message: impl Into<String>) -> InputError {
+        InputError::Invalid {
+            field: field.into(),
+            message: message.into(),
+        }
+    }
+
+    /// The request field at fault, where the request is.
+    pub fn field(&self) -> Option<&str> {
+        match self {
+            InputError::Invalid { field, .. } => Some(field),
+            InputError::Model(_) => None,
+        }
+    }
+}
+
+/// Builds the encoder's inputs; `ego` is required except with `scene`, which carries its own.
+pub fn encoder_input(
+    input: &Input,
+    ego: Option<StatusVector>,
+    model: &ModelFiles,
+    shapes: &InputShapes,
+) -> Result<(EncoderInput, StatusVector), InputError> {
+    let ego = || ego.ok_or_else(|| InputError::invalid("ego", "required"));
+    match input {
+        Input::Features { lidar_bev, camera } => {
+            let status = ego()?;
+            Ok((
+                EncoderInput {
+                    lidar_bev: lidar_bev.clone(),
+                    camera: camera.clone(),
+                    status: status_tensor(&status),
+                },
+                status,
+            ))
+        }
+        Input::Sensors { points, camera } => {
+            let status = ego()?;
+            let lidar_bev = sensors::lidar_tensor(points, &model.manifest.config.bev);
+            if lidar_bev.shape[1..] != shapes.lidar_bev[..] {
+                return Err(InputError::Model(format!(
+                    "the BEV builder gives {:?} but the encoder takes {:?}",
+                    &lidar_bev.shape[1..],
+                    shapes.lidar_bev
+                )));
+            }
+            let camera = match (camera, &shapes.camera) {
+                (Some(bytes), Some(s)) if s.len() == 3 => Some(sensors::camera_tensor(bytes, s[2], s[1], "sensors.camera")?),
+                _ => None,
+            };
+            Ok((
+                EncoderInput {
+                    lidar_bev,
+                    camera,
+                    status: status_tensor(&status),
+                },
+                status,
+            ))
+        }
+        Input::Scene(v) => scene::render(v, model),
+    }
+}
