@@ -3,12 +3,13 @@
 
 use crate::batch::HostBatch;
 use crate::data::{DataError, ExampleSource};
-use crate::infer::{plan_greedy, plan_samples, InferError, Plan, SampleRequest, SceneInputs};
+use crate::infer::{encoder_input, plan_greedy, plan_samples};
 use crate::model::TisaPlanner;
 use crate::pictures::candidates_picture;
 use image::RgbImage;
 use serde::Serialize;
 use tisa_core::sampling::Sampling;
+use tisa_runtime::{Candidate, PlanError, PlanSpec};
 use tisa_scenes::PdmScorer;
 
 #[derive(Debug, thiserror::Error)]
@@ -16,7 +17,7 @@ pub enum CandidatesError {
     #[error(transparent)]
     Data(#[from] DataError),
     #[error(transparent)]
-    Infer(#[from] InferError),
+    Plan(#[from] PlanError),
     #[error("scene {index}: {message}")]
     Scene { index: usize, message: String },
 }
@@ -52,26 +53,16 @@ pub fn scene_candidates_figure(
         .scene(index)?
         .ok_or_else(|| scene_err("the data source holds no scenes".into()))?;
     let host = HostBatch::from_examples(&[&example], cfg).map_err(DataError::from)?;
-    let inputs = || {
-        let b = host.to_device(0..1, &model.device());
-        SceneInputs {
-            bev: b.bev,
-            status: b.status,
-            camera: b.camera,
-        }
-    };
+    let input = encoder_input(&host)?;
     let speed = example.status.speed();
-    let sampled = plan_samples(
-        model,
-        inputs(),
-        speed,
-        SampleRequest {
-            sampling: Sampling::Sample { temperature, top_k: 0 },
-            samples,
-            seed,
-        },
-    )?;
-    let greedy: Plan = plan_greedy(model, inputs(), &[speed])?
+    let spec = PlanSpec {
+        initial_speed: speed,
+        samples,
+        sampling: Sampling::Sample { temperature, top_k: 0 },
+        seed,
+    };
+    let sampled = plan_samples(model, &input, &spec)?;
+    let greedy: Candidate = plan_greedy(model, &input, &[speed])?
         .pop()
         .ok_or_else(|| scene_err("no greedy plan".into()))?;
     let scorer = PdmScorer::default()

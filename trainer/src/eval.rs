@@ -8,7 +8,7 @@ use crate::batch::{Batch, HostBatch};
 use crate::checkpoint::{self, latest_checkpoint, read_state, CheckpointError};
 use crate::data::{DataError, ExampleSource};
 use crate::detection_ap::{predictions, ApAccumulator, DetectionSummary, GroundBox, Truth};
-use crate::infer::{plan_greedy, InferError, Plan, SceneInputs};
+use crate::infer::{encoder_input, plan_greedy};
 use crate::loss::{AuxWeights, LossNorm};
 use crate::model::TisaPlanner;
 use crate::train::{progress_bar, SCENES_TEMPLATE};
@@ -17,6 +17,7 @@ use std::path::Path;
 use std::time::Instant;
 use tisa_core::example::Example;
 use tisa_core::Pose2;
+use tisa_runtime::{Candidate, PlanError};
 use tisa_scenes::{PdmResult, PdmScorer, PdmSummary};
 
 #[derive(Debug, thiserror::Error)]
@@ -26,7 +27,9 @@ pub enum EvalError {
     #[error(transparent)]
     Data(#[from] DataError),
     #[error(transparent)]
-    Infer(#[from] InferError),
+    Plan(#[from] PlanError),
+    #[error("reading the detections: {0}")]
+    Detections(String),
     #[error("{0}")]
     Input(String),
     #[error("scoring scene {index}: {message}")]
@@ -59,7 +62,7 @@ impl Default for EvalOptions {
 }
 
 /// Displacement of a plan from the GT future, per step (m).
-pub fn displacements(plan: &Plan, gt: &[Pose2]) -> Vec<f64> {
+pub fn displacements(plan: &Candidate, gt: &[Pose2]) -> Vec<f64> {
     plan.states
         .iter()
         .zip(gt)
@@ -192,12 +195,7 @@ pub fn evaluate_model(
         let batch = host.to_device(0..host.size, &device);
         let speeds: Vec<f64> = examples.iter().map(|e| e.status.speed()).collect();
         let t0 = Instant::now();
-        let inputs = SceneInputs {
-            bev: batch.bev.clone(),
-            status: batch.status.clone(),
-            camera: batch.camera.clone(),
-        };
-        let plans = plan_greedy(model, inputs, &speeds)?;
+        let plans = plan_greedy(model, &encoder_input(&host)?, &speeds)?;
         plan_time += t0.elapsed().as_secs_f64();
         for (offset, (ex, plan)) in examples.iter().zip(&plans).enumerate() {
             let index = start + offset;
@@ -224,7 +222,7 @@ pub fn evaluate_model(
             }
             if ex.labels.is_filtered() {
                 sums.filtered += 1;
-            } else if plan.actions.first() == ex.labels.actions.first() {
+            } else if plan.action_indices.first() == ex.labels.actions.first() {
                 sums.first_correct += 1;
             }
         }
@@ -262,7 +260,7 @@ pub fn evaluate_model(
     })
 }
 
-fn write_picture(dir: &Path, index: usize, scene: &tisa_scenes::Scene, plan: &Plan, dt: f64) -> Result<(), EvalError> {
+fn write_picture(dir: &Path, index: usize, scene: &tisa_scenes::Scene, plan: &Candidate, dt: f64) -> Result<(), EvalError> {
     let path = dir.join(format!("plan-{index:05}.png"));
     let err = |message: String| EvalError::Picture {
         path: path.display().to_string(),
@@ -283,7 +281,7 @@ fn detect(model: &TisaPlanner, batch: &Batch, range: f64, acc: &mut ApAccumulato
     let Some(det) = model.detections(enc.env) else {
         return Ok(());
     };
-    let predicted = predictions(&det, range).map_err(|e| EvalError::Infer(InferError::Read(e)))?;
+    let predicted = predictions(&det, range).map_err(EvalError::Detections)?;
     for (p, t) in predicted.iter().zip(targets) {
         let truth: Vec<Truth> = t
             .iter()

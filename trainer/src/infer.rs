@@ -1,169 +1,198 @@
-//! Autoregressive inference in burn: the encoder once, then T decoder steps with the KV cache.
-//! Each step's logits go through `tisa_core::sampling::Sampler::choose` (greedy, or temperature and
-//! top-k from `sample_rng(seed, i)` for sample i, one draw per step in step order), the chosen
-//! action through `tisa_core::kinematics::step` in f64, and the new state, as f32, is the next
-//! step's input. The server runs the same loop on the ONNX graphs, so a seed gives the same plan.
+//! The burn model as a `tisa-runtime` [`Runtime`]: the encoder once, then decoder steps with the
+//! model's own KV cache, driven by the one plan loop (`tisa_runtime::Planner`) that also drives
+//! tract and ONNX Runtime. So evaluation, preference mining and serving choose actions with the
+//! same sampling (`tisa_core::sampling`) and the same kinematics, and a seed gives the same plan
+//! wherever the logits agree.
 
-use crate::model::{EncoderOut, KvCache, TisaPlanner};
-use burn::tensor::{Device, Tensor, TensorData};
-use rand_chacha::ChaCha8Rng;
-use tisa_core::actions::{ActionIndex, JOINT_ACTIONS};
-use tisa_core::kinematics::{step, Action, EgoState};
-#[cfg(test)]
-use tisa_core::sampling::log_prob; // the reference that infer/tests.rs checks plans against
-use tisa_core::sampling::{sample_rng, Sampler, Sampling};
-use tisa_core::trajectory::Trajectory;
+use crate::host_tensor::{burn_error, to_burn, to_host};
+use crate::model::{KvCache, TisaPlanner};
+use crate::batch::HostBatch;
+use burn::tensor::{Device, Int, Tensor, TensorData};
 use tisa_core::ActionBins;
-
-#[derive(Debug, thiserror::Error)]
-pub enum InferError {
-    #[error("{0}")]
-    Input(String),
-    #[error("reading logits: {0}")]
-    Read(String),
-}
-
-/// One planned trajectory.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Plan {
-    pub actions: Vec<ActionIndex>,
-    /// The bin values of `actions`.
-    pub controls: Vec<Action>,
-    /// The states after each action (T), in the frame of t.
-    pub states: Vec<EgoState>,
-    /// Σ_k log softmax(logits_k)[action_k] at temperature 1 (the policy's sequence log-prob).
-    pub log_prob: f64,
-    pub initial: EgoState,
-}
-
-impl Plan {
-    /// The plan as a trajectory at 0, Δt, …, T·Δt.
-    pub fn trajectory(&self, dt: f64) -> Trajectory {
-        Trajectory::from_states(&self.initial, &self.states, dt, self.controls.clone())
-    }
-}
-
-fn read_rows(logits: Tensor<2>) -> Result<Vec<f32>, InferError> {
-    logits
-        .into_data()
-        .try_to_vec::<f32>()
-        .map_err(|e| InferError::Read(format!("{e:?}")))
-}
-
-/// Rolls out one plan per row of `enc` (B rows), from `initial_speeds[b]`, row b drawing from
-/// `rngs[b]`.
-pub fn rollout(
-    model: &TisaPlanner,
-    enc: &EncoderOut,
-    initial_speeds: &[f64],
-    sampling: Sampling,
-    rngs: &mut [ChaCha8Rng],
-) -> Result<Vec<Plan>, InferError> {
-    let [b, _] = enc.ego_token.dims();
-    if initial_speeds.len() != b || rngs.len() != b {
-        return Err(InferError::Input(format!(
-            "{b} rows, {} speeds, {} random streams",
-            initial_speeds.len(),
-            rngs.len()
-        )));
-    }
-    let cfg = model.config();
-    let dt = cfg.horizon.dt;
-    let bins = ActionBins::default();
-    let device = enc.ego_token.device();
-    let mut plans: Vec<Plan> = initial_speeds
-        .iter()
-        .map(|&v| {
-            let initial = EgoState::initial(v);
-            Plan {
-                actions: vec![],
-                controls: vec![],
-                states: vec![],
-                log_prob: 0.0,
-                initial,
-            }
-        })
-        .collect();
-    let mut current: Vec<EgoState> = plans.iter().map(|p| p.initial).collect();
-    let mut cache = KvCache::new();
-    let mut sampler = Sampler::new();
-    for _ in 0..cfg.horizon.steps {
-        let input: Vec<f32> = current.iter().flat_map(|s| s.to_input()).collect();
-        let state = Tensor::<2>::from_data(TensorData::new(input, [b, 4]), &device);
-        let (logits, present) = model.step(enc.ego_token.clone(), &enc.memory, state, &cache);
-        cache = present;
-        let rows = read_rows(logits)?;
-        for (i, plan) in plans.iter_mut().enumerate() {
-            let row = &rows[i * JOINT_ACTIONS..(i + 1) * JOINT_ACTIONS];
-            let choice = sampler.choose(row, sampling, &mut rngs[i]);
-            let index = choice.index;
-            let action =
-                ActionIndex::new(index).ok_or_else(|| InferError::Read(format!("action {index} out of range")))?;
-            let control = bins.action(action);
-            plan.log_prob += choice.log_prob;
-            current[i] = step(&current[i], control, dt);
-            plan.actions.push(action);
-            plan.controls.push(control);
-            plan.states.push(current[i]);
-        }
-    }
-    Ok(plans)
-}
-
-/// The sensor inputs of a batch of scenes: `bev` [B, C, H, W], `status` [B, 8], `camera`.
-#[derive(Debug, Clone)]
-pub struct SceneInputs {
-    pub bev: Tensor<4>,
-    pub status: Tensor<2>,
-    pub camera: Option<Tensor<4>>,
-}
-
-/// How many plans to draw for one scene, how, and from which seed.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SampleRequest {
-    pub sampling: Sampling,
-    pub samples: usize,
-    pub seed: u64,
-}
-
-/// `samples` plans of one scene in one batch: the scene is encoded once and its encoding
-/// broadcast; sample i draws from `sample_rng(seed, i)`.
-pub fn plan_samples(
-    model: &TisaPlanner,
-    inputs: SceneInputs,
-    speed: f64,
-    req: SampleRequest,
-) -> Result<Vec<Plan>, InferError> {
-    if inputs.bev.dims()[0] != 1 || inputs.status.dims() != [1, 8] || req.samples == 0 {
-        return Err(InferError::Input(
-            "plan_samples takes one scene ([1, …] inputs) and samples ≥ 1".into(),
-        ));
-    }
-    let enc = model.encode(inputs.bev, inputs.status, inputs.camera);
-    let n = req.samples as i64;
-    let wide = EncoderOut {
-        ego_token: enc.ego_token.expand([n, -1]),
-        env: enc.env.expand([n, -1, -1]),
-        memory: enc
-            .memory
-            .into_iter()
-            .map(|(k, v)| (k.expand([n, -1, -1, -1]), v.expand([n, -1, -1, -1])))
-            .collect(),
-    };
-    let mut rngs: Vec<ChaCha8Rng> = (0..req.samples as u64).map(|i| sample_rng(req.seed, i)).collect();
-    rollout(model, &wide, &vec![speed; req.samples], req.sampling, &mut rngs)
-}
-
-/// Greedy plans of a batch of scenes, one per row, from `speeds[b]`.
-pub fn plan_greedy(model: &TisaPlanner, inputs: SceneInputs, speeds: &[f64]) -> Result<Vec<Plan>, InferError> {
-    let enc = model.encode(inputs.bev, inputs.status, inputs.camera);
-    let mut rngs: Vec<ChaCha8Rng> = (0..speeds.len() as u64).map(|i| sample_rng(0, i)).collect();
-    rollout(model, &enc, speeds, Sampling::Greedy, &mut rngs)
-}
+use tisa_runtime::encoding::is_identity;
+use tisa_runtime::{
+    Candidate, Encoded, EncoderInput, PlanError, PlanSpec, Planner, Runtime, RuntimeError, SceneTask, StepDecoder,
+    Tensor as HostTensor,
+};
 
 /// The device inference runs on (no autodiff).
 pub fn inference_device() -> Device {
     Device::flex()
+}
+
+/// The trainer's model behind the runtime traits.
+pub struct BurnRuntime<'m> {
+    model: &'m TisaPlanner,
+    device: Device,
+}
+
+impl<'m> BurnRuntime<'m> {
+    pub fn new(model: &'m TisaPlanner) -> BurnRuntime<'m> {
+        BurnRuntime {
+            model,
+            device: model.device(),
+        }
+    }
+
+    /// The plan loop with the bins and horizon the model was trained for.
+    pub fn planner(&self) -> Planner {
+        Planner {
+            bins: ActionBins::default(),
+            horizon: self.model.config().horizon,
+        }
+    }
+
+    fn memory(&self, encoded: &Encoded) -> Result<Vec<(Tensor<4>, Tensor<4>)>, RuntimeError> {
+        encoded
+            .memory
+            .iter()
+            .map(|(k, v)| Ok((to_burn::<4>(k, &self.device)?, to_burn::<4>(v, &self.device)?)))
+            .collect()
+    }
+}
+
+/// Rows `rows` of `t` along axis 0: the tensor itself when that is every row in order, a
+/// broadcast view when one scene feeds all rows (its samples), a gather otherwise.
+fn pick_rows<const D: usize>(t: Tensor<D>, rows: &[usize], device: &Device) -> Tensor<D> {
+    let batch = t.dims()[0];
+    if is_identity(rows, batch) {
+        return t;
+    }
+    if batch == 1 {
+        let mut shape = [-1i64; D];
+        shape[0] = rows.len() as i64;
+        return t.expand(shape);
+    }
+    let index: Vec<i64> = rows.iter().map(|&r| r as i64).collect();
+    let index = Tensor::<1, Int>::from_data(TensorData::new(index, [rows.len()]), device);
+    t.select(0, index)
+}
+
+impl Runtime for BurnRuntime<'_> {
+    fn name(&self) -> &'static str {
+        "burn"
+    }
+
+    fn encode(&self, input: &EncoderInput) -> Result<Encoded, RuntimeError> {
+        let bev = to_burn::<4>(&input.lidar_bev, &self.device)?;
+        let status = to_burn::<2>(&input.status, &self.device)?;
+        let camera = match (&self.model.config().camera, &input.camera) {
+            (Some(_), Some(c)) => Some(to_burn::<4>(c, &self.device)?),
+            (Some(_), None) => return Err(burn_error("the model takes a camera image")),
+            (None, _) => None,
+        };
+        let enc = self.model.encode(bev, status, camera);
+        Ok(Encoded {
+            ego_token: to_host(enc.ego_token)?,
+            memory: enc
+                .memory
+                .into_iter()
+                .map(|(k, v)| Ok((to_host(k)?, to_host(v)?)))
+                .collect::<Result<_, RuntimeError>>()?,
+        })
+    }
+
+    fn decoder<'a>(&'a self, encoded: &Encoded, rows: &[usize]) -> Result<Box<dyn StepDecoder + 'a>, RuntimeError> {
+        if let Some(&r) = rows.iter().find(|&&r| r >= encoded.batch()) {
+            return Err(burn_error(format!("row {r} of an encoding of {}", encoded.batch())));
+        }
+        let ego_token = pick_rows(to_burn::<2>(&encoded.ego_token, &self.device)?, rows, &self.device);
+        let memory = self
+            .memory(encoded)?
+            .into_iter()
+            .map(|(k, v)| (pick_rows(k, rows, &self.device), pick_rows(v, rows, &self.device)))
+            .collect();
+        Ok(Box::new(BurnDecoder {
+            model: self.model,
+            device: self.device.clone(),
+            ego_token,
+            memory,
+            cache: KvCache::new(),
+            rows: rows.len(),
+            past_len: 0,
+            logits: Vec::new(),
+        }))
+    }
+
+    fn decode_full(&self, encoded: &Encoded, states: &HostTensor) -> Result<HostTensor, RuntimeError> {
+        let ego = to_burn::<2>(&encoded.ego_token, &self.device)?;
+        let states = to_burn::<3>(states, &self.device)?;
+        let logits = self.model.decode_full(ego, states, &self.memory(encoded)?);
+        to_host(logits)
+    }
+}
+
+struct BurnDecoder<'m> {
+    model: &'m TisaPlanner,
+    device: Device,
+    ego_token: Tensor<2>,
+    memory: Vec<(Tensor<4>, Tensor<4>)>,
+    cache: KvCache,
+    rows: usize,
+    past_len: usize,
+    logits: Vec<f32>,
+}
+
+impl StepDecoder for BurnDecoder<'_> {
+    fn step(&mut self, states: &[[f32; 4]]) -> Result<&[f32], RuntimeError> {
+        if states.len() != self.rows {
+            return Err(burn_error(format!("{} states for {} rows", states.len(), self.rows)));
+        }
+        let flat: Vec<f32> = states.iter().flatten().copied().collect();
+        let state = Tensor::<2>::from_data(TensorData::new(flat, [self.rows, 4]), &self.device);
+        let (logits, present) = self
+            .model
+            .step(self.ego_token.clone(), &self.memory, state, &self.cache);
+        self.cache = present;
+        self.past_len += 1;
+        self.logits = logits
+            .into_data()
+            .try_to_vec::<f32>()
+            .map_err(|e| burn_error(format!("reading logits: {e:?}")))?;
+        Ok(&self.logits)
+    }
+
+    fn past_len(&self) -> usize {
+        self.past_len
+    }
+}
+
+/// The encoder inputs of a host batch (`bev`, `status`, `camera`).
+pub fn encoder_input(host: &HostBatch) -> Result<EncoderInput, PlanError> {
+    let tensor = |shape: Vec<usize>, data: &[f32]| HostTensor::new(shape, data.to_vec()).map_err(PlanError::Input);
+    Ok(EncoderInput {
+        lidar_bev: tensor(host.bev_shape.to_vec(), &host.bev)?,
+        camera: host
+            .camera
+            .as_ref()
+            .map(|(data, shape)| tensor(shape.to_vec(), data))
+            .transpose()?,
+        status: tensor(vec![host.size, tisa_core::STATUS_DIM], &host.status)?,
+    })
+}
+
+/// The plans of `specs[b]` for scene b of `input`, all in one batch; the first scene that fails
+/// fails them all.
+pub fn plan_scenes(model: &TisaPlanner, input: &EncoderInput, specs: &[PlanSpec]) -> Result<Vec<Vec<Candidate>>, PlanError> {
+    let rt = BurnRuntime::new(model);
+    let tasks: Vec<SceneTask<'_>> = specs.iter().map(SceneTask::new).collect();
+    rt.planner()
+        .plan_scenes(&rt, input, &tasks)?
+        .into_iter()
+        .map(|r| r.map(|out| out.candidates))
+        .collect()
+}
+
+/// One greedy plan per scene of `input`, from `speeds[b]`.
+pub fn plan_greedy(model: &TisaPlanner, input: &EncoderInput, speeds: &[f64]) -> Result<Vec<Candidate>, PlanError> {
+    let specs: Vec<PlanSpec> = speeds.iter().map(|&v| PlanSpec::greedy(v)).collect();
+    Ok(plan_scenes(model, input, &specs)?.into_iter().flatten().collect())
+}
+
+/// The candidates of one scene (`input` of batch 1): `spec.samples` of them, sample i drawing
+/// from `sample_rng(spec.seed, i)`.
+pub fn plan_samples(model: &TisaPlanner, input: &EncoderInput, spec: &PlanSpec) -> Result<Vec<Candidate>, PlanError> {
+    Ok(plan_scenes(model, input, std::slice::from_ref(spec))?.into_iter().flatten().collect())
 }
 
 #[cfg(test)]

@@ -1,16 +1,18 @@
 //! `tisa-trainer`: the TISA planner (paper §III) in burn — model, imitation training,
-//! autoregressive inference, evaluation, checkpoints, preference data and multi-objective DPO.
+//! autoregressive inference (burn behind `tisa-runtime`'s traits, planned by its one loop), evaluation, checkpoints, preference data and multi-objective DPO.
 
 pub mod assignment;
 pub mod batch;
 pub mod candidates;
 pub mod checkpoint;
 pub mod config;
+pub mod cross_entropy;
 pub mod curves;
 pub mod data;
 pub mod detection_ap;
 pub mod dpo;
 pub mod eval;
+pub mod host_tensor;
 pub mod infer;
 pub mod loss;
 pub mod metrics;

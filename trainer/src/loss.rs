@@ -6,9 +6,9 @@
 //! several threads adds up to exactly the mean over the whole batch.
 
 use crate::batch::Batch;
+use crate::cross_entropy::cross_entropy_sum;
 use crate::model::TisaPlanner;
 use crate::set_loss::{set_loss, SetLossNorm, SetLossWeights};
-use burn::tensor::activation::log_softmax;
 use burn::tensor::{Int, Tensor};
 use tisa_core::actions::JOINT_ACTIONS;
 
@@ -41,22 +41,6 @@ pub struct Losses {
     pub det: Option<crate::set_loss::SetLoss>,
     /// Tokens whose argmax is the label (a count, not normalised).
     pub correct: Tensor<1, Int>,
-}
-
-/// Σ −log softmax(logits)[target] / `norm` over the rows of `logits` [N, K].
-pub fn cross_entropy_sum(
-    logits: Tensor<2>,
-    targets: Tensor<1, Int>,
-    weights: Option<Tensor<1>>,
-    norm: f64,
-) -> Tensor<1> {
-    let [n, _] = logits.dims();
-    let picked = log_softmax(logits, 1).gather(1, targets.reshape([n, 1])).reshape([n]);
-    let picked = match weights {
-        Some(w) => picked * w,
-        None => picked,
-    };
-    picked.sum().neg().div_scalar(norm.max(1e-12))
 }
 
 impl TisaPlanner {
@@ -107,22 +91,5 @@ impl TisaPlanner {
             det,
             correct,
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use burn::tensor::{Device, TensorData};
-
-    #[test]
-    fn cross_entropy_matches_a_hand_computation() {
-        let device = Device::flex();
-        let logits = Tensor::<2>::from_floats([[1.0, 2.0, 3.0], [0.0, 0.0, 0.0]], &device);
-        let targets = Tensor::<1, Int>::from_data(TensorData::from([2i64, 0]), &device);
-        let got: f32 = cross_entropy_sum(logits, targets, None, 2.0).into_scalar();
-        let lse = (1f64.exp() + 2f64.exp() + 3f64.exp()).ln();
-        let expected = ((lse - 3.0) + 3f64.ln()) / 2.0;
-        assert!((got as f64 - expected).abs() < 1e-6, "{got} vs {expected}");
     }
 }

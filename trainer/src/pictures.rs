@@ -2,7 +2,7 @@
 //! ego history, GT future in yellow) with the model's plan drawn over it in cyan, and optionally
 //! the sampled candidates beneath it, coloured from red (PDMS 0) to green (PDMS 1).
 
-use crate::infer::Plan;
+use tisa_runtime::Candidate;
 use image::{Rgb, RgbImage};
 use tisa_core::BevConfig;
 use tisa_scenes::picture::bev_picture;
@@ -11,7 +11,7 @@ use tisa_scenes::Scene;
 pub const PLAN_COLOUR: [u8; 3] = [0, 230, 255];
 
 /// The scene picture, `size` pixels square over ±`range` m, with `plan` (steps of `dt`) on it.
-pub fn plan_picture(scene: &Scene, plan: &Plan, dt: f64, size: usize, range: f64) -> RgbImage {
+pub fn plan_picture(scene: &Scene, plan: &Candidate, dt: f64, size: usize, range: f64) -> RgbImage {
     candidates_picture(scene, &[], plan, dt, size, range)
 }
 
@@ -26,8 +26,8 @@ fn score_colour(pdms: f64) -> [u8; 3] {
 /// `plan_picture` with `candidates` (plan, PDMS) drawn thin beneath the thick `plan`.
 pub fn candidates_picture(
     scene: &Scene,
-    candidates: &[(Plan, f64)],
-    plan: &Plan,
+    candidates: &[(Candidate, f64)],
+    plan: &Candidate,
     dt: f64,
     size: usize,
     range: f64,
@@ -38,7 +38,7 @@ pub fn candidates_picture(
         resolution: 2.0 * range / size as f64,
         ..BevConfig::default()
     };
-    let mut draw = |p: &Plan, colour: [u8; 3], radius: i64| {
+    let mut draw = |p: &Candidate, colour: [u8; 3], radius: i64| {
         // The plan at 0.1 s, so that it reads as a line.
         for pose in &p.trajectory(dt).resample(0.1).poses {
             for dx in -radius..=radius {
@@ -55,7 +55,7 @@ pub fn candidates_picture(
         }
     };
     // Worst first, so that the good candidates are on top.
-    let mut order: Vec<&(Plan, f64)> = candidates.iter().collect();
+    let mut order: Vec<&(Candidate, f64)> = candidates.iter().collect();
     order.sort_by(|a, b| a.1.total_cmp(&b.1));
     for (p, pdms) in order {
         draw(p, score_colour(*pdms), 0);

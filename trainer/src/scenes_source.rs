@@ -5,8 +5,7 @@
 use crate::data::{DataError, ExampleSource};
 use std::path::Path;
 use tisa_core::example::Example;
-use tisa_core::{LabelConfig, ModelConfig};
-use tisa_scenes::camera::CameraRenderConfig;
+use tisa_core::ModelConfig;
 use tisa_scenes::{build_example, Dataset, ExampleConfig, Scene};
 
 pub struct ScenesSource {
@@ -14,30 +13,10 @@ pub struct ScenesSource {
     config: ExampleConfig,
 }
 
-/// The example settings that give the inputs `model` takes.
-pub fn example_config(model: &ModelConfig) -> ExampleConfig {
-    let camera = model.camera.as_ref().map(|c| CameraRenderConfig {
-        width: c.width,
-        height: c.height,
-        ..Default::default()
-    });
-    ExampleConfig {
-        bev: model.bev.clone(),
-        horizon: model.horizon,
-        labels: LabelConfig {
-            dt: model.horizon.dt,
-            ..LabelConfig::default()
-        },
-        seg_target: model.map_segmentation,
-        camera,
-        ..ExampleConfig::default()
-    }
-}
-
 impl ScenesSource {
     pub fn open(dir: &Path, model: &ModelConfig) -> Result<ScenesSource, DataError> {
         let dataset = Dataset::open(dir).map_err(|e| DataError::Source(e.to_string()))?;
-        let config = example_config(model);
+        let config = ExampleConfig::for_model(model);
         config.validate().map_err(|e| DataError::Source(e.to_string()))?;
         Ok(ScenesSource { dataset, config })
     }

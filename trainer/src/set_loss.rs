@@ -8,7 +8,7 @@
 //! denominators do not depend on the predictions: every target is matched while queries last.
 
 use crate::assignment::min_cost_assignment;
-use crate::loss::cross_entropy_sum;
+use crate::cross_entropy::cross_entropy_sum;
 use crate::model::detection::{DetTarget, Detections, BOX_DIMS, OBJECT_CLASSES};
 use burn::tensor::{Int, Tensor, TensorData};
 

@@ -12,7 +12,7 @@ pub mod store;
 use crate::batch::HostBatch;
 use crate::checkpoint::{self, latest_checkpoint, read_state, CheckpointError, MODEL_FILE};
 use crate::data::{DataError, ExampleSource};
-use crate::infer::{plan_greedy, plan_samples, InferError, SampleRequest, SceneInputs};
+use crate::infer::{encoder_input, plan_greedy, plan_samples};
 use crate::model::TisaPlanner;
 use crate::train::{progress_bar, SCENES_TEMPLATE};
 use select::{select_multi, select_naive, CandidateScore, Objective, SelectConfig};
@@ -22,6 +22,7 @@ use std::path::Path;
 use std::time::Instant;
 use store::{DataInfo, PrefsMeta, PrefsWriter, ReferenceInfo, SamplingInfo, SceneCandidates, StoreError};
 use tisa_core::sampling::Sampling;
+use tisa_runtime::{PlanError, PlanSpec};
 use tisa_scenes::PdmScorer;
 
 #[derive(Debug, thiserror::Error)]
@@ -31,7 +32,7 @@ pub enum PrefsError {
     #[error(transparent)]
     Data(#[from] DataError),
     #[error(transparent)]
-    Infer(#[from] InferError),
+    Plan(#[from] PlanError),
     #[error(transparent)]
     Store(#[from] StoreError),
     #[error("scoring scene {index}: {message}")]
@@ -97,32 +98,24 @@ pub fn scene_candidates(
         PrefsError::Input("the data source has no scenes to score against (use a `scenes generate` directory)".into())
     })?;
     let host = HostBatch::from_examples(&[&example], cfg).map_err(DataError::from)?;
-    let batch = host.to_device(0..1, &model.device());
+    let input = encoder_input(&host)?;
     let speed = example.status.speed();
     let seed = scene_seed(sampling.seed, index);
-    let inputs = || SceneInputs {
-        bev: batch.bev.clone(),
-        status: batch.status.clone(),
-        camera: batch.camera.clone(),
-    };
     let mut plans = if sampling.include_greedy {
-        plan_greedy(model, inputs(), &[speed])?
+        plan_greedy(model, &input, &[speed])?
     } else {
         Vec::new()
     };
-    plans.extend(plan_samples(
-        model,
-        inputs(),
-        speed,
-        SampleRequest {
-            sampling: Sampling::Sample {
-                temperature: sampling.temperature,
-                top_k: sampling.top_k,
-            },
-            samples: sampling.samples,
-            seed,
+    let spec = PlanSpec {
+        initial_speed: speed,
+        samples: sampling.samples,
+        sampling: Sampling::Sample {
+            temperature: sampling.temperature,
+            top_k: sampling.top_k,
         },
-    )?);
+        seed,
+    };
+    plans.extend(plan_samples(model, &input, &spec)?);
     let scene_scorer = scorer.prepare(&scene).map_err(|e| PrefsError::Score {
         index,
         message: e.to_string(),
@@ -150,7 +143,7 @@ pub fn scene_candidates(
         scene: index,
         seed,
         speed,
-        actions: plans.into_iter().map(|p| p.actions).collect(),
+        actions: plans.into_iter().map(|p| p.action_indices).collect(),
         scores,
     })
 }

@@ -109,14 +109,9 @@ fn candidates_are_scored_reproducible_and_carry_the_reference_log_prob() {
     let (_, greedy_records) = read_prefs(&with_greedy).unwrap();
     let example = f.source.example(0).unwrap();
     let host = crate::batch::HostBatch::from_examples(&[&example], &cfg).unwrap();
-    let b = host.to_device(0..1, &model.device());
-    let inputs = crate::infer::SceneInputs {
-        bev: b.bev,
-        status: b.status,
-        camera: b.camera,
-    };
-    let greedy = crate::infer::plan_greedy(&model, inputs, &[example.status.speed()]).unwrap();
+    let input = crate::infer::encoder_input(&host).unwrap();
+    let greedy = crate::infer::plan_greedy(&model, &input, &[example.status.speed()]).unwrap();
     assert_eq!(greedy_records[0].actions.len(), 9);
-    assert_eq!(greedy_records[0].actions[0], greedy[0].actions);
+    assert_eq!(greedy_records[0].actions[0], greedy[0].action_indices);
     assert_eq!(greedy_records[0].actions[1..], records[0].actions[..]);
 }
