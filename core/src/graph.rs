@@ -430,7 +430,7 @@ mod tests {
         assert_eq!(past.shape[2], Axis::PastSequence.dim());
         assert_eq!(step.output(&present_value(0)).expect("present").shape[2], Axis::PresentSequence.dim());
         cfg.cross_attention = false;
-        cfg.camera = Some(crate::CameraConfig {
+        cfg.camera = Some(crate::manifest::CameraConfig {
             width: 64,
             height: 16,
             backbone: cfg.backbone.clone(),

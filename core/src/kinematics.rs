@@ -53,8 +53,8 @@ impl EgoState {
         [self.x as f32, self.y as f32, self.v as f32, self.heading as f32]
     }
 
-    pub fn pose(&self) -> crate::Pose2 {
-        crate::Pose2::new(self.x, self.y, self.heading)
+    pub fn pose(&self) -> crate::se2::Pose2 {
+        crate::se2::Pose2::new(self.x, self.y, self.heading)
     }
 }
 

@@ -13,9 +13,13 @@ use std::time::Instant;
 use tisa_core::BackboneConfig;
 use tisa_exporter::graphs::backbone::backbone_tapped;
 use tisa_exporter::graphs::ctx::Ctx;
-use tisa_exporter::onnx::{encode_model, Dim, ModelMeta, Opset};
+use tisa_core::graph::TensorContract;
+use tisa_core::manifest::Dim;
+use tisa_exporter::onnx::{encode_model, ModelMeta, Opset};
 use tisa_exporter::parity::random_encoder_inputs;
-use tisa_exporter::runtime::{find, OrtModel, TensorF32, TractModel};
+use tisa_runtime::ort::OrtGraph;
+use tisa_runtime::tract::TractGraph;
+use tisa_runtime::{RuntimeKind, RuntimeOptions, Tensor as HostTensor};
 use tisa_exporter::weights::from_burn::{batch_norm_eps, weights_of};
 use tisa_exporter::weights::Weights;
 use tisa_trainer::model::backbone::Backbone;
@@ -190,8 +194,8 @@ fn taps64(w: &mut Weights, path: &str, c_in: usize, cfg: &BackboneConfig, eps: f
     taps
 }
 
-fn burn_taps(net: &Backbone, path: &str, x: Tensor<4>) -> Vec<(String, TensorF32)> {
-    let host = |t: &Tensor<4>| TensorF32 {
+fn burn_taps(net: &Backbone, path: &str, x: Tensor<4>) -> Vec<(String, HostTensor)> {
+    let host = |t: &Tensor<4>| HostTensor {
         shape: t.dims().to_vec(),
         data: t.clone().into_data().try_to_vec::<f32>().expect("f32"),
     };
@@ -211,7 +215,7 @@ fn burn_taps(net: &Backbone, path: &str, x: Tensor<4>) -> Vec<(String, TensorF32
     taps
 }
 
-fn vs64(a: &TensorF32, r: &Map) -> f64 {
+fn vs64(a: &HostTensor, r: &Map) -> f64 {
     assert_eq!(a.data.len(), r.data.len());
     a.data
         .iter()
@@ -236,23 +240,22 @@ fn main() {
         eprintln!("calibrated in {:.1} s: {r:?}", t.elapsed().as_secs_f64());
     }
     let inputs = random_encoder_inputs(&cfg, 1, &mut rng);
-    let (path, input_name, c_in, bcfg, net) = match which {
+    let (path, x, c_in, bcfg, net) = match which {
         "camera" => (
             "camera_backbone",
-            "camera",
+            inputs.camera.clone().expect("the preset has a camera"),
             3,
             cfg.camera.as_ref().expect("camera").backbone.clone(),
             model.camera_backbone.as_ref().expect("camera backbone"),
         ),
         _ => (
             "bev_backbone",
-            "lidar_bev",
+            inputs.lidar_bev.clone(),
             cfg.bev.channels(),
             cfg.backbone.clone(),
             &model.bev_backbone,
         ),
     };
-    let x = find(&inputs, input_name).expect("input").clone();
     let eps = batch_norm_eps(&model).expect("eps");
     let weights = weights_of(&model).expect("weights");
 
@@ -267,22 +270,29 @@ fn main() {
     // The backbone graph with every tap as an output.
     let mut w = weights.clone();
     let mut c = Ctx::new("backbone_probe", Opset::default(), &mut w);
-    let dims: Vec<Dim> = x.shape.iter().map(|&d| Dim::Fixed(d)).collect();
-    let xv = c.input(input_name, dims, "probe input", None).expect("input");
+    let fixed = |shape: &[usize]| shape.iter().map(|&d| Dim::Fixed(d)).collect::<Vec<_>>();
+    let xv = c
+        .input(&TensorContract::new("probe_input", fixed(&x.shape), "probe input"))
+        .expect("input");
     let mut taps = Vec::new();
     backbone_tapped(&mut c, path, c_in, &bcfg, eps, &xv, &mut taps).expect("graph");
     for ((name, v), (_, b)) in taps.iter().zip(&burn) {
-        let dims = b.shape.iter().map(|&d| Dim::Fixed(d)).collect();
-        c.output(v, &format!("tap/{name}"), dims, "tap").expect("output");
+        c.output(v, &TensorContract::new(format!("tap/{name}"), fixed(&b.shape), "tap"))
+            .expect("output");
     }
     let bytes = encode_model(&c.b.finish(&ModelMeta::default()));
-    let given = vec![(input_name.to_string(), x.clone())];
 
     let t = Instant::now();
-    let tract = TractModel::load(&bytes).expect("tract").run(&given).expect("tract run");
+    let (graph, _, _) = TractGraph::load_as_is("backbone_probe", &bytes).expect("tract");
+    let tract = graph.run_host(&[&x]).expect("tract run");
     eprintln!("tract: {:.1} s", t.elapsed().as_secs_f64());
     let t = Instant::now();
-    let ort = OrtModel::load(&bytes).expect("ort").run(&given).expect("ort run");
+    let options = RuntimeOptions {
+        kind: RuntimeKind::Ort,
+        ..RuntimeOptions::default()
+    };
+    let (graph, _) = OrtGraph::load_as_is("backbone_probe", &bytes, &options).expect("ort");
+    let ort = graph.run_host(&[("probe_input", &x)]).expect("ort run");
     eprintln!("ort: {:.1} s", t.elapsed().as_secs_f64());
     let t = Instant::now();
     let x64 = Map {
@@ -299,7 +309,7 @@ fn main() {
         "{:<32} {:>10} | {:>9} {:>9} | {:>9} {:>9} | {:>9} {:>9} | {:>9} {:>9}",
         "tap", "max|x|", "burn Δ", "rel", "tract Δ", "rel", "ort Δ", "rel", "tr−burn", "ort−burn"
     );
-    for (((name, b), (_, tr)), ((_, o), (_, e))) in burn.iter().zip(&tract).zip(ort.iter().zip(&exact)) {
+    for (((name, b), tr), (o, (_, e))) in burn.iter().zip(&tract).zip(ort.iter().zip(&exact)) {
         let m = e.data.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         let (db, dt, d_o) = (vs64(b, e), vs64(tr, e), vs64(o, e));
         println!(

@@ -14,10 +14,11 @@
 //! which this machine cannot train); the parity check then sees activations of a realistic size.
 
 use crate::error::ExportError;
-use crate::runtime::{find, Named, TensorF32};
 use burn::module::RunningState;
 use burn::tensor::activation::relu;
 use burn::tensor::{Tensor, TensorData};
+use tisa_runtime::{EncoderInput, Tensor as HostTensor};
+use tisa_trainer::host_tensor::{to_burn, to_host};
 use tisa_trainer::model::backbone::{Backbone, ConvBn};
 use tisa_trainer::TisaPlanner;
 
@@ -31,21 +32,8 @@ pub struct Calibration {
     pub max_abs_after: f64,
 }
 
-fn to_host(t: Tensor<4>) -> Result<TensorF32, ExportError> {
-    let shape = t.dims().to_vec();
-    let data = t
-        .into_data()
-        .try_to_vec::<f32>()
-        .map_err(|e| ExportError::Config(format!("reading a feature map: {e:?}")))?;
-    TensorF32::new(shape, data).map_err(ExportError::Config)
-}
-
-fn max_abs(t: &TensorF32) -> f64 {
-    t.data.iter().fold(0.0f64, |m, &v| m.max((v as f64).abs()))
-}
-
 /// Per-channel mean and population variance of [B, C, H, W], accumulated in f64.
-fn channel_stats(y: &TensorF32) -> (Vec<f32>, Vec<f32>) {
+fn channel_stats(y: &HostTensor) -> (Vec<f32>, Vec<f32>) {
     let (b, c) = (y.shape[0], y.shape[1]);
     let plane: usize = y.shape[2..].iter().product();
     let n = (b * plane) as f64;
@@ -94,37 +82,26 @@ impl Calibrator {
     }
 }
 
-fn input(model: &TisaPlanner, inputs: &Named, name: &str) -> Result<Tensor<4>, ExportError> {
-    let t = find(inputs, name)?;
-    let shape: [usize; 4] = t
-        .shape
-        .clone()
-        .try_into()
-        .map_err(|_| ExportError::Config(format!("{name}: expected rank 4, got {:?}", t.shape)))?;
-    Ok(Tensor::from_data(
-        TensorData::new(t.data.clone(), shape),
-        &model.device(),
-    ))
-}
-
 /// Sets every batch norm's running statistics from the activations of `inputs` (encoder inputs
 /// as the graphs name them: `lidar_bev`, and `camera` where the model has one), layer by layer.
-pub fn calibrate_batch_norm(model: &mut TisaPlanner, inputs: &Named) -> Result<Vec<Calibration>, ExportError> {
+pub fn calibrate_batch_norm(model: &mut TisaPlanner, inputs: &EncoderInput) -> Result<Vec<Calibration>, ExportError> {
     let mut out = Vec::new();
-    let bev = input(model, inputs, "lidar_bev")?;
-    let camera = match model.camera_backbone {
-        Some(_) => Some(input(model, inputs, "camera")?),
-        None => None,
+    let device = model.device();
+    let bev = to_burn::<4>(&inputs.lidar_bev, &device)?;
+    let camera = match (&model.camera_backbone, &inputs.camera) {
+        (Some(_), Some(c)) => Some(to_burn::<4>(c, &device)?),
+        (Some(_), None) => return Err(ExportError::Config("the model takes a camera image; the calibration inputs have none".into())),
+        (None, _) => None,
     };
     let mut jobs: Vec<(&str, &mut Backbone, Tensor<4>)> = vec![("bev_backbone", &mut model.bev_backbone, bev)];
     if let (Some(net), Some(x)) = (model.camera_backbone.as_mut(), camera) {
         jobs.push(("camera_backbone", net, x));
     }
     for (name, net, x) in jobs {
-        let before = max_abs(&to_host(net.forward(x.clone()))?);
+        let before = to_host(net.forward(x.clone()))?.max_abs();
         let mut cal = Calibrator { layers: 0 };
         cal.backbone(net, x.clone())?;
-        let after = max_abs(&to_host(net.forward(x))?);
+        let after = to_host(net.forward(x))?.max_abs();
         out.push(Calibration {
             backbone: name.to_string(),
             layers: cal.layers,
@@ -140,7 +117,7 @@ pub const CALIBRATION_SEED: u64 = 0x0ca1_1b8a;
 
 /// `count` rendered test-split scenes (`tisa-scenes`, the model's own sensor settings) in one
 /// batch: what [`calibrate_batch_norm`] sees, as a trained model's batch norms saw scenes.
-pub fn calibration_inputs(cfg: &tisa_core::ModelConfig, count: usize) -> Result<Named, ExportError> {
+pub fn calibration_inputs(cfg: &tisa_core::ModelConfig, count: usize) -> Result<EncoderInput, ExportError> {
     let count = count.max(1);
     crate::scenes::scene_batches(cfg, count, CALIBRATION_SEED, count)?
         .pop()

@@ -1,7 +1,7 @@
 //! Everything that can stop an export, each with a message a user can act on.
 
 use crate::onnx::BuildError;
-use crate::runtime::RuntimeError;
+use tisa_runtime::{ModelError, PlanError, RuntimeError};
 
 #[derive(Debug, thiserror::Error)]
 pub enum ExportError {
@@ -27,6 +27,12 @@ pub enum ExportError {
     Build(#[from] BuildError),
     #[error(transparent)]
     Runtime(#[from] RuntimeError),
+    #[error("planning: {0}")]
+    Plan(#[from] PlanError),
+    #[error("the model directory: {0}")]
+    Model(#[from] ModelError),
+    #[error("the graph contract: {0}")]
+    Contract(String),
     #[error("cannot write {path}: {source}")]
     Io { path: String, source: std::io::Error },
     #[error("parity check failed: {0}")]

@@ -5,12 +5,15 @@ use crate::error::ExportError;
 use crate::graphs::{build_graphs, GraphSet};
 use crate::manifest::{build_manifest, manifest_json, model_id, MANIFEST_FILE, PRODUCER};
 use crate::onnx::{ModelMeta, Opset, DEFAULT_OPSET};
-use crate::parity::{self, ParityOptions};
-use crate::runtime::{BurnModel, Engine};
+use crate::parity::{self, Checked, ParityOptions};
 use crate::weights::from_burn::{batch_norm_eps, weights_of};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 use tisa_core::manifest::{config_hash, sha256_hex, Manifest};
+use tisa_runtime::ort::OrtRuntime;
+use tisa_runtime::tract::TractRuntime;
+use tisa_runtime::{GraphBytes, RuntimeKind, RuntimeOptions};
+use tisa_trainer::infer::BurnRuntime;
 use tisa_trainer::TisaPlanner;
 
 /// How to export.
@@ -158,10 +161,30 @@ pub fn export_model(model: &TisaPlanner, out_dir: &Path, opts: &ExportOptions) -
         read(graphs.step.file)?,
         read(graphs.decoder_full.file)?,
     );
-    let mut engines = vec![
-        Engine::Burn(BurnModel::new(model)),
-        Engine::tract(&enc, &step, &full)?,
-        Engine::ort(&enc, &step, &full)?,
+    // The runtimes as the server builds them, over the bytes just written.
+    let bytes = GraphBytes {
+        config: &cfg,
+        encoder: &enc,
+        step: &step,
+        decoder_full: &full,
+    };
+    let tract = TractRuntime::load(&bytes, &RuntimeOptions::default())?;
+    let ort = OrtRuntime::load(
+        &bytes,
+        &RuntimeOptions {
+            kind: RuntimeKind::Ort,
+            ..RuntimeOptions::default()
+        },
+    )?;
+    let checked = [
+        Checked {
+            label: "tract",
+            runtime: &tract,
+        },
+        Checked {
+            label: "onnxruntime",
+            runtime: &ort,
+        },
     ];
     let scenes = if opts.scene_cases > 0 {
         progress.say(&format!("parity: rendering {} test scenes", opts.scene_cases));
@@ -173,7 +196,7 @@ pub fn export_model(model: &TisaPlanner, out_dir: &Path, opts: &ExportOptions) -
         "parity: {} random cases, {} random greedy plans, {} scenes, in burn, tract and onnxruntime",
         opts.parity.random_cases, opts.parity.plan_cases, opts.scene_cases
     ));
-    let run = parity::check(&mut engines, &cfg, &opts.parity, &scenes)?;
+    let run = parity::check(&BurnRuntime::new(model), &checked, &cfg, &opts.parity, &scenes)?;
     for r in &run.parity.records {
         progress.say(&format!(
             "  {:<22} {:<12} {:<7} {:>4} cases  max |Δ| {:.2e}  max |ref| {:.2e}  rel {:.2e}",

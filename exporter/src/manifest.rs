@@ -1,44 +1,27 @@
 //! The manifest written beside the graphs (the `tisa-core` schema), and the model's identity.
 
 use crate::error::ExportError;
-use crate::graphs::{BuiltGraph, GraphSet, IoSpec};
-use crate::onnx::Dim;
+use crate::graphs::{BuiltGraph, GraphSet};
 use tisa_core::manifest::{
-    config_hash, sha256_hex, Dim as MDim, GraphFile, Graphs, KinematicsSpec, Manifest, Parity, TensorSpec,
-    KINEMATIC_MODEL, MANIFEST_FORMAT_VERSION,
+    config_hash, sha256_hex, GraphFile, Graphs, KinematicsSpec, Manifest, Parity, KINEMATIC_MODEL,
+    MANIFEST_FORMAT_VERSION,
 };
 use tisa_core::{ActionBins, ModelConfig, VehicleParams};
 
+pub use tisa_core::graph::MANIFEST_FILE;
 pub const PRODUCER: &str = "tisa-exporter";
-pub const MANIFEST_FILE: &str = "manifest.json";
 
 /// `tisa-{preset}-{first 12 hex of the weights' SHA-256}`: the same weights give the same id.
 pub fn model_id(cfg: &ModelConfig, weights_sha: &str) -> String {
     format!("tisa-{}-{}", cfg.preset, &weights_sha[..12.min(weights_sha.len())])
 }
 
-fn spec(io: &IoSpec) -> TensorSpec {
-    TensorSpec {
-        name: io.name.clone(),
-        shape: io
-            .dims
-            .iter()
-            .map(|d| match d {
-                Dim::Fixed(n) => MDim::Fixed(*n),
-                Dim::Sym(s) => MDim::Symbol(s.clone()),
-            })
-            .collect(),
-        dtype: "float32".into(),
-        normalization: io.normalization.clone(),
-    }
-}
-
 fn graph_file(g: &BuiltGraph) -> GraphFile {
     GraphFile {
         file: g.file.to_string(),
         sha256: sha256_hex(&g.bytes),
-        inputs: g.inputs.iter().map(spec).collect(),
-        outputs: g.outputs.iter().map(spec).collect(),
+        inputs: g.inputs.iter().map(|t| t.spec()).collect(),
+        outputs: g.outputs.iter().map(|t| t.spec()).collect(),
     }
 }
 

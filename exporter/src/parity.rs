@@ -1,14 +1,18 @@
 //! Parity validation: every graph in tract and in ONNX Runtime against the burn model, on fresh
 //! random inputs (and on real scenes where given); the step graph with its cache against
 //! `decoder_full`; and whole greedy plans, which must pick the same action indices everywhere.
+//!
+//! The runtimes checked are the ones the server runs (`tisa_runtime`'s tract plans specialised
+//! per axis size, its pooled ORT sessions), and the plans come from the one plan loop
+//! (`tisa_runtime::Planner`) that serves them, with burn behind the same trait.
 
 use crate::error::ExportError;
-use crate::plan::{greedy_plans, memory_of};
-use crate::runtime::{find, Engine, Named, TensorF32};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use tisa_core::actions::JOINT_ACTIONS;
 use tisa_core::manifest::{Parity, ParityCriteria, ParityRecord};
-use tisa_core::ModelConfig;
+use tisa_core::{ActionBins, ModelConfig};
+use tisa_runtime::{Encoded, EncoderInput, PlanSpec, Planner, Runtime, SceneTask, Tensor};
 
 /// The contract: max |Δ| of logits between any runtime and burn.
 pub const LOGIT_TOLERANCE: f64 = 1e-4;
@@ -29,6 +33,13 @@ and batches (a norm-wise relative error, not element-wise). The reference is the
 (step and decoder_full take burn's encoder outputs); plan(encoder+step) runs each runtime on its \
 own results, so it includes the encoder's rounding.";
 
+/// A runtime under test and the name its records carry in the manifest.
+#[derive(Clone, Copy)]
+pub struct Checked<'a> {
+    pub label: &'static str,
+    pub runtime: &'a dyn Runtime,
+}
+
 /// max |Δ|, max |reference| and their ratio over some tensors (ratios per tensor, then the max).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Diff {
@@ -39,9 +50,9 @@ pub struct Diff {
 
 impl Diff {
     /// `other` against the reference `reference`.
-    pub fn of(reference: &TensorF32, other: &TensorF32) -> Diff {
+    pub fn of(reference: &Tensor, other: &Tensor) -> Diff {
         let abs = reference.max_abs_diff(other);
-        let r = reference.data.iter().fold(0.0f64, |m, &v| m.max((v as f64).abs()));
+        let r = reference.max_abs();
         let rel = if abs == 0.0 {
             0.0
         } else if r > 0.0 {
@@ -63,7 +74,7 @@ impl Diff {
 
 /// Encoder inputs for `n` random scenes: a sparse BEV raster of capped counts, a status vector
 /// with a one-hot command and plausible motion.
-pub fn random_encoder_inputs(cfg: &ModelConfig, n: usize, rng: &mut ChaCha8Rng) -> Named {
+pub fn random_encoder_inputs(cfg: &ModelConfig, n: usize, rng: &mut ChaCha8Rng) -> EncoderInput {
     let (c, s) = (cfg.bev.channels(), cfg.bev.size);
     let cap = cfg.bev.max_points_per_pixel.max(1);
     let bev: Vec<f32> = (0..n * c * s * s)
@@ -84,37 +95,25 @@ pub fn random_encoder_inputs(cfg: &ModelConfig, n: usize, rng: &mut ChaCha8Rng) 
         status.push(rng.random_range(-3.0..3.0));
         status.push(rng.random_range(-1.0..1.0));
     }
-    let mut v: Named = vec![(
-        "lidar_bev".into(),
-        TensorF32 {
+    let camera = cfg.camera.as_ref().map(|cam| Tensor {
+        shape: vec![n, 3, cam.height, cam.width],
+        data: (0..n * 3 * cam.height * cam.width).map(|_| rng.random::<f32>()).collect(),
+    });
+    EncoderInput {
+        lidar_bev: Tensor {
             shape: vec![n, c, s, s],
             data: bev,
         },
-    )];
-    if let Some(cam) = &cfg.camera {
-        let data = (0..n * 3 * cam.height * cam.width)
-            .map(|_| rng.random::<f32>())
-            .collect();
-        v.push((
-            "camera".into(),
-            TensorF32 {
-                shape: vec![n, 3, cam.height, cam.width],
-                data,
-            },
-        ));
-    }
-    v.push((
-        "status".into(),
-        TensorF32 {
+        camera,
+        status: Tensor {
             shape: vec![n, 8],
             data: status,
         },
-    ));
-    v
+    }
 }
 
 /// Plausible states (x, y, v, θ) for every step, [n, T, 4].
-pub fn random_states(cfg: &ModelConfig, n: usize, rng: &mut ChaCha8Rng) -> TensorF32 {
+pub fn random_states(cfg: &ModelConfig, n: usize, rng: &mut ChaCha8Rng) -> Tensor {
     let t = cfg.horizon.steps;
     let mut data = Vec::with_capacity(n * t * 4);
     for _ in 0..n * t {
@@ -123,87 +122,74 @@ pub fn random_states(cfg: &ModelConfig, n: usize, rng: &mut ChaCha8Rng) -> Tenso
         data.push(rng.random_range(0.0..15.0));
         data.push(rng.random_range(-0.6..0.6));
     }
-    TensorF32 {
+    Tensor {
         shape: vec![n, t, 4],
         data,
     }
 }
 
-fn max_diff(a: &[(String, TensorF32)], b: &[(String, TensorF32)]) -> Result<Diff, ExportError> {
-    let mut m = Diff::default();
-    for (name, t) in a {
-        m = m.max(Diff::of(t, find(b, name)?));
+/// Per output tensor of the encoder, `other` against the reference; the largest of them.
+fn encoding_diff(reference: &Encoded, other: &Encoded) -> Result<Diff, ExportError> {
+    if reference.memory.len() != other.memory.len() {
+        return Err(ExportError::Parity(format!(
+            "the encoder gave {} memory layers, the reference {}",
+            other.memory.len(),
+            reference.memory.len()
+        )));
     }
-    Ok(m)
+    Ok(reference
+        .tensors()
+        .zip(other.tensors())
+        .map(|(r, o)| Diff::of(r, o))
+        .fold(Diff::default(), Diff::max))
 }
 
-/// Step `k` of `states` [n, T, 4] as [n, 4].
-fn state_at(states: &TensorF32, k: usize) -> TensorF32 {
-    let (n, t) = (states.shape[0], states.shape[1]);
-    let data = (0..n)
-        .flat_map(|i| states.data[(i * t + k) * 4..(i * t + k) * 4 + 4].iter().copied())
-        .collect();
-    TensorF32 {
-        shape: vec![n, 4],
-        data,
-    }
+/// The rows of step `k` of `states` [n, T, 4].
+fn states_at(states: &Tensor, k: usize) -> Vec<[f32; 4]> {
+    let t = states.shape[1];
+    (0..states.shape[0])
+        .map(|i| {
+            let at = (i * t + k) * 4;
+            [
+                states.data[at],
+                states.data[at + 1],
+                states.data[at + 2],
+                states.data[at + 3],
+            ]
+        })
+        .collect()
 }
 
 /// Logits [n, 8192] of step `k` out of decoder_full's [n, T, 8192].
-fn logits_at(full: &TensorF32, k: usize) -> TensorF32 {
+fn logits_at(full: &Tensor, k: usize) -> Tensor {
     let (n, t, v) = (full.shape[0], full.shape[1], full.shape[2]);
     let data = (0..n)
         .flat_map(|i| full.data[(i * t + k) * v..(i * t + k + 1) * v].iter().copied())
         .collect();
-    TensorF32 {
+    Tensor {
         shape: vec![n, v],
         data,
     }
 }
 
-/// The steps of `states` through the step graph with the cache: the logits of each step.
-fn step_chain(
-    engine: &mut Engine,
-    cfg: &ModelConfig,
-    encoded: &[(String, TensorF32)],
-    states: &TensorF32,
-) -> Result<Vec<TensorF32>, ExportError> {
+/// The steps of `states` through the runtime's decoder with its cache: the logits of each step.
+fn step_chain(runtime: &dyn Runtime, encoded: &Encoded, states: &Tensor) -> Result<Vec<Tensor>, ExportError> {
     let n = states.shape[0];
-    let ego = find(encoded, "ego_token")?.clone();
-    let memory = memory_of(cfg, encoded)?;
-    let mut past = crate::plan::empty_past(cfg, n);
-    let mut out_logits = Vec::new();
-    for k in 0..cfg.horizon.steps {
-        let mut given: Named = vec![("ego_token".into(), ego.clone()), ("state".into(), state_at(states, k))];
-        given.extend(memory.iter().cloned());
-        given.append(&mut past);
-        let out = engine.step(&given)?;
-        out_logits.push(find(&out, "logits")?.clone());
-        past = out
-            .into_iter()
-            .filter(|(name, _)| name.starts_with("present."))
-            .map(|(name, t)| (name.replacen("present.", "past_key_values.", 1), t))
-            .collect();
-    }
-    Ok(out_logits)
-}
-
-fn full_logits(
-    engine: &mut Engine,
-    cfg: &ModelConfig,
-    encoded: &[(String, TensorF32)],
-    states: &TensorF32,
-) -> Result<TensorF32, ExportError> {
-    let mut given: Named = vec![
-        ("ego_token".into(), find(encoded, "ego_token")?.clone()),
-        ("states".into(), states.clone()),
-    ];
-    given.extend(memory_of(cfg, encoded)?);
-    Ok(find(&engine.decode_full(&given)?, "logits")?.clone())
+    let rows: Vec<usize> = (0..n).collect();
+    let mut decoder = runtime.decoder(encoded, &rows)?;
+    (0..states.shape[1])
+        .map(|k| {
+            let logits = decoder.step(&states_at(states, k))?;
+            Ok(Tensor {
+                shape: vec![n, JOINT_ACTIONS],
+                data: logits.to_vec(),
+            })
+        })
+        .collect()
 }
 
 /// The step chain against decoder_full (the reference).
-fn chain_vs_full(chain: &[TensorF32], full: &TensorF32) -> Diff {
+fn chain_vs_full(chain: &[Tensor], full: &Tensor) -> Diff {
     chain
         .iter()
         .enumerate()
@@ -212,11 +198,45 @@ fn chain_vs_full(chain: &[TensorF32], full: &TensorF32) -> Diff {
 }
 
 /// `b` against the reference chain `a`.
-fn chains_diff(a: &[TensorF32], b: &[TensorF32]) -> Diff {
+fn chains_diff(a: &[Tensor], b: &[Tensor]) -> Diff {
     a.iter()
         .zip(b)
         .map(|(x, y)| Diff::of(x, y))
         .fold(Diff::default(), Diff::max)
+}
+
+/// Greedy plans of the scenes of `inputs` through the plan loop: each scene's action indices,
+/// and the logits of every step.
+pub(crate) struct GreedyPlans {
+    pub actions: Vec<Vec<usize>>,
+    pub step_logits: Vec<Tensor>,
+}
+
+pub(crate) fn greedy_plans(runtime: &dyn Runtime, cfg: &ModelConfig, inputs: &EncoderInput) -> Result<GreedyPlans, ExportError> {
+    let planner = Planner {
+        bins: ActionBins::default(),
+        horizon: cfg.horizon,
+    };
+    let n = inputs.batch();
+    let specs: Vec<PlanSpec> = (0..n)
+        .map(|i| PlanSpec::greedy(inputs.status.data[i * tisa_core::STATUS_DIM + 4] as f64))
+        .collect();
+    let tasks: Vec<SceneTask<'_>> = specs.iter().map(SceneTask::new).collect();
+    let mut step_logits = Vec::with_capacity(cfg.horizon.steps);
+    let outputs = planner.plan_scenes_observed(runtime, inputs, &tasks, &mut |_, logits| {
+        step_logits.push(Tensor {
+            shape: vec![n, JOINT_ACTIONS],
+            data: logits.to_vec(),
+        })
+    })?;
+    let actions = outputs
+        .into_iter()
+        .map(|r| {
+            let out = r?;
+            Ok(out.candidates[out.best].action_indices.iter().map(|a| a.joint()).collect())
+        })
+        .collect::<Result<_, tisa_runtime::PlanError>>()?;
+    Ok(GreedyPlans { actions, step_logits })
 }
 
 /// What a parity run measured.
@@ -228,24 +248,28 @@ pub struct ParityRun {
     pub disagreements: Vec<String>,
 }
 
+/// One batch of parity cases: encoder inputs, the states fed to the decoders, and their kind.
+struct Cases<'a> {
+    inputs: &'a EncoderInput,
+    states: &'a Tensor,
+    kind: &'a str,
+    plans: bool,
+}
+
 /// Compares one batch of encoder inputs: graphs one by one (fed burn's intermediate results),
 /// then whole plans (each runtime on its own results).
 fn compare_batch(
-    engines: &mut [Engine],
+    reference: &dyn Runtime,
+    checked: &[Checked<'_>],
     cfg: &ModelConfig,
-    inputs: &Named,
-    states: &TensorF32,
-    kind: &str,
+    cases: Cases<'_>,
     run: &mut ParityRun,
-    plans: bool,
 ) -> Result<(), ExportError> {
+    let (inputs, states, kind) = (cases.inputs, cases.states, cases.kind);
     let n = states.shape[0];
-    let (burn, others) = engines
-        .split_first_mut()
-        .ok_or_else(|| ExportError::Parity("no reference engine".into()))?;
-    let enc_ref = burn.encode(inputs)?;
-    let chain_ref = step_chain(burn, cfg, &enc_ref, states)?;
-    let full_ref = full_logits(burn, cfg, &enc_ref, states)?;
+    let enc_ref = reference.encode(inputs)?;
+    let chain_ref = step_chain(reference, &enc_ref, states)?;
+    let full_ref = reference.decode_full(&enc_ref, states)?;
     let mut rec = |graph: &str, runtime: &str, d: Diff| {
         run.parity.records.push(ParityRecord {
             graph: graph.into(),
@@ -257,38 +281,37 @@ fn compare_batch(
             max_rel_diff: d.rel,
         });
     };
-    rec("step-vs-decoder_full", "burn", chain_vs_full(&chain_ref, &full_ref));
-    for e in others.iter_mut() {
-        let name = e.name();
-        let enc = e.encode(inputs)?;
-        rec("encoder", name, max_diff(&enc_ref, &enc)?);
-        let chain = step_chain(e, cfg, &enc_ref, states)?;
-        rec("step", name, chains_diff(&chain_ref, &chain));
-        let full = full_logits(e, cfg, &enc_ref, states)?;
-        rec("decoder_full", name, Diff::of(&full_ref, &full));
-        rec("step-vs-decoder_full", name, chain_vs_full(&chain, &full));
+    rec("step-vs-decoder_full", reference.name(), chain_vs_full(&chain_ref, &full_ref));
+    for c in checked {
+        let enc = c.runtime.encode(inputs)?;
+        rec("encoder", c.label, encoding_diff(&enc_ref, &enc)?);
+        let chain = step_chain(c.runtime, &enc_ref, states)?;
+        rec("step", c.label, chains_diff(&chain_ref, &chain));
+        let full = c.runtime.decode_full(&enc_ref, states)?;
+        rec("decoder_full", c.label, Diff::of(&full_ref, &full));
+        rec("step-vs-decoder_full", c.label, chain_vs_full(&chain, &full));
     }
-    if !plans {
+    if !cases.plans {
         return Ok(());
     }
-    let plan_ref = greedy_plans(burn, cfg, inputs)?;
+    let plan_ref = greedy_plans(reference, cfg, inputs)?;
     let mut agree = vec![true; n];
-    for e in others.iter_mut() {
-        let p = greedy_plans(e, cfg, inputs)?;
-        let mut worst = Diff::default();
+    for c in checked {
+        let p = greedy_plans(c.runtime, cfg, inputs)?;
         for (i, (a, b)) in plan_ref.actions.iter().zip(&p.actions).enumerate() {
             if a != b {
                 agree[i] = false;
-                run.disagreements
-                    .push(format!("{kind} case {i}: burn {a:?} vs {} {b:?}", e.name()));
+                run.disagreements.push(format!(
+                    "{kind} case {i}: {} {a:?} vs {} {b:?}",
+                    reference.name(),
+                    c.label
+                ));
             }
         }
-        for (a, b) in plan_ref.step_logits.iter().zip(&p.step_logits) {
-            worst = worst.max(Diff::of(a, b));
-        }
+        let worst = chains_diff(&plan_ref.step_logits, &p.step_logits);
         run.parity.records.push(ParityRecord {
             graph: "plan(encoder+step)".into(),
-            runtime: e.name().into(),
+            runtime: c.label.into(),
             inputs: kind.into(),
             cases: n,
             max_abs_diff: worst.abs,
@@ -344,13 +367,14 @@ impl Default for ParityOptions {
     }
 }
 
-/// Runs the whole check. `engines[0]` is the reference (burn); `scenes` are real encoder inputs
-/// in batches, where available.
+/// Runs the whole check of `checked` against `reference` (burn); `scenes` are real encoder
+/// inputs in batches, where available.
 pub fn check(
-    engines: &mut [Engine],
+    reference: &dyn Runtime,
+    checked: &[Checked<'_>],
     cfg: &ModelConfig,
     opts: &ParityOptions,
-    scenes: &[Named],
+    scenes: &[EncoderInput],
 ) -> Result<ParityRun, ExportError> {
     let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
     let mut run = ParityRun::default();
@@ -363,15 +387,26 @@ pub fn check(
         let states = random_states(cfg, n, &mut rng);
         let plans = opts.plan_cases > run.parity.plans_compared;
         if graph_cases_left > 0 || plans {
-            compare_batch(engines, cfg, &inputs, &states, "random", &mut run, plans)?;
+            let cases = Cases {
+                inputs: &inputs,
+                states: &states,
+                kind: "random",
+                plans,
+            };
+            compare_batch(reference, checked, cfg, cases, &mut run)?;
         }
         graph_cases_left = graph_cases_left.saturating_sub(n);
         left -= n;
     }
     for inputs in scenes {
-        let n = find(inputs, "status")?.shape[0];
-        let states = random_states(cfg, n, &mut rng);
-        compare_batch(engines, cfg, inputs, &states, "scenes", &mut run, true)?;
+        let states = random_states(cfg, inputs.batch(), &mut rng);
+        let cases = Cases {
+            inputs,
+            states: &states,
+            kind: "scenes",
+            plans: true,
+        };
+        compare_batch(reference, checked, cfg, cases, &mut run)?;
     }
     run.parity.records = merge(std::mem::take(&mut run.parity.records));
     run.parity.criteria = ParityCriteria {
@@ -440,8 +475,8 @@ pub fn enforce(run: &ParityRun) -> Result<(), ExportError> {
 mod tests {
     use super::*;
 
-    fn t(data: &[f32]) -> TensorF32 {
-        TensorF32::new(vec![data.len()], data.to_vec()).unwrap()
+    fn t(data: &[f32]) -> Tensor {
+        Tensor::new(vec![data.len()], data.to_vec()).unwrap()
     }
 
     fn fig(graph: &str, runtime: &str, abs: f64, reference: f64) -> ParityRecord {

@@ -6,12 +6,13 @@
 //! little-endian f32 file per encoder input (`lidar_bev.f32`, `status.f32`, maybe `camera.f32`).
 
 use crate::error::ExportError;
-use crate::plan::greedy_plans;
-use crate::runtime::Engine;
+use crate::parity::greedy_plans;
 use crate::scenes::scene_batches;
 use serde::Serialize;
 use std::path::Path;
-use tisa_core::manifest::Manifest;
+use tisa_runtime::ort::OrtRuntime;
+use tisa_runtime::tract::TractRuntime;
+use tisa_runtime::{ModelFiles, RuntimeKind, RuntimeOptions};
 
 #[derive(Debug, Clone, Serialize)]
 pub struct DumpedInput {
@@ -34,38 +35,37 @@ pub struct PlanDump {
 
 /// Plans `scenes` test scenes with the model in `model_dir` and writes them into `out_dir`.
 pub fn dump_plans(model_dir: &Path, scenes: usize, seed: u64, out_dir: &Path) -> Result<PlanDump, ExportError> {
-    let mpath = model_dir.join(crate::manifest::MANIFEST_FILE);
-    let m = Manifest::load(&mpath).map_err(|e| ExportError::Checkpoint {
-        path: mpath.display().to_string(),
-        message: e.to_string(),
-    })?;
-    let verify = |g| {
-        m.verify_file(model_dir, g).map_err(|e| ExportError::Checkpoint {
-            path: model_dir.display().to_string(),
-            message: e.to_string(),
-        })
-    };
-    let enc = verify(&m.graphs.encoder)?;
-    let step = verify(&m.graphs.step)?;
-    let full = verify(&m.graphs.decoder_full)?;
+    let model = ModelFiles::load(model_dir)?;
+    let m = &model.manifest;
     let batches = scene_batches(&m.config, scenes, seed, scenes.max(1))?;
     let inputs = batches
         .into_iter()
         .next()
         .ok_or_else(|| ExportError::Parity("no scenes asked for".into()))?;
-    let mut tract = Engine::tract(&enc, &step, &full)?;
-    let mut ort = Engine::ort(&enc, &step, &full)?;
-    let pt = greedy_plans(&mut tract, &m.config, &inputs)?;
-    let po = greedy_plans(&mut ort, &m.config, &inputs)?;
+    let tract = TractRuntime::load(&model.graphs(), &RuntimeOptions::default())?;
+    let ort = OrtRuntime::load(
+        &model.graphs(),
+        &RuntimeOptions {
+            kind: RuntimeKind::Ort,
+            ..RuntimeOptions::default()
+        },
+    )?;
+    let pt = greedy_plans(&tract, &m.config, &inputs)?;
+    let po = greedy_plans(&ort, &m.config, &inputs)?;
     std::fs::create_dir_all(out_dir).map_err(|e| ExportError::io(out_dir, e))?;
     let mut dumped = Vec::new();
-    for (name, t) in &inputs {
+    let named = [
+        (tisa_core::graph::LIDAR_BEV, Some(&inputs.lidar_bev)),
+        (tisa_core::graph::CAMERA, inputs.camera.as_ref()),
+        (tisa_core::graph::STATUS, Some(&inputs.status)),
+    ];
+    for (name, t) in named.iter().filter_map(|(n, t)| t.map(|t| (*n, t))) {
         let file = format!("{name}.f32");
         let bytes: Vec<u8> = t.data.iter().flat_map(|v| v.to_le_bytes()).collect();
         let path = out_dir.join(&file);
         std::fs::write(&path, bytes).map_err(|e| ExportError::io(&path, e))?;
         dumped.push(DumpedInput {
-            name: name.clone(),
+            name: name.to_string(),
             file,
             shape: t.shape.clone(),
         });

@@ -2,34 +2,17 @@
 //! model's own BEV (and camera) settings, exactly as training sees them.
 
 use crate::error::ExportError;
-use crate::runtime::{Named, TensorF32};
-use tisa_core::{LabelConfig, ModelConfig};
-use tisa_scenes::camera::CameraRenderConfig;
+use tisa_core::ModelConfig;
+use tisa_runtime::{EncoderInput, Tensor};
 use tisa_scenes::shard::{scene_seed, Split};
 use tisa_scenes::{build_example, generate, ExampleConfig};
 
-/// The example settings that match `cfg`.
-pub fn example_config(cfg: &ModelConfig) -> ExampleConfig {
-    ExampleConfig {
-        bev: cfg.bev.clone(),
-        horizon: cfg.horizon,
-        labels: LabelConfig {
-            dt: cfg.horizon.dt,
-            ..LabelConfig::default()
-        },
-        seg_target: false,
-        camera: cfg.camera.as_ref().map(|c| CameraRenderConfig {
-            width: c.width,
-            height: c.height,
-            ..CameraRenderConfig::default()
-        }),
-        ..ExampleConfig::default()
-    }
-}
-
 /// `count` test-split scenes from `seed`, as encoder inputs in batches of `batch`.
-pub fn scene_batches(cfg: &ModelConfig, count: usize, seed: u64, batch: usize) -> Result<Vec<Named>, ExportError> {
-    let ex_cfg = example_config(cfg);
+pub fn scene_batches(cfg: &ModelConfig, count: usize, seed: u64, batch: usize) -> Result<Vec<EncoderInput>, ExportError> {
+    let ex_cfg = ExampleConfig {
+        seg_target: false,
+        ..ExampleConfig::for_model(cfg)
+    };
     let batch = batch.max(1);
     let mut out = Vec::new();
     let mut index = 0u64;
@@ -57,25 +40,21 @@ pub fn scene_batches(cfg: &ModelConfig, count: usize, seed: u64, batch: usize) -
             }
             index += 1;
         }
-        let mut named: Named = vec![(
-            "lidar_bev".into(),
-            TensorF32 {
+        let camera = match &cfg.camera {
+            Some(cam) => Some(Tensor::new(vec![n, 3, cam.height, cam.width], camera).map_err(ExportError::Parity)?),
+            None => None,
+        };
+        out.push(EncoderInput {
+            lidar_bev: Tensor {
                 shape: vec![n, c, s, s],
                 data: bev,
             },
-        )];
-        if let Some(cam) = &cfg.camera {
-            let t = TensorF32::new(vec![n, 3, cam.height, cam.width], camera).map_err(ExportError::Parity)?;
-            named.push(("camera".into(), t));
-        }
-        named.push((
-            "status".into(),
-            TensorF32 {
+            camera,
+            status: Tensor {
                 shape: vec![n, 8],
                 data: status,
             },
-        ));
-        out.push(named);
+        });
     }
     Ok(out)
 }

@@ -50,12 +50,12 @@ fn calibration_sets_running_statistics_from_the_activations() {
     let stem = &model.bev_backbone.stem;
     let x = burn::tensor::Tensor::<4>::from_data(
         burn::tensor::TensorData::new(
-            inputs[0].1.data.clone(),
+            inputs.lidar_bev.data.clone(),
             [
-                inputs[0].1.shape[0],
-                inputs[0].1.shape[1],
-                inputs[0].1.shape[2],
-                inputs[0].1.shape[3],
+                inputs.lidar_bev.shape[0],
+                inputs.lidar_bev.shape[1],
+                inputs.lidar_bev.shape[2],
+                inputs.lidar_bev.shape[3],
             ],
         ),
         &model.device(),

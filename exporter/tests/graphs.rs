@@ -1,6 +1,6 @@
 //! The graphs of fresh (untrained) models of several configurations: weight transfer refuses
-//! what it must, every ablation switch exports with parity, and the graphs load in tract with
-//! symbolic axes and with concrete shapes.
+//! what it must, every ablation switch exports with parity, and the step graph runs at any batch
+//! and past length in tract and ONNX Runtime alike.
 
 mod common;
 
@@ -11,8 +11,11 @@ use tisa_exporter::export::graphs_of;
 use tisa_exporter::graphs::build_graphs;
 use tisa_exporter::onnx::{ModelMeta, Opset};
 use tisa_exporter::parity::ParityOptions;
-use tisa_exporter::runtime::{TensorF32, TractModel};
-use tisa_exporter::weights::from_burn::{batch_norm_eps, weights_of};
+use tisa_core::graph::GraphContract;
+use tisa_runtime::ort::OrtGraph;
+use tisa_runtime::tract::TractGraph;
+use tisa_runtime::{RuntimeKind, RuntimeOptions, Tensor};
+use tisa_exporter::weights::from_burn::weights_of;
 use tisa_exporter::{export_model, ExportError, ExportOptions};
 use tisa_trainer::{Preset, TisaPlanner};
 
@@ -115,53 +118,60 @@ fn a_camera_exports_with_parity() {
     export_variant("camera", &c, 17);
 }
 
+/// Inputs of the step graph at `batch` and `past`, in the contract's order.
+fn step_inputs(cfg: &ModelConfig, contract: &GraphContract, batch: usize, past: usize) -> Vec<Tensor> {
+    let (h, dh, n_env) = (cfg.n_heads, cfg.d_head(), cfg.env_tokens());
+    contract
+        .inputs
+        .iter()
+        .enumerate()
+        .map(|(k, t)| {
+            let shape = if t.name == "ego_token" {
+                vec![batch, cfg.d_model]
+            } else if t.name == "state" {
+                vec![batch, 4]
+            } else if t.name.starts_with("memory.") {
+                vec![batch, h, n_env, dh]
+            } else {
+                vec![batch, h, past, dh]
+            };
+            let n: usize = shape.iter().product();
+            let data = (0..n).map(|i| ((i * 7 + k * 13) % 17) as f32 / 17.0 - 0.5).collect();
+            Tensor::new(shape, data).expect("tensor")
+        })
+        .collect()
+}
+
 #[test]
-fn step_graph_loads_in_tract_with_symbolic_and_concrete_shapes() {
+fn the_step_graph_runs_at_any_batch_and_past_in_tract_and_ort() {
     let cfg = tiny();
     let model = TisaPlanner::new(&cfg, &Device::flex(), 2).expect("model");
-    let _ = batch_norm_eps(&model).expect("eps");
     let (g, _, _) = graphs_of(&model, 17).expect("graphs");
-    let sym = TractModel::load(&g.step.bytes).expect("symbolic load");
-    let (b, past) = (3, 2);
-    let (h, dh, n_env) = (cfg.n_heads, cfg.d_head(), cfg.env_tokens());
-    let mut shapes = Vec::new();
-    let mut inputs = Vec::new();
-    for (k, name) in sym.input_names().iter().enumerate() {
-        let shape = if name == "ego_token" {
-            vec![b, cfg.d_model]
-        } else if name == "state" {
-            vec![b, 4]
-        } else if name.starts_with("memory.") {
-            vec![b, h, n_env, dh]
-        } else {
-            vec![b, h, past, dh]
-        };
-        let n: usize = shape.iter().product();
-        let data = (0..n).map(|i| ((i * 7 + k * 13) % 17) as f32 / 17.0 - 0.5).collect();
-        inputs.push((name.clone(), TensorF32::new(shape.clone(), data).expect("tensor")));
-        shapes.push(shape);
+    let contract = GraphContract::step(&cfg);
+    let tract = TractGraph::load(
+        contract.file,
+        &g.step.bytes,
+        &contract.input_names(),
+        &contract.output_names(),
+        1,
+    )
+    .expect("tract");
+    let options = RuntimeOptions {
+        kind: RuntimeKind::Ort,
+        ..RuntimeOptions::default()
+    };
+    let ort = OrtGraph::load(contract.file, &g.step.bytes, &contract.output_names(), &options, 1).expect("ort");
+    let (h, dh) = (cfg.n_heads, cfg.d_head());
+    // Batch 3 with a past of 2, then the first step (batch 1, past 0): each size its own plan.
+    for (batch, past) in [(3, 2), (1, 0)] {
+        let inputs = step_inputs(&cfg, &contract, batch, past);
+        let a = tract.run_host(&inputs.iter().collect::<Vec<_>>()).expect("tract run");
+        let named: Vec<(&str, &Tensor)> = contract.input_names().into_iter().zip(&inputs).collect();
+        let b = ort.run_host(&named).expect("ort run");
+        assert_eq!(a[0].shape, vec![batch, 8192]);
+        assert_eq!(a[1].shape, vec![batch, h, past + 1, dh], "present = past + 1");
+        for ((name, ta), tb) in contract.output_names().iter().zip(&a).zip(&b) {
+            assert!(ta.max_abs_diff(tb) <= 1e-5, "{name} at batch {batch}, past {past}");
+        }
     }
-    let concrete = TractModel::load_concrete(&g.step.bytes, &shapes).expect("concrete load");
-    let a = sym.run(&inputs).expect("symbolic run");
-    let c = concrete.run(&inputs).expect("concrete run");
-    for ((na, ta), (_, tc)) in a.iter().zip(&c) {
-        assert!(ta.max_abs_diff(tc) <= 1e-6, "{na}");
-    }
-    assert_eq!(a[1].1.shape, vec![b, h, past + 1, dh], "present = past + 1");
-    // Batch 1, past 0 (the first step) through the same symbolic plan.
-    let first: Vec<(String, TensorF32)> = inputs
-        .iter()
-        .map(|(n, t)| {
-            let mut s = t.shape.clone();
-            s[0] = 1;
-            if n.starts_with("past_key_values.") {
-                s[2] = 0;
-            }
-            let len = s.iter().product();
-            (n.clone(), TensorF32::new(s, t.data[..len].to_vec()).expect("tensor"))
-        })
-        .collect();
-    let out = sym.run(&first).expect("first step");
-    assert_eq!(out[0].1.shape, vec![1, 8192]);
-    assert_eq!(out[1].1.shape, vec![1, h, 1, dh]);
 }

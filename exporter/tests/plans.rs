@@ -1,14 +1,17 @@
-//! Whole greedy plans (encoder + 8 cached steps + kinematics) agree in burn, tract and ONNX
-//! Runtime on more than 100 real scenes, and the plans are varied enough to mean something.
+//! Whole greedy plans (encoder + 8 cached steps + kinematics, the one plan loop) agree in burn,
+//! tract and ONNX Runtime on more than 100 real scenes, and the plans are varied enough to mean
+//! something.
 
 mod common;
 
 use std::collections::BTreeSet;
 use tisa_exporter::export::graphs_of;
-use tisa_exporter::parity::{check, enforce, ParityOptions};
-use tisa_exporter::plan::greedy_plans;
-use tisa_exporter::runtime::{BurnModel, Engine};
+use tisa_exporter::parity::{check, enforce, Checked, ParityOptions};
 use tisa_exporter::scenes::scene_batches;
+use tisa_runtime::ort::OrtRuntime;
+use tisa_runtime::tract::TractRuntime;
+use tisa_runtime::{GraphBytes, RuntimeKind, RuntimeOptions};
+use tisa_trainer::infer::{plan_greedy, BurnRuntime};
 
 #[test]
 fn greedy_plans_agree_on_120_real_scenes() {
@@ -19,10 +22,27 @@ fn greedy_plans_agree_on_120_real_scenes() {
     eprintln!("trained in {:?}", t.elapsed());
     let (cfg, model) = tisa_trainer::checkpoint::load_model(&run).expect("load");
     let (g, _, _) = graphs_of(&model, 17).expect("graphs");
-    let mut engines = vec![
-        Engine::Burn(BurnModel::new(&model)),
-        Engine::tract(&g.encoder.bytes, &g.step.bytes, &g.decoder_full.bytes).expect("tract"),
-        Engine::ort(&g.encoder.bytes, &g.step.bytes, &g.decoder_full.bytes).expect("ort"),
+    let bytes = GraphBytes {
+        config: &cfg,
+        encoder: &g.encoder.bytes,
+        step: &g.step.bytes,
+        decoder_full: &g.decoder_full.bytes,
+    };
+    let tract = TractRuntime::load(&bytes, &RuntimeOptions::default()).expect("tract");
+    let ort_options = RuntimeOptions {
+        kind: RuntimeKind::Ort,
+        ..RuntimeOptions::default()
+    };
+    let ort = OrtRuntime::load(&bytes, &ort_options).expect("ort");
+    let checked = [
+        Checked {
+            label: "tract",
+            runtime: &tract,
+        },
+        Checked {
+            label: "onnxruntime",
+            runtime: &ort,
+        },
     ];
     let scenes = scene_batches(&cfg, 120, 3, 40).expect("scenes");
     let opts = ParityOptions {
@@ -31,7 +51,7 @@ fn greedy_plans_agree_on_120_real_scenes() {
         batch: 40,
         seed: 3,
     };
-    let run = check(&mut engines, &cfg, &opts, &scenes).expect("parity");
+    let run = check(&BurnRuntime::new(&model), &checked, &cfg, &opts, &scenes).expect("parity");
     enforce(&run).expect("within tolerance, all plans equal");
     assert_eq!(run.parity.plans_compared, 120);
     assert_eq!(run.parity.plans_agreeing, 120);
@@ -39,9 +59,12 @@ fn greedy_plans_agree_on_120_real_scenes() {
     let mut plans = BTreeSet::new();
     let mut actions = BTreeSet::new();
     for batch in &scenes {
-        let p = greedy_plans(&mut engines[0], &cfg, batch).expect("plans");
-        actions.extend(p.actions.iter().flatten().copied());
-        plans.extend(p.actions);
+        let speeds: Vec<f64> = batch.status.data.chunks(8).map(|s| s[4] as f64).collect();
+        for p in plan_greedy(&model, batch, &speeds).expect("plans") {
+            let indices: Vec<usize> = p.action_indices.iter().map(|a| a.joint()).collect();
+            actions.extend(indices.iter().copied());
+            plans.insert(indices);
+        }
     }
     eprintln!("{} distinct plans, {} distinct actions", plans.len(), actions.len());
     assert!(

@@ -1,4 +1,4 @@
-//! The third, independent reading of the exported graphs (DESIGN.md "ONNX graphs"): burn code
+//! The third, independent reading of the exported graphs (docs/design.md, "The graphs and the graph contract"): burn code
 //! that burn-onnx generated from the golden tiny export in `golden/` (in `generated/`, written by
 //! the `import-check-generate` binary), and `tests/generated_vs_tract.rs`, which checks its
 //! outputs against tract's on the same inputs.

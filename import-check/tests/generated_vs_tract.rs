@@ -1,5 +1,6 @@
-//! The third reading (DESIGN.md "ONNX graphs"): burn code that burn-onnx generated from the
-//! golden tiny export at build time, against tract on the same graphs and the same inputs.
+//! The third reading (docs/design.md, "The graphs and the graph contract"): burn code that
+//! burn-onnx generated from the golden tiny export at build time, against tract (the runtime the
+//! server runs, `tisa_runtime::tract`) on the same graphs and the same inputs.
 //! Logits within 1e-4 absolute, encoder outputs within 1e-4 relative (docs/parity.md).
 //!
 //! The golden export (`golden/`, `tisa-export-untrained --preset tiny --seed 7`): d = 32, 2 heads
@@ -7,7 +8,8 @@
 
 use burn::tensor::{Device, Tensor, TensorData};
 use tisa_import_check::{decoder_full, encoder, step, weights};
-use tract_onnx::prelude::*;
+use tisa_runtime::tract::TractGraph;
+use tisa_runtime::Tensor as T;
 
 const D: usize = 32;
 const HEADS: usize = 2;
@@ -17,38 +19,6 @@ const N_ENV: usize = 64;
 const BEV: [usize; 3] = [2, 64, 64];
 const STEPS: usize = 8;
 const ACTIONS: usize = 8192;
-
-/// A row-major f32 tensor.
-#[derive(Debug, Clone)]
-struct T {
-    shape: Vec<usize>,
-    data: Vec<f32>,
-}
-
-impl T {
-    fn max_abs(&self) -> f64 {
-        self.data.iter().fold(0.0f64, |m, &v| m.max((v as f64).abs()))
-    }
-
-    /// (max |Δ|, max |Δ| / max |self|) of `other` against `self`.
-    fn diff(&self, other: &T) -> (f64, f64) {
-        assert_eq!(self.shape, other.shape, "shapes differ");
-        let d = self
-            .data
-            .iter()
-            .zip(&other.data)
-            .map(|(&a, &b)| {
-                let d = (a as f64 - b as f64).abs();
-                if d.is_nan() {
-                    f64::INFINITY
-                } else {
-                    d
-                }
-            })
-            .fold(0.0, f64::max);
-        (d, if d == 0.0 { 0.0 } else { d / self.max_abs() })
-    }
-}
 
 /// A small deterministic generator (no extra dependency).
 struct Lcg(u64);
@@ -134,35 +104,16 @@ fn bytes(graph: &str) -> burn::tensor::Bytes {
     burn::tensor::Bytes::from_bytes_vec(weights(graph).unwrap_or_else(|e| panic!("{e}")))
 }
 
-fn tract_model(file: &str) -> Arc<TypedRunnableModel> {
-    tract_onnx::onnx()
-        .model_for_path(golden(file))
-        .and_then(|m| m.into_optimized())
-        .and_then(|m| m.into_runnable())
-        .unwrap_or_else(|e| panic!("tract loads {file}: {e:#}"))
+/// A golden graph in tract, inputs and outputs in the graph's own order.
+fn tract_model(file: &str) -> TractGraph {
+    let bytes = std::fs::read(golden(file)).unwrap_or_else(|e| panic!("{file}: {e}"));
+    TractGraph::load_as_is("golden", &bytes)
+        .unwrap_or_else(|e| panic!("tract loads {file}: {e}"))
+        .0
 }
 
-fn tract_run(m: &Arc<TypedRunnableModel>, inputs: &[&T]) -> Vec<T> {
-    let values: TVec<TValue> = inputs
-        .iter()
-        .map(|t| {
-            tract_onnx::prelude::Tensor::from_shape(&t.shape, &t.data)
-                .expect("tensor")
-                .into_tvalue()
-        })
-        .collect();
-    m.run(values)
-        .expect("tract runs")
-        .into_iter()
-        .map(|v| {
-            let t = v.into_tensor();
-            let view = t.to_plain_array_view::<f32>().expect("f32");
-            T {
-                shape: view.shape().to_vec(),
-                data: view.iter().copied().collect(),
-            }
-        })
-        .collect()
+fn tract_run(m: &TractGraph, inputs: &[&T]) -> Vec<T> {
+    m.run_host(inputs).expect("tract runs")
 }
 
 fn device() -> Device {
@@ -183,7 +134,8 @@ fn from_burn<const R: usize>(t: Tensor<R>) -> T {
 }
 
 fn check(what: &str, reference: &T, other: &T, logits: bool) {
-    let (abs, rel) = reference.diff(other);
+    let abs = reference.max_abs_diff(other);
+    let rel = if abs == 0.0 { 0.0 } else { abs / reference.max_abs() };
     eprintln!(
         "{what:<28} max |Δ| {abs:.2e}  max |ref| {:.2e}  rel {rel:.2e}",
         reference.max_abs()

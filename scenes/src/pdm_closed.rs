@@ -102,7 +102,7 @@ pub fn proposals(scene: &Scene, scorer: &SceneScorer, cfg: &PdmClosedConfig) -> 
             let (s_start, _) = path.project([0.0, 0.0]);
             let mut me = Vehicle::on_path(
                 0,
-                crate::AgentClass::Vehicle,
+                crate::scene::AgentClass::Vehicle,
                 (vp.length(), vp.width, 1.8),
                 path.clone(),
                 &limits,
@@ -162,7 +162,7 @@ pub fn plan_with(scene: &Scene, scorer: &SceneScorer, cfg: &PdmClosedConfig) -> 
 }
 
 /// PDM-Closed's plan for `scene` (at 0.1 s, 41 states, in the frame of t).
-pub fn plan(scene: &Scene) -> Result<Trajectory, crate::SceneError> {
+pub fn plan(scene: &Scene) -> Result<Trajectory, crate::error::SceneError> {
     let scorer = SceneScorer::without_reference(scene, &PdmConfig::default())?;
     Ok(plan_with(scene, &scorer, &PdmClosedConfig::default()))
 }

@@ -518,7 +518,7 @@ pub fn generate_shards(
     split: Split,
     count: usize,
     seed: u64,
-    cfg: &crate::GenConfig,
+    cfg: &crate::generate::GenConfig,
     progress: &(dyn Fn(u64) + Sync),
 ) -> Result<Generated, SceneError> {
     use rayon::prelude::*;
@@ -565,7 +565,7 @@ mod tests {
     use super::*;
 
     fn make(dir: &Path, count: usize) -> Vec<PathBuf> {
-        generate_shards(dir, Split::Val, count, 5, &crate::GenConfig::default(), &|_| {})
+        generate_shards(dir, Split::Val, count, 5, &crate::generate::GenConfig::default(), &|_| {})
             .unwrap()
             .files
     }
@@ -603,7 +603,7 @@ mod tests {
                 Split::Val,
                 count,
                 seed,
-                &crate::GenConfig::default(),
+                &crate::generate::GenConfig::default(),
                 &|_| {},
             )
             .unwrap()
@@ -639,7 +639,7 @@ mod tests {
         w.push(&crate::generate(scene_seed(Split::Val, 5, SCENES_PER_SHARD as u64)))
             .unwrap();
         w.finish().unwrap();
-        let msg = generate_shards(dir.path(), Split::Val, 3, 5, &crate::GenConfig::default(), &|_| {})
+        let msg = generate_shards(dir.path(), Split::Val, 3, 5, &crate::generate::GenConfig::default(), &|_| {})
             .unwrap_err()
             .to_string();
         assert!(
@@ -647,7 +647,7 @@ mod tests {
             "{msg}"
         );
         // Another seed's shards are no concern of this run.
-        let other = generate_shards(dir.path(), Split::Val, 3, 6, &crate::GenConfig::default(), &|_| {}).unwrap();
+        let other = generate_shards(dir.path(), Split::Val, 3, 6, &crate::generate::GenConfig::default(), &|_| {}).unwrap();
         assert_eq!(other.files.len(), 1);
     }
 
@@ -699,9 +699,9 @@ mod tests {
             let s = r.get(i).unwrap();
             s.validate().unwrap();
             assert!(s.tags.is_empty());
-            assert_ne!(s.layout, crate::Layout::Merge);
+            assert_ne!(s.layout, crate::scene::Layout::Merge);
             assert_eq!(s.ego.future.len(), crate::scene::FUTURE_STEPS);
-            assert!(s.agents.iter().all(|a| a.class == crate::AgentClass::Vehicle));
+            assert!(s.agents.iter().all(|a| a.class == crate::scene::AgentClass::Vehicle));
             // Decoding loses nothing: re-encoded as version 2 it is the same record.
             assert_eq!(codec::encode_version(&s, 2).unwrap(), r.record(i).unwrap());
         }
@@ -710,7 +710,7 @@ mod tests {
         std::fs::copy(fixture(), dir.path().join("a.tshard")).unwrap();
         let mut w = ShardWriter::create(&dir.path().join("b.tshard"), Split::Test, 0, 4).unwrap();
         let mut fresh = crate::generate(scene_seed(Split::Test, 0, 4));
-        fresh.tags = vec![crate::SceneTag::CutIn];
+        fresh.tags = vec![crate::scene::SceneTag::CutIn];
         w.push(&fresh).unwrap();
         w.finish().unwrap();
         let ds = Dataset::open(dir.path()).unwrap();
@@ -726,11 +726,11 @@ mod tests {
         let path = dir.path().join("old.tshard");
         let mut w = ShardWriter::create_version(&path, Split::Val, 1, 0, 2).unwrap();
         let mut s = crate::generate(11);
-        s.layout = crate::Layout::Straight;
+        s.layout = crate::scene::Layout::Straight;
         s.tags.clear();
         w.push(&s).unwrap();
         let mut tagged = s.clone();
-        tagged.tags = vec![crate::SceneTag::Nudge];
+        tagged.tags = vec![crate::scene::SceneTag::Nudge];
         assert!(w.push(&tagged).is_err(), "a version-2 shard cannot hold tags");
         w.finish().unwrap();
         let r = ShardReader::open(&path).unwrap();

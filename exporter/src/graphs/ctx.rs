@@ -1,25 +1,45 @@
 //! The state of one graph under construction: the builder, the checkpoint's weights (each
-//! initializer named by its module path), and the graph's declared inputs and outputs.
+//! initializer named by its module path), and the graph's declared inputs and outputs, each as
+//! the graph contract (`tisa_core::graph`) describes it.
 
 use crate::error::ExportError;
 use crate::onnx::{Dim, Elem, GraphBuilder, Opset, Value};
 use crate::weights::Weights;
 use std::collections::BTreeMap;
+use tisa_core::graph::{GraphContract, TensorContract};
+use tisa_core::manifest::Dim as ContractDim;
 
-/// A graph input or output as the manifest describes it.
-#[derive(Debug, Clone, PartialEq)]
-pub struct IoSpec {
-    pub name: String,
-    pub dims: Vec<Dim>,
-    pub normalization: Option<String>,
+/// The contract's input `name` of `graph`.
+pub(crate) fn input_of<'c>(graph: &'c GraphContract, name: &str) -> Result<&'c TensorContract, ExportError> {
+    graph
+        .input(name)
+        .ok_or_else(|| ExportError::Contract(format!("{} has no input {name:?} in the graph contract", graph.file)))
+}
+
+/// The contract's output `name` of `graph`.
+pub(crate) fn output_of<'c>(graph: &'c GraphContract, name: &str) -> Result<&'c TensorContract, ExportError> {
+    graph
+        .output(name)
+        .ok_or_else(|| ExportError::Contract(format!("{} has no output {name:?} in the graph contract", graph.file)))
+}
+
+/// The contract's axes as the ONNX builder writes them.
+fn onnx_dims(shape: &[ContractDim]) -> Vec<Dim> {
+    shape
+        .iter()
+        .map(|d| match d {
+            ContractDim::Fixed(n) => Dim::Fixed(*n),
+            ContractDim::Symbol(s) => Dim::Sym(s.clone()),
+        })
+        .collect()
 }
 
 pub struct Ctx<'w> {
     pub b: GraphBuilder,
     weights: &'w mut Weights,
     added: BTreeMap<String, Value>,
-    pub inputs: Vec<IoSpec>,
-    pub outputs: Vec<IoSpec>,
+    pub inputs: Vec<TensorContract>,
+    pub outputs: Vec<TensorContract>,
 }
 
 impl<'w> Ctx<'w> {
@@ -67,29 +87,17 @@ impl<'w> Ctx<'w> {
         Ok(self.b.initializer_f32(name, shape, data, doc)?)
     }
 
-    pub fn input(
-        &mut self,
-        name: &str,
-        dims: Vec<Dim>,
-        doc: &str,
-        normalization: Option<&str>,
-    ) -> Result<Value, ExportError> {
-        let v = self.b.input(name, Elem::F32, &dims, doc)?;
-        self.inputs.push(IoSpec {
-            name: name.into(),
-            dims,
-            normalization: normalization.map(str::to_string),
-        });
+    /// Declares the graph input `t` (name, axes and doc string as it describes them).
+    pub fn input(&mut self, t: &TensorContract) -> Result<Value, ExportError> {
+        let v = self.b.input(&t.name, Elem::F32, &onnx_dims(&t.shape), t.doc)?;
+        self.inputs.push(t.clone());
         Ok(v)
     }
 
-    pub fn output(&mut self, v: &Value, name: &str, dims: Vec<Dim>, doc: &str) -> Result<(), ExportError> {
-        self.b.output(v, name, Elem::F32, &dims, doc)?;
-        self.outputs.push(IoSpec {
-            name: name.into(),
-            dims,
-            normalization: None,
-        });
+    /// Declares `v` as the graph output `t`.
+    pub fn output(&mut self, v: &Value, t: &TensorContract) -> Result<(), ExportError> {
+        self.b.output(v, &t.name, Elem::F32, &onnx_dims(&t.shape), t.doc)?;
+        self.outputs.push(t.clone());
         Ok(())
     }
 }

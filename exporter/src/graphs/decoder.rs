@@ -3,15 +3,15 @@
 //! pipeline (state embedding + TISA) and the pre-LN layers.
 
 use super::blocks::{attend, attend_kv, ffn, layer_norm, linear, merge_heads, split_heads, Heads};
-use super::ctx::Ctx;
-use super::{BATCH, PAST, PRESENT, SEQUENCE};
+use super::ctx::{input_of, output_of, Ctx};
 use crate::error::ExportError;
-use crate::onnx::{ops, Dim, Value};
+use crate::onnx::{ops, Value};
 use tisa_core::actions::JOINT_ACTIONS;
+use tisa_core::graph::{
+    memory_key, memory_value, past_key, past_value, present_key, present_value, GraphContract, EGO_TOKEN, LOGITS,
+    STATE, STATES,
+};
 use tisa_core::ModelConfig;
-
-const STATE_NORMALISATION: &str =
-    "(x, y, v, θ) in the frame of t, metres, m/s, radians; the graph divides by config.state_scale itself";
 
 /// `ego` [B, d] and `states` [B, L, 4] → the aligned tokens Ego_{t+k} [B, L, d].
 fn aligned_tokens(c: &mut Ctx, cfg: &ModelConfig, ego: &Value, states: &Value) -> Result<Value, ExportError> {
@@ -77,22 +77,14 @@ fn self_kv(c: &mut Ctx, cfg: &ModelConfig, i: usize, normed: &Value) -> Result<(
     super::blocks::key_value(c, &format!("decoder.{i}.self_attn"), normed, h)
 }
 
-fn memory_inputs(c: &mut Ctx, cfg: &ModelConfig) -> Result<Vec<(Value, Value)>, ExportError> {
+fn memory_inputs(c: &mut Ctx, cfg: &ModelConfig, contract: &GraphContract) -> Result<Vec<(Value, Value)>, ExportError> {
     let mut out = Vec::new();
     if !cfg.cross_attention {
         return Ok(out);
     }
-    let dims = || {
-        vec![
-            Dim::sym(BATCH),
-            Dim::Fixed(cfg.n_heads),
-            Dim::Fixed(cfg.env_tokens()),
-            Dim::Fixed(cfg.d_head()),
-        ]
-    };
     for i in 0..cfg.decoder_layers {
-        let k = c.input(&format!("memory.{i}.key"), dims(), "from encoder.onnx", None)?;
-        let v = c.input(&format!("memory.{i}.value"), dims(), "from encoder.onnx", None)?;
+        let k = c.input(input_of(contract, &memory_key(i))?)?;
+        let v = c.input(input_of(contract, &memory_value(i))?)?;
         out.push((k, v));
     }
     Ok(out)
@@ -104,38 +96,16 @@ fn head(c: &mut Ctx, cfg: &ModelConfig, x: &Value) -> Result<Value, ExportError>
 }
 
 /// `step.onnx`.
-pub fn build_step(c: &mut Ctx, cfg: &ModelConfig) -> Result<(), ExportError> {
+pub fn build_step(c: &mut Ctx, cfg: &ModelConfig, contract: &GraphContract) -> Result<(), ExportError> {
     let d = cfg.d_model;
     let h = Heads { d, n: cfg.n_heads };
-    let batch = || Dim::sym(BATCH);
-    let ego = c.input(
-        "ego_token",
-        vec![batch(), Dim::Fixed(d)],
-        "Ego_t from encoder.onnx",
-        None,
-    )?;
-    let state = c.input(
-        "state",
-        vec![batch(), Dim::Fixed(4)],
-        "the state of this step",
-        Some(STATE_NORMALISATION),
-    )?;
-    let memory = memory_inputs(c, cfg)?;
-    let kv_dims = |len: &str| vec![batch(), Dim::Fixed(h.n), Dim::sym(len), Dim::Fixed(h.d_head())];
+    let ego = c.input(input_of(contract, EGO_TOKEN)?)?;
+    let state = c.input(input_of(contract, STATE)?)?;
+    let memory = memory_inputs(c, cfg, contract)?;
     let mut past = Vec::new();
     for i in 0..cfg.decoder_layers {
-        let k = c.input(
-            &format!("past_key_values.{i}.key"),
-            kv_dims(PAST),
-            "self-attention keys of the earlier steps (length 0 on the first)",
-            None,
-        )?;
-        let v = c.input(
-            &format!("past_key_values.{i}.value"),
-            kv_dims(PAST),
-            "self-attention values of the earlier steps",
-            None,
-        )?;
+        let k = c.input(input_of(contract, &past_key(i))?)?;
+        let v = c.input(input_of(contract, &past_value(i))?)?;
         past.push((k, v));
     }
     let states = ops::unsqueeze(&mut c.b, &state, &[1])?;
@@ -154,47 +124,21 @@ pub fn build_step(c: &mut Ctx, cfg: &ModelConfig) -> Result<(), ExportError> {
     }
     let logits = head(c, cfg, &x)?;
     let logits = ops::reshape(&mut c.b, &logits, &[0, JOINT_ACTIONS as i64])?;
-    c.output(
-        &logits,
-        "logits",
-        vec![batch(), Dim::Fixed(JOINT_ACTIONS)],
-        "logits over the joint action vocabulary",
-    )?;
+    c.output(&logits, output_of(contract, LOGITS)?)?;
     for (i, (k, v)) in present.iter().enumerate() {
-        c.output(
-            k,
-            &format!("present.{i}.key"),
-            kv_dims(PRESENT),
-            "past keys + this step's",
-        )?;
-        c.output(
-            v,
-            &format!("present.{i}.value"),
-            kv_dims(PRESENT),
-            "past values + this step's",
-        )?;
+        c.output(k, output_of(contract, &present_key(i))?)?;
+        c.output(v, output_of(contract, &present_value(i))?)?;
     }
     Ok(())
 }
 
 /// `decoder_full.onnx`.
-pub fn build_full(c: &mut Ctx, cfg: &ModelConfig) -> Result<(), ExportError> {
+pub fn build_full(c: &mut Ctx, cfg: &ModelConfig, contract: &GraphContract) -> Result<(), ExportError> {
     let d = cfg.d_model;
     let h = Heads { d, n: cfg.n_heads };
-    let batch = || Dim::sym(BATCH);
-    let ego = c.input(
-        "ego_token",
-        vec![batch(), Dim::Fixed(d)],
-        "Ego_t from encoder.onnx",
-        None,
-    )?;
-    let states = c.input(
-        "states",
-        vec![batch(), Dim::sym(SEQUENCE), Dim::Fixed(4)],
-        "the states of every step",
-        Some(STATE_NORMALISATION),
-    )?;
-    let memory = memory_inputs(c, cfg)?;
+    let ego = c.input(input_of(contract, EGO_TOKEN)?)?;
+    let states = c.input(input_of(contract, STATES)?)?;
+    let memory = memory_inputs(c, cfg, contract)?;
 
     // Causal mask [L, L]: true above the diagonal (key j > query i), from the runtime length.
     let mask = c.scoped("causal_mask", |c| {
@@ -218,11 +162,6 @@ pub fn build_full(c: &mut Ctx, cfg: &ModelConfig) -> Result<(), ExportError> {
         x = cross_and_ffn(c, cfg, i, x, memory.get(i))?;
     }
     let logits = head(c, cfg, &x)?;
-    c.output(
-        &logits,
-        "logits",
-        vec![batch(), Dim::sym(SEQUENCE), Dim::Fixed(JOINT_ACTIONS)],
-        "logits of every step, causal",
-    )?;
+    c.output(&logits, output_of(contract, LOGITS)?)?;
     Ok(())
 }

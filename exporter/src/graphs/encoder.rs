@@ -3,10 +3,11 @@
 //! [batch, n_heads, n_env, d_head] (the decoder layers' keys/values of Env_t).
 
 use super::blocks::{attend_kv, ffn, key_value, layer_norm, linear, Heads};
-use super::ctx::Ctx;
-use super::{backbone::backbone, BATCH};
+use super::backbone::backbone;
+use super::ctx::{input_of, output_of, Ctx};
 use crate::error::ExportError;
-use crate::onnx::{ops, Dim, Value};
+use crate::onnx::{ops, Value};
+use tisa_core::graph::{memory_key, memory_value, GraphContract, CAMERA, EGO_TOKEN, LIDAR_BEV, STATUS};
 use tisa_core::ModelConfig;
 
 /// A feature map [B, c, h, w] → tokens [B, h·w, d] (row-major) + the positional parameter.
@@ -30,33 +31,16 @@ fn tokens(
     Ok(ops::add(&mut c.b, &x, &p)?)
 }
 
-pub fn build(c: &mut Ctx, cfg: &ModelConfig, bn_eps: f64) -> Result<(), ExportError> {
+pub fn build(c: &mut Ctx, cfg: &ModelConfig, contract: &GraphContract, bn_eps: f64) -> Result<(), ExportError> {
     let d = cfg.d_model;
     let h = Heads { d, n: cfg.n_heads };
-    let batch = || Dim::sym(BATCH);
-    let size = cfg.bev.size;
     let channels = cfg.bev.channels();
-    let bev = c.input(
-        "lidar_bev",
-        vec![batch(), Dim::Fixed(channels), Dim::Fixed(size), Dim::Fixed(size)],
-        "LiDAR BEV raster (tisa_core::bev::build_bev)",
-        Some("tisa_core::bev::build_bev: point counts capped at max_points_per_pixel and divided by it (0..1); row 0 is the far front, column 0 the far left"),
-    )?;
+    let bev = c.input(input_of(contract, LIDAR_BEV)?)?;
     let camera = match &cfg.camera {
-        Some(cam) => Some(c.input(
-            "camera",
-            vec![batch(), Dim::Fixed(3), Dim::Fixed(cam.height), Dim::Fixed(cam.width)],
-            "three front camera views, cropped and concatenated",
-            Some("RGB in [0, 1], [3, height, width] row-major"),
-        )?),
+        Some(_) => Some(c.input(input_of(contract, CAMERA)?)?),
         None => None,
     };
-    let status = c.input(
-        "status",
-        vec![batch(), Dim::Fixed(8)],
-        "command one-hot (4), velocity (2), acceleration (2) in the ego frame",
-        Some("raw units (m/s, m/s²); the graph divides by config.status_scale itself"),
-    )?;
+    let status = c.input(input_of(contract, STATUS)?)?;
 
     let features = backbone(c, "bev_backbone", channels, &cfg.backbone, bn_eps, &bev)?;
     let mut env = tokens(
@@ -104,25 +88,13 @@ pub fn build(c: &mut Ctx, cfg: &ModelConfig, bn_eps: f64) -> Result<(), ExportEr
     let f = ffn(c, "ego_attn.ffn", d, cfg.d_ffn, &nf)?;
     let ego = ops::add(&mut c.b, &hq, &f)?;
     let ego = ops::reshape(&mut c.b, &ego, &[0, d as i64])?;
-    c.output(&ego, "ego_token", vec![batch(), Dim::Fixed(d)], "Ego_t")?;
+    c.output(&ego, output_of(contract, EGO_TOKEN)?)?;
 
     if cfg.cross_attention {
-        let n_env = cfg.env_tokens();
         for i in 0..cfg.decoder_layers {
             let (k, v) = key_value(c, &format!("decoder.{i}.cross_attn"), &env, h)?;
-            let dims = || vec![batch(), Dim::Fixed(h.n), Dim::Fixed(n_env), Dim::Fixed(h.d_head())];
-            c.output(
-                &k,
-                &format!("memory.{i}.key"),
-                dims(),
-                "decoder cross-attention keys of Env_t",
-            )?;
-            c.output(
-                &v,
-                &format!("memory.{i}.value"),
-                dims(),
-                "decoder cross-attention values of Env_t",
-            )?;
+            c.output(&k, output_of(contract, &memory_key(i))?)?;
+            c.output(&v, output_of(contract, &memory_value(i))?)?;
         }
     }
     Ok(())

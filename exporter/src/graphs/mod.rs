@@ -1,4 +1,6 @@
-//! The three graphs of DESIGN.md "ONNX graphs", built from a model config and its weights.
+//! The three graphs of the graph contract (`tisa_core::graph`; layer by layer in
+//! docs/architecture.md), built from a model config and its weights. Every graph input and
+//! output is declared from the contract, and a graph whose interface differs from it is refused.
 
 pub mod backbone;
 pub mod blocks;
@@ -9,27 +11,33 @@ pub mod encoder;
 use crate::error::ExportError;
 use crate::onnx::{encode_model, ModelMeta, Opset};
 use crate::weights::Weights;
-pub use ctx::IoSpec;
+use tisa_core::graph::{GraphContract, TensorContract};
 use tisa_core::ModelConfig;
 
-/// Axis symbols, spelled as DESIGN.md fixes them.
-pub const BATCH: &str = "batch";
-pub const PAST: &str = "past_sequence_length";
-pub const PRESENT: &str = "present_sequence_length";
-pub const SEQUENCE: &str = "sequence_length";
-
-pub const ENCODER_FILE: &str = "encoder.onnx";
-pub const STEP_FILE: &str = "step.onnx";
-pub const DECODER_FULL_FILE: &str = "decoder_full.onnx";
-
-/// One serialised graph with its interface.
+/// One serialised graph with its interface (the contract's).
 #[derive(Debug, Clone)]
 pub struct BuiltGraph {
     pub file: &'static str,
     pub bytes: Vec<u8>,
-    pub inputs: Vec<IoSpec>,
-    pub outputs: Vec<IoSpec>,
+    pub inputs: Vec<TensorContract>,
+    pub outputs: Vec<TensorContract>,
     pub nodes: usize,
+}
+
+/// Whether a built graph declared exactly the contract's tensors, in its order.
+fn check_declared(contract: &GraphContract, inputs: &[TensorContract], outputs: &[TensorContract]) -> Result<(), ExportError> {
+    let names = |t: &[TensorContract]| t.iter().map(|t| t.name.clone()).collect::<Vec<_>>();
+    if inputs != contract.inputs || outputs != contract.outputs {
+        return Err(ExportError::Contract(format!(
+            "{} declared inputs {:?} and outputs {:?}, the contract {:?} and {:?}",
+            contract.file,
+            names(inputs),
+            names(outputs),
+            contract.input_names(),
+            contract.output_names()
+        )));
+    }
+    Ok(())
 }
 
 /// The three graphs.
@@ -70,29 +78,32 @@ pub fn build_graphs(
     cfg.validate().map_err(ExportError::Config)?;
     weights.reset_usage();
     let one = |name: &str,
-               file: &'static str,
+               contract: GraphContract,
                weights: &mut Weights,
-               f: &dyn Fn(&mut ctx::Ctx) -> Result<(), ExportError>|
+               f: &dyn Fn(&mut ctx::Ctx, &GraphContract) -> Result<(), ExportError>|
      -> Result<BuiltGraph, ExportError> {
         let mut c = ctx::Ctx::new(name, opset, weights);
-        f(&mut c)?;
+        f(&mut c, &contract)?;
         let (inputs, outputs) = (c.inputs, c.outputs);
+        check_declared(&contract, &inputs, &outputs)?;
         let nodes = c.b.node_count();
         let mut m = meta.clone();
         m.props.push(("graph".into(), name.into()));
         let bytes = encode_model(&c.b.finish(&m));
         Ok(BuiltGraph {
-            file,
+            file: contract.file,
             bytes,
             inputs,
             outputs,
             nodes,
         })
     };
-    let encoder = one("encoder", ENCODER_FILE, weights, &|c| encoder::build(c, cfg, bn_eps))?;
-    let step = one("step", STEP_FILE, weights, &|c| decoder::build_step(c, cfg))?;
-    let decoder_full = one("decoder_full", DECODER_FULL_FILE, weights, &|c| {
-        decoder::build_full(c, cfg)
+    let encoder = one("encoder", GraphContract::encoder(cfg), weights, &|c, g| {
+        encoder::build(c, cfg, g, bn_eps)
+    })?;
+    let step = one("step", GraphContract::step(cfg), weights, &|c, g| decoder::build_step(c, cfg, g))?;
+    let decoder_full = one("decoder_full", GraphContract::decoder_full(cfg), weights, &|c, g| {
+        decoder::build_full(c, cfg, g)
     })?;
     weights.check_all_used(&training_only_paths(cfg))?;
     Ok(GraphSet {

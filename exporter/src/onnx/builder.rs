@@ -5,7 +5,8 @@
 //! it belongs to (with a doc string), and assembles the model with its metadata and opset import.
 //! Everything is kept in insertion order, so the same calls give the same bytes.
 
-use super::{BuildError, Opset};
+use super::error::BuildError;
+use super::opset::Opset;
 use prost::Message;
 use std::collections::BTreeSet;
 use tract_onnx::pb;

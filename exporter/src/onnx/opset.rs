@@ -4,7 +4,7 @@
 //! Every operator emitter asks [`Opset::require`] for the version its signature needs; an opset
 //! outside what this exporter knows is refused up front by [`Opset::new`].
 
-use super::BuildError;
+use super::error::BuildError;
 
 /// The lowest opset the exporter writes: `Range` (the causal mask) appeared in opset 11.
 pub const MIN_OPSET: i64 = 11;
@@ -32,6 +32,7 @@ impl Opset {
         if version > MAX_OPSET {
             return Err(BuildError::OpsetUnknown {
                 opset: version,
+                min: MIN_OPSET,
                 max: MAX_OPSET,
             });
         }

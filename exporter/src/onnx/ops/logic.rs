@@ -21,7 +21,7 @@ mod tests {
     use super::*;
     use crate::onnx::ops::shape::unsqueeze;
     use crate::onnx::ops::testing::{check_both, f32_in, Case};
-    use crate::runtime::TensorF32;
+    use tisa_runtime::Tensor;
 
     #[test]
     fn a_causal_mask_from_comparisons() {
@@ -35,7 +35,7 @@ mod tests {
             let neg = b.scalar_f32("neg", -1e9)?;
             where_(b, &future, &neg, &xi)
         });
-        let x = TensorF32::new(vec![3, 3], (1..=9).map(|v| v as f32).collect()).unwrap();
+        let x = Tensor::new(vec![3, 3], (1..=9).map(|v| v as f32).collect()).unwrap();
         let n = -1e9;
         check_both(
             &case,
@@ -54,8 +54,8 @@ mod tests {
             let c = less(b, &xi, &y)?;
             where_(b, &c, &xi, &y)
         });
-        let x = TensorF32::new(vec![4], vec![1.0, 5.0, -2.0, 0.0]).unwrap();
-        let y = TensorF32::new(vec![4], vec![2.0, 3.0, -3.0, 0.0]).unwrap();
+        let x = Tensor::new(vec![4], vec![1.0, 5.0, -2.0, 0.0]).unwrap();
+        let y = Tensor::new(vec![4], vec![2.0, 3.0, -3.0, 0.0]).unwrap();
         check_both(&case, &[("x", x), ("y", y)], &[4], &[1.0, 3.0, -3.0, 0.0], 0.0);
     }
 }

@@ -64,12 +64,12 @@ pub fn linear(b: &mut GraphBuilder, x: &Value, w: &Value, bias: Option<&Value>) 
 mod tests {
     use super::*;
     use crate::onnx::ops::testing::{check_both, f32_in, Case};
-    use crate::runtime::TensorF32;
+    use tisa_runtime::Tensor;
 
     #[test]
     fn elementwise_against_hand_values() {
-        let x = TensorF32::new(vec![2, 2], vec![1.0, -2.0, 3.0, 4.0]).unwrap();
-        let y = TensorF32::new(vec![2], vec![2.0, 0.5]).unwrap();
+        let x = Tensor::new(vec![2, 2], vec![1.0, -2.0, 3.0, 4.0]).unwrap();
+        let y = Tensor::new(vec![2], vec![2.0, 0.5]).unwrap();
         type Op = fn(&mut GraphBuilder, &Value, &Value) -> Result<Value, BuildError>;
         let cases: [(Op, Vec<f32>); 5] = [
             (add, vec![3.0, -1.5, 5.0, 4.5]),
@@ -91,13 +91,13 @@ mod tests {
 
     #[test]
     fn sqrt_and_relu() {
-        let x = TensorF32::new(vec![4], vec![4.0, 0.25, 9.0, 0.0]).unwrap();
+        let x = Tensor::new(vec![4], vec![4.0, 0.25, 9.0, 0.0]).unwrap();
         let case = Case::new(|b| {
             let xi = f32_in(b, "x", &[4])?;
             sqrt(b, &xi)
         });
         check_both(&case, &[("x", x)], &[4], &[2.0, 0.5, 3.0, 0.0], 1e-6);
-        let x = TensorF32::new(vec![4], vec![-1.0, 0.5, -0.0, 3.0]).unwrap();
+        let x = Tensor::new(vec![4], vec![-1.0, 0.5, -0.0, 3.0]).unwrap();
         let case = Case::new(|b| {
             let xi = f32_in(b, "x", &[4])?;
             relu(b, &xi)
@@ -108,7 +108,7 @@ mod tests {
     #[test]
     fn matmul_gemm_and_linear() {
         // x [2, 3] · W [3, 2] + b [2]
-        let x = TensorF32::new(vec![2, 3], vec![1.0, 2.0, 3.0, -1.0, 0.0, 1.0]).unwrap();
+        let x = Tensor::new(vec![2, 3], vec![1.0, 2.0, 3.0, -1.0, 0.0, 1.0]).unwrap();
         let w = [1.0, 0.0, 0.0, 1.0, 1.0, 1.0];
         let bias = [0.5, -0.5];
         // row 0: [1+3, 2+3] = [4, 5]; row 1: [-1+1, 0+1] = [0, 1]
@@ -128,7 +128,7 @@ mod tests {
         });
         check_both(&g, &[("x", x.clone())], &[2, 2], &with_bias, 1e-6);
         // Rank 3: [1, 2, 3] through linear.
-        let x3 = TensorF32::new(vec![1, 2, 3], x.data.clone()).unwrap();
+        let x3 = Tensor::new(vec![1, 2, 3], x.data.clone()).unwrap();
         let l = Case::new(move |b| {
             let xi = f32_in(b, "x", &[1, 2, 3])?;
             let wi = b.initializer_f32("w", &[3, 2], &w, "W")?;

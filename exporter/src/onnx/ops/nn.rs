@@ -188,12 +188,12 @@ mod tests {
     use super::*;
     use crate::onnx::ops::testing::{check_both, check_both_opset, f32_in, Case};
     use crate::onnx::Opset;
-    use crate::runtime::TensorF32;
+    use tisa_runtime::Tensor;
 
     #[test]
     fn conv_against_hand_computation() {
         // One 3×3 input channel, one output channel, 2×2 kernel of ones, stride 1, no pad, bias 1.
-        let x = TensorF32::new(vec![1, 1, 3, 3], (1..=9).map(|v| v as f32).collect()).unwrap();
+        let x = Tensor::new(vec![1, 1, 3, 3], (1..=9).map(|v| v as f32).collect()).unwrap();
         let case = Case::new(|b| {
             let xi = f32_in(b, "x", &[1, 1, 3, 3])?;
             let w = b.initializer_f32("w", &[1, 1, 2, 2], &[1.0; 4], "W")?;
@@ -245,7 +245,7 @@ mod tests {
 
     #[test]
     fn max_pool_against_hand_computation() {
-        let x = TensorF32::new(vec![1, 1, 4, 4], (0..16).map(|v| v as f32).collect()).unwrap();
+        let x = Tensor::new(vec![1, 1, 4, 4], (0..16).map(|v| v as f32).collect()).unwrap();
         let case = Case::new(|b| {
             let xi = f32_in(b, "x", &[1, 1, 4, 4])?;
             max_pool(b, &xi, 3, 2, 1)
@@ -256,7 +256,7 @@ mod tests {
 
     #[test]
     fn softmax_against_hand_computation() {
-        let x = TensorF32::new(vec![2, 2], vec![0.0, 0.0, 0.0, 2.0f32.ln()]).unwrap();
+        let x = Tensor::new(vec![2, 2], vec![0.0, 0.0, 0.0, 2.0f32.ln()]).unwrap();
         for opset in [11, 13, 17] {
             let case = Case::new(|b| {
                 let xi = f32_in(b, "x", &[2, 2])?;
@@ -275,7 +275,7 @@ mod tests {
 
     #[test]
     fn reduce_mean_in_both_signatures() {
-        let x = TensorF32::new(vec![2, 3], vec![1.0, 2.0, 3.0, -3.0, 0.0, 6.0]).unwrap();
+        let x = Tensor::new(vec![2, 3], vec![1.0, 2.0, 3.0, -3.0, 0.0, 6.0]).unwrap();
         for opset in [13, 18] {
             let case = Case::new(|b| {
                 let xi = f32_in(b, "x", &[2, 3])?;
@@ -295,7 +295,7 @@ mod tests {
     #[test]
     fn layer_norm_native_and_decomposed() {
         // Row [1, 2, 3, 6]: mean 3, var (4+1+0+9)/4 = 3.5.
-        let x = TensorF32::new(vec![1, 4], vec![1.0, 2.0, 3.0, 6.0]).unwrap();
+        let x = Tensor::new(vec![1, 4], vec![1.0, 2.0, 3.0, 6.0]).unwrap();
         let eps = 1e-5f32;
         let gamma = [1.0f32, 2.0, 0.5, 1.0];
         let beta = [0.0f32, 1.0, 0.0, -1.0];

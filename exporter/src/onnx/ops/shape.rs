@@ -103,10 +103,10 @@ mod tests {
     use super::*;
     use crate::onnx::ops::testing::{check_both, check_both_opset, f32_in, Case};
     use crate::onnx::{Dim, Opset};
-    use crate::runtime::TensorF32;
+    use tisa_runtime::Tensor;
 
-    fn x23() -> TensorF32 {
-        TensorF32::new(vec![2, 3], vec![0.0, 1.0, 2.0, 3.0, 4.0, 5.0]).unwrap()
+    fn x23() -> Tensor {
+        Tensor::new(vec![2, 3], vec![0.0, 1.0, 2.0, 3.0, 4.0, 5.0]).unwrap()
     }
 
     #[test]
@@ -175,7 +175,7 @@ mod tests {
             let r = range(b, &zero, &n, &one)?;
             cast(b, &r, Elem::F32)
         });
-        let x = TensorF32::new(vec![4, 3], vec![0.5; 12]).unwrap();
+        let x = Tensor::new(vec![4, 3], vec![0.5; 12]).unwrap();
         check_both(&case, &[("x", x)], &[4], &[0.0, 1.0, 2.0, 3.0], 0.0);
     }
 }

@@ -1,7 +1,9 @@
 //! Test support: build a one-output graph and run it in tract and in ONNX Runtime.
 
 use crate::onnx::{encode_model, BuildError, Dim, Elem, GraphBuilder, ModelMeta, Opset, Value};
-use crate::runtime::{OrtModel, TensorF32, TractModel};
+use tisa_runtime::ort::OrtGraph;
+use tisa_runtime::tract::TractGraph;
+use tisa_runtime::{RuntimeKind, RuntimeOptions, Tensor};
 
 type BuildFn<'a> = Box<dyn Fn(&mut GraphBuilder) -> Result<Value, BuildError> + 'a>;
 
@@ -42,23 +44,26 @@ fn close(got: &[f32], want: &[f32], tol: f32) -> bool {
 }
 
 /// Runs the case at the default opset in both runtimes and compares with the hand values.
-pub fn check_both(case: &Case, inputs: &[(&str, TensorF32)], shape: &[usize], want: &[f32], tol: f32) {
+pub fn check_both(case: &Case, inputs: &[(&str, Tensor)], shape: &[usize], want: &[f32], tol: f32) {
     check_both_opset(case, Opset::default(), inputs, shape, want, tol)
 }
 
 pub fn check_both_opset(
     case: &Case,
     opset: Opset,
-    inputs: &[(&str, TensorF32)],
+    inputs: &[(&str, Tensor)],
     shape: &[usize],
     want: &[f32],
     tol: f32,
 ) {
     let bytes = case.bytes(opset, shape.len());
-    let named: Vec<(String, TensorF32)> = inputs.iter().map(|(n, t)| (n.to_string(), t.clone())).collect();
-    let tract = TractModel::load(&bytes).expect("tract loads the graph");
-    let out = tract.run(&named).expect("tract runs the graph");
-    let y = &out[0].1;
+    let (tract, names, _) = TractGraph::load_as_is("case", &bytes).expect("tract loads the graph");
+    let ordered: Vec<&Tensor> = names
+        .iter()
+        .map(|n| &inputs.iter().find(|(k, _)| k == n).expect("every graph input given").1)
+        .collect();
+    let out = tract.run_host(&ordered).expect("tract runs the graph");
+    let y = &out[0];
     assert_eq!(y.shape, shape, "tract shape, opset {}", opset.version());
     assert!(
         close(&y.data, want, tol),
@@ -67,9 +72,14 @@ pub fn check_both_opset(
         y.data,
         want
     );
-    let mut ort = OrtModel::load(&bytes).expect("onnxruntime loads the graph");
-    let out = ort.run(&named).expect("onnxruntime runs the graph");
-    let y = &out[0].1;
+    let options = RuntimeOptions {
+        kind: RuntimeKind::Ort,
+        ..RuntimeOptions::default()
+    };
+    let (ort, _) = OrtGraph::load_as_is("case", &bytes, &options).expect("onnxruntime loads the graph");
+    let named: Vec<(&str, &Tensor)> = inputs.iter().map(|(n, t)| (*n, t)).collect();
+    let out = ort.run_host(&named).expect("onnxruntime runs the graph");
+    let y = &out[0];
     assert_eq!(y.shape, shape, "onnxruntime shape, opset {}", opset.version());
     assert!(
         close(&y.data, want, tol),

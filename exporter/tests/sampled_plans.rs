@@ -1,0 +1,79 @@
+//! The one plan loop over burn, tract and ONNX Runtime: the same seed gives the same sampled plan
+//! — every candidate, its actions, states and log-probability — and the same chosen plan in all
+//! three, on real scenes, from a trained checkpoint and its graphs.
+
+mod common;
+
+use std::collections::BTreeSet;
+use tisa_core::sampling::Sampling;
+use tisa_exporter::export::graphs_of;
+use tisa_exporter::scenes::scene_batches;
+use tisa_runtime::ort::OrtRuntime;
+use tisa_runtime::tract::TractRuntime;
+use tisa_runtime::{GraphBytes, PlanOutput, PlanSpec, Runtime, RuntimeKind, RuntimeOptions, SceneTask};
+use tisa_trainer::infer::BurnRuntime;
+
+#[test]
+fn one_seed_gives_the_same_candidates_in_burn_tract_and_ort() {
+    let (cfg, model) = tisa_trainer::checkpoint::load_model(common::tiny_run()).expect("load");
+    let (g, _, _) = graphs_of(&model, 17).expect("graphs");
+    let bytes = GraphBytes {
+        config: &cfg,
+        encoder: &g.encoder.bytes,
+        step: &g.step.bytes,
+        decoder_full: &g.decoder_full.bytes,
+    };
+    let burn = BurnRuntime::new(&model);
+    let tract = TractRuntime::load(&bytes, &RuntimeOptions::default()).expect("tract");
+    let ort_options = RuntimeOptions {
+        kind: RuntimeKind::Ort,
+        ..RuntimeOptions::default()
+    };
+    let ort = OrtRuntime::load(&bytes, &ort_options).expect("ort");
+    let input = scene_batches(&cfg, 3, 21, 3).expect("scenes").remove(0);
+    let sampling = |i: usize| match i {
+        0 => Sampling::Sample {
+            temperature: 1.0,
+            top_k: 0,
+        },
+        1 => Sampling::Greedy,
+        _ => Sampling::Sample {
+            temperature: 0.7,
+            top_k: 32,
+        },
+    };
+    let specs: Vec<PlanSpec> = (0..3)
+        .map(|i| PlanSpec {
+            initial_speed: input.status.data[i * 8 + 4] as f64,
+            samples: if i == 1 { 1 } else { 8 },
+            sampling: sampling(i),
+            seed: 1000 + i as u64,
+        })
+        .collect();
+    let tasks: Vec<SceneTask<'_>> = specs.iter().map(SceneTask::new).collect();
+    let planner = burn.planner();
+    let plan = |rt: &dyn Runtime| -> Vec<PlanOutput> {
+        planner
+            .plan_scenes(rt, &input, &tasks)
+            .expect("the batch plans")
+            .into_iter()
+            .map(|r| r.expect("the scene plans"))
+            .collect()
+    };
+    let reference = plan(&burn);
+    let distinct: BTreeSet<_> = reference[0].candidates.iter().map(|c| &c.action_indices).collect();
+    assert!(distinct.len() > 1, "8 samples at temperature 1 should not all agree");
+    for rt in [&tract as &dyn Runtime, &ort] {
+        let got = plan(rt);
+        for (s, (a, b)) in reference.iter().zip(&got).enumerate() {
+            assert_eq!(a.candidates.len(), b.candidates.len());
+            assert_eq!(a.best, b.best, "scene {s}: burn and {} choose other plans", rt.name());
+            for (c, (x, y)) in a.candidates.iter().zip(&b.candidates).enumerate() {
+                let at = format!("scene {s} candidate {c}: burn vs {}", rt.name());
+                assert_eq!(x.action_indices, y.action_indices, "{at}");
+                assert_eq!(x.states, y.states, "{at}");
+                assert!((x.log_prob - y.log_prob).abs() < 1e-3, "{at}: {} vs {}", x.log_prob, y.log_prob);
+            }
+        }
+    }
+}
