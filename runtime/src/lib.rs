@@ -16,6 +16,8 @@
 pub mod candidate;
 pub mod encoding;
 pub mod error;
+#[cfg(all(feature = "tract", feature = "ort"))]
+pub mod load;
 pub mod model_dir;
 pub mod planner;
 pub mod pool;
@@ -33,6 +35,6 @@ pub use error::RuntimeError;
 pub use model_dir::{ModelError, ModelFiles};
 pub use planner::{BatchShare, PlanError, PlanOutput, PlanSpec, PlanTiming, Planner, SceneTask};
 #[cfg(all(feature = "tract", feature = "ort"))]
-pub use runtime::load;
+pub use load::load;
 pub use runtime::{GraphBytes, Runtime, RuntimeKind, RuntimeOptions, StepDecoder};
 pub use tensor::Tensor;

@@ -16,7 +16,7 @@
 use crate::candidate::{Candidate, MostLikely, Select};
 use crate::encoding::EncoderInput;
 use crate::error::RuntimeError;
-use crate::runtime::Runtime;
+use crate::runtime::{Runtime, StepDecoder};
 use std::ops::Range;
 use std::time::Instant;
 use tisa_core::actions::{ActionBins, ActionIndex, JOINT_ACTIONS};
@@ -209,7 +209,7 @@ impl Planner {
     /// rows still run with the others); the loop ends when all have stopped.
     fn decode(
         &self,
-        decoder: &mut dyn crate::StepDecoder,
+        decoder: &mut dyn StepDecoder,
         tasks: &[SceneTask<'_>],
         mut timing: PlanTiming,
         start: Instant,

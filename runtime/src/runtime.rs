@@ -94,15 +94,6 @@ pub struct GraphBytes<'a> {
     pub decoder_full: &'a [u8],
 }
 
-/// Loads the graphs into the chosen runtime.
-#[cfg(all(feature = "tract", feature = "ort"))]
-pub fn load(graphs: &GraphBytes<'_>, options: &RuntimeOptions) -> Result<Box<dyn Runtime>, RuntimeError> {
-    match options.kind {
-        RuntimeKind::Tract => Ok(Box::new(crate::tract::TractRuntime::load(graphs, options)?)),
-        RuntimeKind::Ort => Ok(Box::new(crate::ort::OrtRuntime::load(graphs, options)?)),
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

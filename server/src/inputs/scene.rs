@@ -6,7 +6,7 @@
 //! itself also needs the expert future for labels, a scene at serving time has none.
 
 use super::status::status_tensor;
-use super::InputError;
+use super::error::InputError;
 use tisa_core::status::StatusVector;
 use tisa_runtime::{EncoderInput, ModelFiles, Tensor};
 use tisa_scenes::example::ExampleConfig;

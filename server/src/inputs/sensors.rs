@@ -1,7 +1,7 @@
 //! Raw sensors → the encoder's image inputs: LiDAR points through `tisa_core`'s BEV builder, a
 //! PNG/JPEG camera image decoded, resized to the model's camera size and scaled to [0, 1].
 
-use super::InputError;
+use super::error::InputError;
 use tisa_runtime::Tensor;
 use image::imageops::FilterType;
 use tisa_core::bev::{build_bev, BevConfig, LidarPoint};

@@ -7,8 +7,7 @@
 //! own answer back; one that has given up (timed out) is left out. The batcher only gathers: what
 //! runs a batch, and the workers it waits for, are a [`BatchRunner`]'s.
 
-use super::requests::SceneRequest;
-use super::Planned;
+use super::requests::{Planned, SceneRequest};
 use crate::config::BatchConfig;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, Weak};

@@ -8,21 +8,12 @@ pub mod requests;
 use crate::config::BatchConfig;
 use crate::metrics::{Metrics, Stage};
 use batcher::{BatchRunner, Batcher, Job};
-use requests::{plan_requests, BatchItem, SceneRequest};
+use requests::{plan_requests, BatchItem, Planned, SceneRequest};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
 use tisa_runtime::{PlanError, PlanOutput, Planner, Runtime};
 use tokio::sync::Semaphore;
-
-/// A request's plan, and how long it waited for it.
-pub struct Planned {
-    pub result: Result<PlanOutput, PlanError>,
-    /// Waiting for the batch to close, ms (0 when planned alone).
-    pub window_ms: f64,
-    /// Then waiting for a planning worker, ms.
-    pub queue_ms: f64,
-}
 
 /// The runtime, its plan loop and the workers that run it, shared by every request.
 pub struct Planning {

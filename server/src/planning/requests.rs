@@ -30,6 +30,15 @@ impl SceneRequest {
     }
 }
 
+/// A request's plan, and how long it waited for it.
+pub struct Planned {
+    pub result: Result<PlanOutput, PlanError>,
+    /// Waiting for the batch to close, ms (0 when planned alone).
+    pub window_ms: f64,
+    /// Then waiting for a planning worker, ms.
+    pub queue_ms: f64,
+}
+
 /// One request of a batch, with its own cancellation (polled before every step).
 #[derive(Clone, Copy)]
 pub struct BatchItem<'a> {
