@@ -4,9 +4,8 @@
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use std::time::Duration;
-use tisa_bench::latency::{cached_decode, encode_batch, plan, recomputed_decode};
-use tisa_core::sampling::Sampling;
-use tisa_server::planner::{PlanSpec, Planner};
+use tisa_bench::latency::{cached_decode, encode_batch, plan, recomputed_decode, samples_spec};
+use tisa_runtime::Planner;
 
 fn benches(c: &mut Criterion) {
     let model = match tisa_bench::load_model() {
@@ -18,12 +17,9 @@ fn benches(c: &mut Criterion) {
     };
     let (input, status) = tisa_bench::inputs::encoder_input(&model, 0);
     let steps = model.manifest.horizon.steps;
-    let planner = Planner {
-        bins: model.manifest.actions.clone(),
-        horizon: model.manifest.horizon,
-    };
+    let planner = Planner::of(&model.manifest);
     for rt in tisa_bench::runtimes(&model) {
-        let name = rt.kind().name();
+        let name = rt.name();
         let mut g = c.benchmark_group(format!("decode/{name}"));
         g.sample_size(15)
             .warm_up_time(Duration::from_millis(300))
@@ -55,25 +51,11 @@ fn benches(c: &mut Criterion) {
             .warm_up_time(Duration::from_millis(300))
             .measurement_time(Duration::from_secs(3));
         for samples in [1usize, 16, 128] {
-            let sampling = if samples == 1 {
-                Sampling::Greedy
-            } else {
-                Sampling::Sample {
-                    temperature: 1.0,
-                    top_k: 0,
-                }
-            };
-            let spec = PlanSpec {
-                input: input.clone(),
-                initial_speed: status.speed(),
-                samples,
-                sampling,
-                seed: 0,
-            };
+            let spec = samples_spec(samples, status.speed());
             g.bench_with_input(BenchmarkId::new("samples", samples), &samples, |b, _| {
                 b.iter_custom(|iters| {
                     (0..iters)
-                        .map(|_| plan(&*rt, &planner, &spec).expect("plan runs"))
+                        .map(|_| plan(&*rt, &planner, &input, &spec).expect("plan runs"))
                         .sum()
                 })
             });

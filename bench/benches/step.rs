@@ -4,8 +4,8 @@
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use std::time::Duration;
-use tisa_bench::burn_step::BurnStep;
 use tisa_bench::latency::{encode_batch, encoder, one_step};
+use tisa_trainer::infer::BurnRuntime;
 
 fn benches(c: &mut Criterion) {
     let model = match tisa_bench::load_model() {
@@ -18,7 +18,7 @@ fn benches(c: &mut Criterion) {
     let (input, _) = tisa_bench::inputs::encoder_input(&model, 0);
     let steps = model.manifest.horizon.steps;
     for rt in tisa_bench::runtimes(&model) {
-        let name = rt.kind().name();
+        let name = rt.name();
         let mut g = c.benchmark_group(format!("encoder/{name}"));
         g.sample_size(20)
             .warm_up_time(Duration::from_millis(500))
@@ -35,19 +35,20 @@ fn benches(c: &mut Criterion) {
             |encoded, past| one_step(&*rt, encoded, past).expect("step runs"),
         );
     }
-    let burn = match BurnStep::new(&model.manifest.config, &input) {
-        Ok(b) => b,
+    let burn_model = match tisa_bench::burn_model(&model.manifest.config) {
+        Ok(m) => m,
         Err(e) => {
-            eprintln!("burn: {e}");
+            eprintln!("{e}");
             return;
         }
     };
+    let burn = BurnRuntime::new(&burn_model);
     step_group(
         c,
         "step/burn",
         steps,
-        |batch| burn.encoding(batch),
-        |encoded, past| burn.one_step(encoded, past).expect("burn step runs"),
+        |batch| encode_batch(&burn, &input, batch).expect("burn encodes"),
+        |encoded, past| one_step(&burn, encoded, past).expect("burn step runs"),
     );
 }
 

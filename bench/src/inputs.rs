@@ -1,10 +1,9 @@
 //! Deterministic inputs of the model's shapes for measurements.
 
 use tisa_core::status::{Command, StatusVector};
-use tisa_server::inputs::{input_shapes, status_tensor};
-use tisa_server::model::ModelFiles;
-use tisa_server::runtime::EncoderInput;
-use tisa_server::tensor::Tensor;
+use tisa_runtime::{EncoderInput, InputShapes, ModelFiles, Tensor};
+use tisa_server::http::json_fields::encode_f32;
+use tisa_server::inputs::status::status_tensor;
 
 /// A small linear congruential stream in [0, 1): the same numbers on every machine.
 pub fn uniform(seed: u64, n: usize) -> Vec<f32> {
@@ -20,7 +19,7 @@ pub fn uniform(seed: u64, n: usize) -> Vec<f32> {
 /// A sparse occupancy-like BEV (about 5 % of pixels set), a camera image where the model takes
 /// one, and a status driving straight at 8 m/s.
 pub fn encoder_input(model: &ModelFiles, seed: u64) -> (EncoderInput, StatusVector) {
-    let shapes = input_shapes(model);
+    let shapes = InputShapes::of(&model.manifest.config);
     let n: usize = shapes.lidar_bev.iter().product();
     let bev: Vec<f32> = uniform(seed, n)
         .into_iter()
@@ -76,12 +75,11 @@ pub fn features_request(manifest: &tisa_core::Manifest, samples: usize, seed: u6
         .into_iter()
         .map(|u| if u < 0.05 { 1.0 } else { 0.0 })
         .collect();
-    let mut features =
-        serde_json::json!({"lidar_bev": {"shape": lidar, "data": tisa_server::json_fields::encode_f32(&bev)}});
+    let mut features = serde_json::json!({"lidar_bev": {"shape": lidar, "data": encode_f32(&bev)}});
     if let Some(c) = &cfg.camera {
         let shape = vec![3, c.height, c.width];
         let data = uniform(seed + 1, shape.iter().product());
-        features["camera"] = serde_json::json!({"shape": shape, "data": tisa_server::json_fields::encode_f32(&data)});
+        features["camera"] = serde_json::json!({"shape": shape, "data": encode_f32(&data)});
     }
     let mut body = serde_json::json!({
         "features": features,

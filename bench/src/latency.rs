@@ -2,14 +2,45 @@
 //! against recomputing the sequence with `decoder_full`, the encoder, a whole plan.
 
 use std::time::{Duration, Instant};
-use tisa_server::planner::{PlanSpec, Planner};
-use tisa_server::runtime::{Encoded, EncoderInput, Runtime, RuntimeError};
-use tisa_server::tensor::Tensor;
+use tisa_core::sampling::Sampling;
+use tisa_runtime::{Encoded, EncoderInput, PlanSpec, Planner, Runtime, RuntimeError, SceneTask, Tensor};
 
-/// The encoding of `input`, repeated to `batch` rows.
+/// The encoding of `input` (one scene), repeated to `batch` rows.
 pub fn encode_batch(rt: &dyn Runtime, input: &EncoderInput, batch: usize) -> Result<Encoded, RuntimeError> {
     let e = rt.encode(input)?;
-    Ok(if batch > 1 { e.repeat_batch(batch) } else { e })
+    if batch > 1 {
+        e.select_rows(&vec![0; batch])
+            .map_err(|m| RuntimeError::new(rt.name(), m))
+    } else {
+        Ok(e)
+    }
+}
+
+/// A decoder over every row of `encoded`, in order.
+fn decoder_over<'a>(
+    rt: &'a dyn Runtime,
+    encoded: &Encoded,
+) -> Result<Box<dyn tisa_runtime::StepDecoder + 'a>, RuntimeError> {
+    let rows: Vec<usize> = (0..encoded.batch()).collect();
+    rt.decoder(encoded, &rows)
+}
+
+/// `samples` plans from `initial_speed`: greedy for one, sampled at temperature 1 otherwise.
+pub fn samples_spec(samples: usize, initial_speed: f64) -> PlanSpec {
+    let sampling = if samples == 1 {
+        Sampling::Greedy
+    } else {
+        Sampling::Sample {
+            temperature: 1.0,
+            top_k: 0,
+        }
+    };
+    PlanSpec {
+        initial_speed,
+        samples,
+        sampling,
+        seed: 0,
+    }
 }
 
 /// The states of step `k` of a straight rollout at 8 m/s, for `batch` rows.
@@ -20,7 +51,7 @@ pub fn straight(batch: usize, k: usize) -> Vec<[f32; 4]> {
 /// The time of the step that sees a past of `past_len` (the cache built by real steps first).
 pub fn one_step(rt: &dyn Runtime, encoded: &Encoded, past_len: usize) -> Result<Duration, RuntimeError> {
     let batch = encoded.batch();
-    let mut dec = rt.decoder(encoded)?;
+    let mut dec = decoder_over(rt, encoded)?;
     for k in 0..past_len {
         dec.step(&straight(batch, k))?;
     }
@@ -35,7 +66,7 @@ pub fn one_step(rt: &dyn Runtime, encoded: &Encoded, past_len: usize) -> Result<
 pub fn cached_decode(rt: &dyn Runtime, encoded: &Encoded, steps: usize) -> Result<Duration, RuntimeError> {
     let batch = encoded.batch();
     let t = Instant::now();
-    let mut dec = rt.decoder(encoded)?;
+    let mut dec = decoder_over(rt, encoded)?;
     for k in 0..steps {
         std::hint::black_box(dec.step(&straight(batch, k))?);
     }
@@ -68,10 +99,14 @@ pub fn encoder(rt: &dyn Runtime, input: &EncoderInput) -> Result<Duration, Runti
     Ok(t.elapsed())
 }
 
-/// One whole plan (encoder + T steps + sampling + kinematics).
-pub fn plan(rt: &dyn Runtime, planner: &Planner, spec: &PlanSpec) -> Result<Duration, String> {
+/// One whole plan (encoder + T steps + sampling + kinematics) of the scene `input`.
+pub fn plan(rt: &dyn Runtime, planner: &Planner, input: &EncoderInput, spec: &PlanSpec) -> Result<Duration, String> {
     let t = Instant::now();
-    std::hint::black_box(planner.plan(rt, spec, &|| false).map_err(|e| e.to_string())?);
+    std::hint::black_box(
+        planner
+            .plan(rt, input, SceneTask::new(spec))
+            .map_err(|e| e.to_string())?,
+    );
     Ok(t.elapsed())
 }
 

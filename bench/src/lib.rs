@@ -1,15 +1,16 @@
 //! `tisa-bench`: what the benchmarks and the load generator share: finding the model, loading it
-//! into a runtime, and deterministic inputs of the model's shapes.
+//! into a runtime (tract, ORT, or burn behind the same trait), and deterministic inputs of the
+//! model's shapes.
 
-pub mod burn_step;
 pub mod floor;
 pub mod inputs;
 pub mod latency;
 pub mod load;
 
 use std::path::PathBuf;
-use tisa_server::model::ModelFiles;
-use tisa_server::runtime::{self, Runtime, RuntimeKind, RuntimeOptions};
+use tisa_core::ModelConfig;
+use tisa_runtime::{ModelFiles, Runtime};
+use tisa_trainer::TisaPlanner;
 
 /// The model to measure: `TISA_BENCH_MODEL`, else `models/default` at the workspace root.
 pub fn model_dir() -> PathBuf {
@@ -32,16 +33,15 @@ pub fn load_model() -> Result<ModelFiles, String> {
 
 /// The runtimes available here: tract always, ORT when its library is found.
 pub fn runtimes(model: &ModelFiles) -> Vec<Box<dyn Runtime>> {
-    let mut v = Vec::new();
-    for kind in [RuntimeKind::Tract, RuntimeKind::Ort] {
-        let opts = RuntimeOptions {
-            kind,
-            ..Default::default()
-        };
-        match runtime::load(model, &opts) {
-            Ok(rt) => v.push(rt),
-            Err(e) => eprintln!("skipping {}: {e}", kind.name()),
-        }
-    }
-    v
+    tisa_runtime::load_each(&model.graphs(), 1)
+        .into_iter()
+        .filter_map(|(kind, rt)| rt.map_err(|e| eprintln!("skipping {}: {e}", kind.name())).ok())
+        .collect()
+}
+
+/// The trainer's model of `config` at its initial weights (latency does not depend on the
+/// weights), on burn's `flex` CPU backend: measured through `tisa_trainer::infer::BurnRuntime`,
+/// the reference every export is checked against.
+pub fn burn_model(config: &ModelConfig) -> Result<TisaPlanner, String> {
+    TisaPlanner::new(config, &tisa_trainer::infer::inference_device(), 0).map_err(|e| format!("burn: {e}"))
 }

@@ -6,7 +6,7 @@ use std::net::SocketAddr;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
-use tisa_server::client;
+use tisa_server::http::client;
 
 pub const MAX_CONCURRENCY: usize = 256;
 pub const MAX_DURATION: Duration = Duration::from_secs(300);

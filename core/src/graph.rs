@@ -105,7 +105,9 @@ pub fn memory_names(cfg: &ModelConfig) -> Vec<String> {
 
 /// The cache inputs of `step.onnx` in graph order (key then value per layer).
 pub fn past_names(cfg: &ModelConfig) -> Vec<String> {
-    (0..cfg.decoder_layers).flat_map(|i| [past_key(i), past_value(i)]).collect()
+    (0..cfg.decoder_layers)
+        .flat_map(|i| [past_key(i), past_value(i)])
+        .collect()
 }
 
 /// One input or output of a graph.
@@ -281,8 +283,16 @@ impl GraphContract {
                 "self-attention values of the earlier steps",
             ));
             let present = || heads_of(cfg, Axis::PresentSequence.dim());
-            outputs.push(TensorContract::new(present_key(i), present(), "past keys + this step's"));
-            outputs.push(TensorContract::new(present_value(i), present(), "past values + this step's"));
+            outputs.push(TensorContract::new(
+                present_key(i),
+                present(),
+                "past keys + this step's",
+            ));
+            outputs.push(TensorContract::new(
+                present_value(i),
+                present(),
+                "past values + this step's",
+            ));
         }
         GraphContract {
             file: STEP_FILE,
@@ -341,7 +351,10 @@ impl GraphContract {
     /// contract listed, in order, with its shape. The message names the first difference.
     pub fn check(&self, described: &GraphFile) -> Result<(), String> {
         if described.file != self.file {
-            return Err(format!("the manifest names the file {:?}, the contract {:?}", described.file, self.file));
+            return Err(format!(
+                "the manifest names the file {:?}, the contract {:?}",
+                described.file, self.file
+            ));
         }
         let compare = |want: &[TensorContract], have: &[TensorSpec], what: &str| -> Result<(), String> {
             if want.len() != have.len() {
@@ -354,7 +367,10 @@ impl GraphContract {
             }
             for (w, h) in want.iter().zip(have) {
                 if w.name != h.name {
-                    return Err(format!("{what} {:?} stands where the contract has {:?}", h.name, w.name));
+                    return Err(format!(
+                        "{what} {:?} stands where the contract has {:?}",
+                        h.name, w.name
+                    ));
                 }
                 if w.shape != h.shape {
                     return Err(format!(
@@ -424,11 +440,20 @@ mod tests {
         );
         assert_eq!(
             step.output_names(),
-            ["logits", "present.0.key", "present.0.value", "present.1.key", "present.1.value"]
+            [
+                "logits",
+                "present.0.key",
+                "present.0.value",
+                "present.1.key",
+                "present.1.value"
+            ]
         );
         let past = step.input(&past_key(1)).expect("past key");
         assert_eq!(past.shape[2], Axis::PastSequence.dim());
-        assert_eq!(step.output(&present_value(0)).expect("present").shape[2], Axis::PresentSequence.dim());
+        assert_eq!(
+            step.output(&present_value(0)).expect("present").shape[2],
+            Axis::PresentSequence.dim()
+        );
         cfg.cross_attention = false;
         cfg.camera = Some(crate::manifest::CameraConfig {
             width: 64,
@@ -439,7 +464,10 @@ mod tests {
         let encoder = GraphContract::encoder(&cfg);
         assert_eq!(encoder.input_names(), ["lidar_bev", "camera", "status"]);
         assert_eq!(encoder.output_names(), ["ego_token"]);
-        assert_eq!(encoder.input(CAMERA).and_then(TensorContract::row_shape), Some(vec![3, 16, 64]));
+        assert_eq!(
+            encoder.input(CAMERA).and_then(TensorContract::row_shape),
+            Some(vec![3, 16, 64])
+        );
         assert_eq!(step.input(STATE).and_then(TensorContract::row_shape), Some(vec![4]));
         assert_eq!(past.row_shape(), None, "the past length is symbolic");
     }
@@ -458,7 +486,10 @@ mod tests {
         assert!(e.contains("logits") && e.contains("8191"), "{e}");
         let mut described = m.graphs.encoder.clone();
         described.outputs.pop();
-        assert!(GraphContract::encoder(&m.config).check(&described).unwrap_err().contains("outputs"));
+        assert!(GraphContract::encoder(&m.config)
+            .check(&described)
+            .unwrap_err()
+            .contains("outputs"));
         assert!(step.check(&m.graphs.encoder).unwrap_err().contains("encoder.onnx"));
     }
 }

@@ -10,18 +10,18 @@
 use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor, TensorData};
 use std::time::Instant;
+use tisa_core::graph::TensorContract;
+use tisa_core::manifest::Dim;
 use tisa_core::BackboneConfig;
 use tisa_exporter::graphs::backbone::backbone_tapped;
 use tisa_exporter::graphs::ctx::Ctx;
-use tisa_core::graph::TensorContract;
-use tisa_core::manifest::Dim;
 use tisa_exporter::onnx::{encode_model, ModelMeta, Opset};
 use tisa_exporter::parity::random_encoder_inputs;
+use tisa_exporter::weights::from_burn::{batch_norm_eps, weights_of};
+use tisa_exporter::weights::Weights;
 use tisa_runtime::ort::OrtGraph;
 use tisa_runtime::tract::TractGraph;
 use tisa_runtime::{RuntimeKind, RuntimeOptions, Tensor as HostTensor};
-use tisa_exporter::weights::from_burn::{batch_norm_eps, weights_of};
-use tisa_exporter::weights::Weights;
 use tisa_trainer::model::backbone::Backbone;
 use tisa_trainer::{Preset, TisaPlanner};
 

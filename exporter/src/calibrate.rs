@@ -90,7 +90,11 @@ pub fn calibrate_batch_norm(model: &mut TisaPlanner, inputs: &EncoderInput) -> R
     let bev = to_burn::<4>(&inputs.lidar_bev, &device)?;
     let camera = match (&model.camera_backbone, &inputs.camera) {
         (Some(_), Some(c)) => Some(to_burn::<4>(c, &device)?),
-        (Some(_), None) => return Err(ExportError::Config("the model takes a camera image; the calibration inputs have none".into())),
+        (Some(_), None) => {
+            return Err(ExportError::Config(
+                "the model takes a camera image; the calibration inputs have none".into(),
+            ))
+        }
         (None, _) => None,
     };
     let mut jobs: Vec<(&str, &mut Backbone, Tensor<4>)> = vec![("bev_backbone", &mut model.bev_backbone, bev)];

@@ -5,14 +5,12 @@ use crate::error::ExportError;
 use crate::graphs::{build_graphs, GraphSet};
 use crate::manifest::{build_manifest, manifest_json, model_id, MANIFEST_FILE, PRODUCER};
 use crate::onnx::{ModelMeta, Opset, DEFAULT_OPSET};
-use crate::parity::{self, Checked, ParityOptions};
+use crate::parity::{self, ParityOptions, ServedRuntimes};
 use crate::weights::from_burn::{batch_norm_eps, weights_of};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 use tisa_core::manifest::{config_hash, sha256_hex, Manifest};
-use tisa_runtime::ort::OrtRuntime;
-use tisa_runtime::tract::TractRuntime;
-use tisa_runtime::{GraphBytes, RuntimeKind, RuntimeOptions};
+use tisa_runtime::GraphBytes;
 use tisa_trainer::infer::BurnRuntime;
 use tisa_trainer::TisaPlanner;
 
@@ -168,24 +166,7 @@ pub fn export_model(model: &TisaPlanner, out_dir: &Path, opts: &ExportOptions) -
         step: &step,
         decoder_full: &full,
     };
-    let tract = TractRuntime::load(&bytes, &RuntimeOptions::default())?;
-    let ort = OrtRuntime::load(
-        &bytes,
-        &RuntimeOptions {
-            kind: RuntimeKind::Ort,
-            ..RuntimeOptions::default()
-        },
-    )?;
-    let checked = [
-        Checked {
-            label: "tract",
-            runtime: &tract,
-        },
-        Checked {
-            label: "onnxruntime",
-            runtime: &ort,
-        },
-    ];
+    let served = ServedRuntimes::load(&bytes)?;
     let scenes = if opts.scene_cases > 0 {
         progress.say(&format!("parity: rendering {} test scenes", opts.scene_cases));
         crate::scenes::scene_batches(&cfg, opts.scene_cases, opts.parity.seed, opts.parity.batch)?
@@ -196,7 +177,7 @@ pub fn export_model(model: &TisaPlanner, out_dir: &Path, opts: &ExportOptions) -
         "parity: {} random cases, {} random greedy plans, {} scenes, in burn, tract and onnxruntime",
         opts.parity.random_cases, opts.parity.plan_cases, opts.scene_cases
     ));
-    let run = parity::check(&BurnRuntime::new(model), &checked, &cfg, &opts.parity, &scenes)?;
+    let run = parity::check(&BurnRuntime::new(model), &served.checked(), &cfg, &opts.parity, &scenes)?;
     for r in &run.parity.records {
         progress.say(&format!(
             "  {:<22} {:<12} {:<7} {:>4} cases  max |Δ| {:.2e}  max |ref| {:.2e}  rel {:.2e}",

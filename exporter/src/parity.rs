@@ -12,7 +12,11 @@ use rand_chacha::ChaCha8Rng;
 use tisa_core::actions::JOINT_ACTIONS;
 use tisa_core::manifest::{Parity, ParityCriteria, ParityRecord};
 use tisa_core::{ActionBins, ModelConfig};
-use tisa_runtime::{Encoded, EncoderInput, PlanSpec, Planner, Runtime, SceneTask, Tensor};
+use tisa_runtime::ort::OrtRuntime;
+use tisa_runtime::tract::TractRuntime;
+use tisa_runtime::{
+    Encoded, EncoderInput, GraphBytes, PlanSpec, Planner, Runtime, RuntimeKind, RuntimeOptions, SceneTask, Tensor,
+};
 
 /// The contract: max |Δ| of logits between any runtime and burn.
 pub const LOGIT_TOLERANCE: f64 = 1e-4;
@@ -38,6 +42,39 @@ own results, so it includes the encoder's rounding.";
 pub struct Checked<'a> {
     pub label: &'static str,
     pub runtime: &'a dyn Runtime,
+}
+
+/// The graphs in tract and ONNX Runtime, built as the server builds them.
+pub struct ServedRuntimes {
+    pub tract: TractRuntime,
+    pub ort: OrtRuntime,
+}
+
+impl ServedRuntimes {
+    pub fn load(graphs: &GraphBytes<'_>) -> Result<ServedRuntimes, ExportError> {
+        let ort = RuntimeOptions {
+            kind: RuntimeKind::Ort,
+            ..RuntimeOptions::default()
+        };
+        Ok(ServedRuntimes {
+            tract: TractRuntime::load(graphs, &RuntimeOptions::default())?,
+            ort: OrtRuntime::load(graphs, &ort)?,
+        })
+    }
+
+    /// Both, under the names of their parity records.
+    pub fn checked(&self) -> [Checked<'_>; 2] {
+        [
+            Checked {
+                label: "tract",
+                runtime: &self.tract,
+            },
+            Checked {
+                label: "onnxruntime",
+                runtime: &self.ort,
+            },
+        ]
+    }
 }
 
 /// max |Δ|, max |reference| and their ratio over some tensors (ratios per tensor, then the max).
@@ -97,7 +134,9 @@ pub fn random_encoder_inputs(cfg: &ModelConfig, n: usize, rng: &mut ChaCha8Rng) 
     }
     let camera = cfg.camera.as_ref().map(|cam| Tensor {
         shape: vec![n, 3, cam.height, cam.width],
-        data: (0..n * 3 * cam.height * cam.width).map(|_| rng.random::<f32>()).collect(),
+        data: (0..n * 3 * cam.height * cam.width)
+            .map(|_| rng.random::<f32>())
+            .collect(),
     });
     EncoderInput {
         lidar_bev: Tensor {
@@ -212,7 +251,11 @@ pub(crate) struct GreedyPlans {
     pub step_logits: Vec<Tensor>,
 }
 
-pub(crate) fn greedy_plans(runtime: &dyn Runtime, cfg: &ModelConfig, inputs: &EncoderInput) -> Result<GreedyPlans, ExportError> {
+pub(crate) fn greedy_plans(
+    runtime: &dyn Runtime,
+    cfg: &ModelConfig,
+    inputs: &EncoderInput,
+) -> Result<GreedyPlans, ExportError> {
     let planner = Planner {
         bins: ActionBins::default(),
         horizon: cfg.horizon,
@@ -233,7 +276,11 @@ pub(crate) fn greedy_plans(runtime: &dyn Runtime, cfg: &ModelConfig, inputs: &En
         .into_iter()
         .map(|r| {
             let out = r?;
-            Ok(out.candidates[out.best].action_indices.iter().map(|a| a.joint()).collect())
+            Ok(out.candidates[out.best]
+                .action_indices
+                .iter()
+                .map(|a| a.joint())
+                .collect())
         })
         .collect::<Result<_, tisa_runtime::PlanError>>()?;
     Ok(GreedyPlans { actions, step_logits })
@@ -281,7 +328,11 @@ fn compare_batch(
             max_rel_diff: d.rel,
         });
     };
-    rec("step-vs-decoder_full", reference.name(), chain_vs_full(&chain_ref, &full_ref));
+    rec(
+        "step-vs-decoder_full",
+        reference.name(),
+        chain_vs_full(&chain_ref, &full_ref),
+    );
     for c in checked {
         let enc = c.runtime.encode(inputs)?;
         rec("encoder", c.label, encoding_diff(&enc_ref, &enc)?);

@@ -6,13 +6,11 @@
 //! little-endian f32 file per encoder input (`lidar_bev.f32`, `status.f32`, maybe `camera.f32`).
 
 use crate::error::ExportError;
-use crate::parity::greedy_plans;
+use crate::parity::{greedy_plans, ServedRuntimes};
 use crate::scenes::scene_batches;
 use serde::Serialize;
 use std::path::Path;
-use tisa_runtime::ort::OrtRuntime;
-use tisa_runtime::tract::TractRuntime;
-use tisa_runtime::{ModelFiles, RuntimeKind, RuntimeOptions};
+use tisa_runtime::ModelFiles;
 
 #[derive(Debug, Clone, Serialize)]
 pub struct DumpedInput {
@@ -42,16 +40,9 @@ pub fn dump_plans(model_dir: &Path, scenes: usize, seed: u64, out_dir: &Path) ->
         .into_iter()
         .next()
         .ok_or_else(|| ExportError::Parity("no scenes asked for".into()))?;
-    let tract = TractRuntime::load(&model.graphs(), &RuntimeOptions::default())?;
-    let ort = OrtRuntime::load(
-        &model.graphs(),
-        &RuntimeOptions {
-            kind: RuntimeKind::Ort,
-            ..RuntimeOptions::default()
-        },
-    )?;
-    let pt = greedy_plans(&tract, &m.config, &inputs)?;
-    let po = greedy_plans(&ort, &m.config, &inputs)?;
+    let served = ServedRuntimes::load(&model.graphs())?;
+    let pt = greedy_plans(&served.tract, &m.config, &inputs)?;
+    let po = greedy_plans(&served.ort, &m.config, &inputs)?;
     std::fs::create_dir_all(out_dir).map_err(|e| ExportError::io(out_dir, e))?;
     let mut dumped = Vec::new();
     let named = [

@@ -8,7 +8,12 @@ use tisa_scenes::shard::{scene_seed, Split};
 use tisa_scenes::{build_example, generate, ExampleConfig};
 
 /// `count` test-split scenes from `seed`, as encoder inputs in batches of `batch`.
-pub fn scene_batches(cfg: &ModelConfig, count: usize, seed: u64, batch: usize) -> Result<Vec<EncoderInput>, ExportError> {
+pub fn scene_batches(
+    cfg: &ModelConfig,
+    count: usize,
+    seed: u64,
+    batch: usize,
+) -> Result<Vec<EncoderInput>, ExportError> {
     let ex_cfg = ExampleConfig {
         seg_target: false,
         ..ExampleConfig::for_model(cfg)

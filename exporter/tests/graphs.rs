@@ -6,17 +6,17 @@ mod common;
 
 use burn::tensor::Device;
 use common::scratch;
+use tisa_core::graph::GraphContract;
 use tisa_core::ModelConfig;
 use tisa_exporter::export::graphs_of;
 use tisa_exporter::graphs::build_graphs;
 use tisa_exporter::onnx::{ModelMeta, Opset};
 use tisa_exporter::parity::ParityOptions;
-use tisa_core::graph::GraphContract;
+use tisa_exporter::weights::from_burn::weights_of;
+use tisa_exporter::{export_model, ExportError, ExportOptions};
 use tisa_runtime::ort::OrtGraph;
 use tisa_runtime::tract::TractGraph;
 use tisa_runtime::{RuntimeKind, RuntimeOptions, Tensor};
-use tisa_exporter::weights::from_burn::weights_of;
-use tisa_exporter::{export_model, ExportError, ExportOptions};
 use tisa_trainer::{Preset, TisaPlanner};
 
 fn tiny() -> ModelConfig {

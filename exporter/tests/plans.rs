@@ -6,11 +6,9 @@ mod common;
 
 use std::collections::BTreeSet;
 use tisa_exporter::export::graphs_of;
-use tisa_exporter::parity::{check, enforce, Checked, ParityOptions};
+use tisa_exporter::parity::{check, enforce, ParityOptions, ServedRuntimes};
 use tisa_exporter::scenes::scene_batches;
-use tisa_runtime::ort::OrtRuntime;
-use tisa_runtime::tract::TractRuntime;
-use tisa_runtime::{GraphBytes, RuntimeKind, RuntimeOptions};
+use tisa_runtime::GraphBytes;
 use tisa_trainer::infer::{plan_greedy, BurnRuntime};
 
 #[test]
@@ -28,22 +26,7 @@ fn greedy_plans_agree_on_120_real_scenes() {
         step: &g.step.bytes,
         decoder_full: &g.decoder_full.bytes,
     };
-    let tract = TractRuntime::load(&bytes, &RuntimeOptions::default()).expect("tract");
-    let ort_options = RuntimeOptions {
-        kind: RuntimeKind::Ort,
-        ..RuntimeOptions::default()
-    };
-    let ort = OrtRuntime::load(&bytes, &ort_options).expect("ort");
-    let checked = [
-        Checked {
-            label: "tract",
-            runtime: &tract,
-        },
-        Checked {
-            label: "onnxruntime",
-            runtime: &ort,
-        },
-    ];
+    let served = ServedRuntimes::load(&bytes).expect("tract and ort");
     let scenes = scene_batches(&cfg, 120, 3, 40).expect("scenes");
     let opts = ParityOptions {
         random_cases: 0,
@@ -51,7 +34,7 @@ fn greedy_plans_agree_on_120_real_scenes() {
         batch: 40,
         seed: 3,
     };
-    let run = check(&BurnRuntime::new(&model), &checked, &cfg, &opts, &scenes).expect("parity");
+    let run = check(&BurnRuntime::new(&model), &served.checked(), &cfg, &opts, &scenes).expect("parity");
     enforce(&run).expect("within tolerance, all plans equal");
     assert_eq!(run.parity.plans_compared, 120);
     assert_eq!(run.parity.plans_agreeing, 120);

@@ -7,10 +7,9 @@ mod common;
 use std::collections::BTreeSet;
 use tisa_core::sampling::Sampling;
 use tisa_exporter::export::graphs_of;
+use tisa_exporter::parity::ServedRuntimes;
 use tisa_exporter::scenes::scene_batches;
-use tisa_runtime::ort::OrtRuntime;
-use tisa_runtime::tract::TractRuntime;
-use tisa_runtime::{GraphBytes, PlanOutput, PlanSpec, Runtime, RuntimeKind, RuntimeOptions, SceneTask};
+use tisa_runtime::{GraphBytes, PlanOutput, PlanSpec, Runtime, SceneTask};
 use tisa_trainer::infer::BurnRuntime;
 
 #[test]
@@ -24,12 +23,7 @@ fn one_seed_gives_the_same_candidates_in_burn_tract_and_ort() {
         decoder_full: &g.decoder_full.bytes,
     };
     let burn = BurnRuntime::new(&model);
-    let tract = TractRuntime::load(&bytes, &RuntimeOptions::default()).expect("tract");
-    let ort_options = RuntimeOptions {
-        kind: RuntimeKind::Ort,
-        ..RuntimeOptions::default()
-    };
-    let ort = OrtRuntime::load(&bytes, &ort_options).expect("ort");
+    let served = ServedRuntimes::load(&bytes).expect("tract and ort");
     let input = scene_batches(&cfg, 3, 21, 3).expect("scenes").remove(0);
     let sampling = |i: usize| match i {
         0 => Sampling::Sample {
@@ -63,7 +57,7 @@ fn one_seed_gives_the_same_candidates_in_burn_tract_and_ort() {
     let reference = plan(&burn);
     let distinct: BTreeSet<_> = reference[0].candidates.iter().map(|c| &c.action_indices).collect();
     assert!(distinct.len() > 1, "8 samples at temperature 1 should not all agree");
-    for rt in [&tract as &dyn Runtime, &ort] {
+    for rt in [&served.tract as &dyn Runtime, &served.ort] {
         let got = plan(rt);
         for (s, (a, b)) in reference.iter().zip(&got).enumerate() {
             assert_eq!(a.candidates.len(), b.candidates.len());
@@ -72,7 +66,12 @@ fn one_seed_gives_the_same_candidates_in_burn_tract_and_ort() {
                 let at = format!("scene {s} candidate {c}: burn vs {}", rt.name());
                 assert_eq!(x.action_indices, y.action_indices, "{at}");
                 assert_eq!(x.states, y.states, "{at}");
-                assert!((x.log_prob - y.log_prob).abs() < 1e-3, "{at}: {} vs {}", x.log_prob, y.log_prob);
+                assert!(
+                    (x.log_prob - y.log_prob).abs() < 1e-3,
+                    "{at}: {} vs {}",
+                    x.log_prob,
+                    y.log_prob
+                );
             }
         }
     }

@@ -141,7 +141,10 @@ mod tests {
     fn selected_rows_repeat_a_scene_for_its_samples() {
         let e = Encoded {
             ego_token: Tensor::new(vec![2, 1], vec![1.0, 2.0]).unwrap(),
-            memory: vec![(Tensor::new(vec![2, 1], vec![3.0, 4.0]).unwrap(), Tensor::zeros(vec![2, 1]))],
+            memory: vec![(
+                Tensor::new(vec![2, 1], vec![3.0, 4.0]).unwrap(),
+                Tensor::zeros(vec![2, 1]),
+            )],
         };
         let r = e.select_rows(&[1, 1, 0]).unwrap();
         assert_eq!(r.batch(), 3);

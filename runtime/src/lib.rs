@@ -32,9 +32,9 @@ pub mod tract;
 pub use candidate::{Candidate, MostLikely, Select};
 pub use encoding::{Encoded, EncoderInput, InputShapes};
 pub use error::RuntimeError;
+#[cfg(all(feature = "tract", feature = "ort"))]
+pub use load::{load, load_each, Loaded};
 pub use model_dir::{ModelError, ModelFiles};
 pub use planner::{BatchShare, PlanError, PlanOutput, PlanSpec, PlanTiming, Planner, SceneTask};
-#[cfg(all(feature = "tract", feature = "ort"))]
-pub use load::load;
 pub use runtime::{GraphBytes, Runtime, RuntimeKind, RuntimeOptions, StepDecoder};
 pub use tensor::Tensor;

@@ -48,7 +48,11 @@ impl ModelFiles {
         })?;
         let g = &manifest.graphs;
         let [encoder, step, decoder_full] = GraphContract::all(&manifest.config);
-        for (contract, described) in [(&encoder, &g.encoder), (&step, &g.step), (&decoder_full, &g.decoder_full)] {
+        for (contract, described) in [
+            (&encoder, &g.encoder),
+            (&step, &g.step),
+            (&decoder_full, &g.decoder_full),
+        ] {
             check_contract(dir, contract, described)?;
         }
         Ok(ModelFiles {
@@ -92,7 +96,9 @@ mod tests {
     /// The shipped model's config (its graphs are not needed here).
     fn shipped_config() -> ModelConfig {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/default");
-        Manifest::load(&dir.join("manifest.json")).expect("the shipped manifest").config
+        Manifest::load(&dir.join("manifest.json"))
+            .expect("the shipped manifest")
+            .config
     }
 
     /// A model directory whose graph files are arbitrary bytes with their true hashes.

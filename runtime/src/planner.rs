@@ -146,7 +146,12 @@ impl Planner {
     }
 
     /// Plans one scene (`input` of batch 1) and returns its plan.
-    pub fn plan(&self, runtime: &dyn Runtime, input: &EncoderInput, task: SceneTask<'_>) -> Result<PlanOutput, PlanError> {
+    pub fn plan(
+        &self,
+        runtime: &dyn Runtime,
+        input: &EncoderInput,
+        task: SceneTask<'_>,
+    ) -> Result<PlanOutput, PlanError> {
         self.plan_scenes(runtime, input, &[task])?
             .pop()
             .unwrap_or_else(|| Err(PlanError::BadOutput("no plan".into())))
@@ -220,7 +225,10 @@ impl Planner {
         let mut rngs = Vec::new();
         for t in tasks {
             let first = states.len();
-            states.extend(std::iter::repeat_n(EgoState::initial(t.spec.initial_speed), t.spec.rows()));
+            states.extend(std::iter::repeat_n(
+                EgoState::initial(t.spec.initial_speed),
+                t.spec.rows(),
+            ));
             rngs.extend((0..t.spec.rows()).map(|i| sample_rng(t.spec.seed, i as u64)));
             scenes.push(SceneRows {
                 rows: first..states.len(),

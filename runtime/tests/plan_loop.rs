@@ -3,9 +3,7 @@
 
 use std::path::Path;
 use tisa_core::sampling::Sampling;
-use tisa_runtime::{
-    EncoderInput, ModelFiles, PlanOutput, PlanSpec, Planner, Runtime, RuntimeKind, RuntimeOptions, SceneTask, Tensor,
-};
+use tisa_runtime::{EncoderInput, ModelFiles, PlanOutput, PlanSpec, Planner, Runtime, RuntimeKind, SceneTask, Tensor};
 
 fn shipped() -> ModelFiles {
     ModelFiles::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/default")).expect("the shipped model")
@@ -28,20 +26,19 @@ fn scenes(model: &ModelFiles) -> (EncoderInput, Vec<f32>) {
     (input, speeds)
 }
 
+/// tract, and ORT where its library is found.
 fn runtimes(model: &ModelFiles) -> Vec<Box<dyn Runtime>> {
-    let mut v = Vec::new();
-    for kind in [RuntimeKind::Tract, RuntimeKind::Ort] {
-        let options = RuntimeOptions {
-            kind,
-            ..Default::default()
-        };
-        match tisa_runtime::load(&model.graphs(), &options) {
-            Ok(rt) => v.push(rt),
-            Err(e) if kind == RuntimeKind::Ort => eprintln!("skipping ort: {e}"),
-            Err(e) => panic!("tract: {e}"),
-        }
-    }
-    v
+    tisa_runtime::load_each(&model.graphs(), 1)
+        .into_iter()
+        .filter_map(|(kind, rt)| match (kind, rt) {
+            (_, Ok(rt)) => Some(rt),
+            (RuntimeKind::Ort, Err(e)) => {
+                eprintln!("skipping ort: {e}");
+                None
+            }
+            (_, Err(e)) => panic!("tract: {e}"),
+        })
+        .collect()
 }
 
 fn plan(rt: &dyn Runtime, planner: &Planner, input: &EncoderInput, specs: &[PlanSpec]) -> Vec<PlanOutput> {
@@ -83,14 +80,33 @@ fn one_seed_gives_the_same_candidates_in_tract_and_ort_and_again() {
         for (s, (a, b)) in reference.iter().zip(&again).enumerate() {
             assert_eq!(a.best, b.best, "scene {s} in {}", rt.name());
             for (c, (x, y)) in a.candidates.iter().zip(&b.candidates).enumerate() {
-                assert_eq!(x.action_indices, y.action_indices, "scene {s} candidate {c} in {}", rt.name());
+                assert_eq!(
+                    x.action_indices,
+                    y.action_indices,
+                    "scene {s} candidate {c} in {}",
+                    rt.name()
+                );
                 assert_eq!(x.states, y.states, "scene {s} candidate {c} in {}", rt.name());
-                assert!((x.log_prob - y.log_prob).abs() < 1e-3, "{} vs {}", x.log_prob, y.log_prob);
+                assert!(
+                    (x.log_prob - y.log_prob).abs() < 1e-3,
+                    "{} vs {}",
+                    x.log_prob,
+                    y.log_prob
+                );
             }
         }
     }
-    let other_seed: Vec<PlanSpec> = specs.iter().map(|s| PlanSpec { seed: s.seed + 100, ..*s }).collect();
+    let other_seed: Vec<PlanSpec> = specs
+        .iter()
+        .map(|s| PlanSpec {
+            seed: s.seed + 100,
+            ..*s
+        })
+        .collect();
     let other = plan(&*rts[0], &planner, &input, &other_seed);
-    assert_ne!(other[0].candidates, reference[0].candidates, "another seed, other samples");
+    assert_ne!(
+        other[0].candidates, reference[0].candidates,
+        "another seed, other samples"
+    );
     assert_eq!(other[1].candidates, reference[1].candidates, "greedy does not draw");
 }

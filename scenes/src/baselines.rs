@@ -19,7 +19,12 @@ pub enum Planner {
 }
 
 impl Planner {
-    pub const ALL: [Planner; 4] = [Planner::Expert, Planner::PdmClosed, Planner::ConstantVelocity, Planner::Stop];
+    pub const ALL: [Planner; 4] = [
+        Planner::Expert,
+        Planner::PdmClosed,
+        Planner::ConstantVelocity,
+        Planner::Stop,
+    ];
     pub const NAMES: [&'static str; 4] = ["expert", "pdm-closed", "constant-velocity", "stop"];
 
     pub fn name(self) -> &'static str {

@@ -565,9 +565,16 @@ mod tests {
     use super::*;
 
     fn make(dir: &Path, count: usize) -> Vec<PathBuf> {
-        generate_shards(dir, Split::Val, count, 5, &crate::generate::GenConfig::default(), &|_| {})
-            .unwrap()
-            .files
+        generate_shards(
+            dir,
+            Split::Val,
+            count,
+            5,
+            &crate::generate::GenConfig::default(),
+            &|_| {},
+        )
+        .unwrap()
+        .files
     }
 
     #[test]
@@ -639,15 +646,30 @@ mod tests {
         w.push(&crate::generate(scene_seed(Split::Val, 5, SCENES_PER_SHARD as u64)))
             .unwrap();
         w.finish().unwrap();
-        let msg = generate_shards(dir.path(), Split::Val, 3, 5, &crate::generate::GenConfig::default(), &|_| {})
-            .unwrap_err()
-            .to_string();
+        let msg = generate_shards(
+            dir.path(),
+            Split::Val,
+            3,
+            5,
+            &crate::generate::GenConfig::default(),
+            &|_| {},
+        )
+        .unwrap_err()
+        .to_string();
         assert!(
             msg.contains("val-s00000005-00001") && msg.contains("beyond the 3 asked for"),
             "{msg}"
         );
         // Another seed's shards are no concern of this run.
-        let other = generate_shards(dir.path(), Split::Val, 3, 6, &crate::generate::GenConfig::default(), &|_| {}).unwrap();
+        let other = generate_shards(
+            dir.path(),
+            Split::Val,
+            3,
+            6,
+            &crate::generate::GenConfig::default(),
+            &|_| {},
+        )
+        .unwrap();
         assert_eq!(other.files.len(), 1);
     }
 

@@ -1,9 +1,9 @@
 //! The server's settings: address, workers, limits, batching.
 
 use crate::http::request::RequestLimits;
-use tisa_runtime::RuntimeKind;
 use std::net::SocketAddr;
 use std::time::Duration;
+use tisa_runtime::RuntimeKind;
 
 #[derive(Debug, Clone)]
 pub struct ServerConfig {

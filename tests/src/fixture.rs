@@ -1,13 +1,9 @@
 //! The tiny model every end-to-end test serves: trained for a few steps on the world's scenes
-//! (tisa-scenes examples) with tisa-trainer, exported with tisa-exporter, once per test binary.
-//!
-//! Training and export run in a child process of the test binary (the test [`CHILD_TEST`],
-//! which does nothing unless [`OUT_ENV`] is set): ONNX Runtime allows one environment per
-//! process and the exporter's parity check makes its own, so the process that serves with ORT
-//! must not also be the one that exported.
+//! (tisa-scenes examples) with tisa-trainer, exported with tisa-exporter, once per test binary,
+//! in the test process itself: the exporter's parity check and the server share the process's
+//! one ONNX Runtime environment (`tisa-runtime`).
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 use std::sync::{Arc, OnceLock};
 use tisa_exporter::parity::ParityOptions;
 use tisa_exporter::ExportOptions;
@@ -15,11 +11,6 @@ use tisa_scenes::example::{build_example, ExampleConfig};
 use tisa_trainer::data::InMemory;
 use tisa_trainer::train::{train, TrainOptions};
 use tisa_trainer::Preset;
-
-/// The test every e2e binary defines that runs [`child_main`].
-pub const CHILD_TEST: &str = "fixture_child";
-/// The model directory the child writes.
-pub const OUT_ENV: &str = "TISA_E2E_FIXTURE_OUT";
 
 /// Steps of the fixture's training run: enough to move the weights off their init.
 pub const TRAIN_STEPS: usize = 4;
@@ -33,28 +24,14 @@ pub fn model_dir(base: &Path) -> &'static Path {
         let _ = std::fs::remove_dir_all(&root);
         std::fs::create_dir_all(&root).expect("fixture dir");
         let out = root.join("model");
-        let exe = std::env::current_exe().expect("the test binary");
-        let status = Command::new(exe)
-            .args(["--exact", CHILD_TEST, "--nocapture", "--test-threads", "1"])
-            .env(OUT_ENV, &out)
-            .status()
-            .expect("run the fixture child");
-        assert!(status.success(), "the fixture child failed: {status}");
-        assert!(
-            out.join("manifest.json").is_file(),
-            "the fixture child wrote no model to {}",
-            out.display()
-        );
+        train_and_export(&root.join("run"), &out);
         out
     })
 }
 
-/// In the child: train and export into `$TISA_E2E_FIXTURE_OUT`; elsewhere: nothing.
-pub fn child_main() {
-    let Some(out) = std::env::var_os(OUT_ENV).map(PathBuf::from) else {
-        return;
-    };
-    let root = out.parent().expect("the model dir has a parent").to_path_buf();
+/// Trains the tiny preset for [`TRAIN_STEPS`] on the world's scenes into `run` and exports it
+/// into `out`.
+fn train_and_export(run: &Path, out: &Path) {
     let preset = Preset::builtin("tiny").expect("tiny preset");
     let cfg = ExampleConfig {
         bev: preset.model.bev.clone(),
@@ -66,14 +43,13 @@ pub fn child_main() {
         .filter_map(|seed| build_example(&tisa_scenes::generate(seed), &cfg).ok())
         .collect();
     assert!(examples.len() >= 16, "only {} usable examples", examples.len());
-    let run = root.join("run");
     let opts = TrainOptions {
         steps: Some(TRAIN_STEPS),
         stop_after: None,
         progress: false,
         threads: Some(2),
     };
-    train(&run, &preset, "e2e-scenes", Arc::new(InMemory(examples)), &opts).expect("train the tiny model");
+    train(run, &preset, "e2e-scenes", Arc::new(InMemory(examples)), &opts).expect("train the tiny model");
     let export = ExportOptions {
         parity: ParityOptions {
             random_cases: 2,
@@ -84,5 +60,10 @@ pub fn child_main() {
         scene_cases: 2,
         ..ExportOptions::default()
     };
-    tisa_exporter::export(&run, &out, &export).expect("export the tiny model");
+    tisa_exporter::export(run, out, &export).expect("export the tiny model");
+    assert!(
+        out.join("manifest.json").is_file(),
+        "the export wrote no manifest to {}",
+        out.display()
+    );
 }

@@ -1,17 +1,16 @@
 //! A server on an ephemeral 127.0.0.1 port, in its own tokio runtime, driven by the blocking
-//! loopback client of `tisa_server::client` from the test thread.
+//! loopback client of `tisa_server::http::client` from the test thread.
 
 use serde_json::Value;
 use std::net::SocketAddr;
 use std::path::Path;
 use std::sync::Arc;
 use std::time::Duration;
-use tisa_server::app::App;
-use tisa_server::client::{self, HttpResponse};
+use tisa_runtime::{ModelFiles, RuntimeKind, RuntimeOptions};
 use tisa_server::config::ServerConfig;
-use tisa_server::model::ModelFiles;
-use tisa_server::runtime::{self, RuntimeKind, RuntimeOptions};
-use tisa_server::serve::RunningServer;
+use tisa_server::http::client::{self, HttpResponse};
+use tisa_server::http::serve::RunningServer;
+use tisa_server::http::App;
 
 pub struct TestServer {
     pub addr: SocketAddr,
@@ -37,7 +36,8 @@ impl TestServer {
             prepared: config.workers,
             ..Default::default()
         };
-        let rt_model = runtime::load(&model, &opts).unwrap_or_else(|e| panic!("runtime {}: {e}", kind.name()));
+        let rt_model =
+            tisa_runtime::load(&model.graphs(), &opts).unwrap_or_else(|e| panic!("runtime {}: {e}", kind.name()));
         let app = App::new(model, rt_model, config.clone());
         let rt = tokio::runtime::Builder::new_multi_thread()
             .worker_threads(2)

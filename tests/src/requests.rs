@@ -1,10 +1,10 @@
 //! Request bodies for a scene of the world, in each of the three input kinds.
 
 use serde_json::{json, Value};
+use tisa_runtime::ModelFiles;
 use tisa_scenes::Scene;
-use tisa_server::json_fields::encode_f32;
-use tisa_server::model::ModelFiles;
-use tisa_server::scene::example_config;
+use tisa_server::http::json_fields::encode_f32;
+use tisa_server::inputs::scene::example_config;
 
 /// The ego part of a request, from the scene's status.
 pub fn ego(scene: &Scene) -> Value {

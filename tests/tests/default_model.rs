@@ -8,9 +8,9 @@ use tisa_core::kinematics::EgoState;
 use tisa_core::trajectory::Trajectory;
 use tisa_core::Pose2;
 use tisa_e2e::harness::{test_config, TestServer};
+use tisa_runtime::RuntimeKind;
 use tisa_scenes::{PdmScorer, Scene};
-use tisa_server::response::PlanReply;
-use tisa_server::runtime::RuntimeKind;
+use tisa_server::http::response::PlanReply;
 
 fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")

@@ -7,16 +7,9 @@ use std::time::{Duration, Instant};
 use tisa_e2e::fixture;
 use tisa_e2e::harness::{test_config, TestServer};
 use tisa_e2e::requests::{features_request, scene_request, sensors_request, with};
+use tisa_runtime::{ModelFiles, RuntimeKind};
 use tisa_server::config::ServerConfig;
-use tisa_server::model::ModelFiles;
-use tisa_server::response::PlanReply;
-use tisa_server::runtime::RuntimeKind;
-
-/// Trains and exports the fixture model when run as the fixture's child process.
-#[test]
-fn fixture_child() {
-    fixture::child_main();
-}
+use tisa_server::http::response::PlanReply;
 
 fn model() -> &'static Path {
     fixture::model_dir(Path::new(env!("CARGO_TARGET_TMPDIR")))
@@ -26,7 +19,7 @@ fn files() -> ModelFiles {
     ModelFiles::load(model()).expect("fixture model loads")
 }
 
-fn reply(r: &tisa_server::client::HttpResponse) -> PlanReply {
+fn reply(r: &tisa_server::http::client::HttpResponse) -> PlanReply {
     assert_eq!(r.status, 200, "{}", r.text());
     serde_json::from_slice(&r.body).unwrap_or_else(|e| panic!("{e}: {}", r.text()))
 }
@@ -137,12 +130,12 @@ fn bad_requests_get_their_4xx_naming_the_field_and_the_server_stays_up() {
         .iter()
         .map(|d| d.as_u64().unwrap() as usize)
         .product();
-    let nan = tisa_server::json_fields::encode_f32(&vec![f32::NAN; n]);
+    let nan = tisa_server::http::json_fields::encode_f32(&vec![f32::NAN; n]);
     let feats = |l: Value| json!({"features": {"lidar_bev": l}, "ego": ego});
     let with_ego = |e: Value| with(good.clone(), "ego", e);
     let pts =
         |shape: Value, points: Value| json!({"sensors": {"lidar": {"shape": shape, "points": points}}, "ego": ego});
-    let one_point = tisa_server::json_fields::encode_f32(&[1.0, 2.0, 0.5]);
+    let one_point = tisa_server::http::json_fields::encode_f32(&[1.0, 2.0, 0.5]);
     let cases: Vec<(&str, Value, u16, &str)> = vec![
         ("array body", json!([1, 2]), 422, "body"),
         ("string body", json!("plan"), 422, "body"),
@@ -450,9 +443,11 @@ fn the_concurrency_limit_answers_503_with_retry_after() {
     let heavy = with(features_request(&scene(), &m), "samples", json!(256));
     let body = heavy.to_string();
     let addr = s.addr;
-    let answers: Vec<tisa_server::client::HttpResponse> = std::thread::scope(|sc| {
+    let answers: Vec<tisa_server::http::client::HttpResponse> = std::thread::scope(|sc| {
         let hs: Vec<_> = (0..12)
-            .map(|_| sc.spawn(|| tisa_server::client::post_json(addr, "/v1/plan", body.as_bytes()).expect("answer")))
+            .map(|_| {
+                sc.spawn(|| tisa_server::http::client::post_json(addr, "/v1/plan", body.as_bytes()).expect("answer"))
+            })
             .collect();
         hs.into_iter().map(|h| h.join().expect("client thread")).collect()
     });
@@ -499,7 +494,7 @@ fn shutdown_drains_the_requests_in_flight() {
     let addr = s.addr;
     let heavy = with(features_request(&scene(), &m), "samples", json!(256)).to_string();
     let app = s.app.clone();
-    let client = std::thread::spawn(move || tisa_server::client::post_json(addr, "/v1/plan", heavy.as_bytes()));
+    let client = std::thread::spawn(move || tisa_server::http::client::post_json(addr, "/v1/plan", heavy.as_bytes()));
     let t = Instant::now();
     while app.metrics.in_flight() == 0 && t.elapsed() < Duration::from_secs(30) {
         std::thread::sleep(Duration::from_millis(1));
@@ -513,7 +508,7 @@ fn shutdown_drains_the_requests_in_flight() {
     let p = reply(&r);
     assert_eq!(p.candidates.map(|c| c.len()), Some(256));
     assert!(
-        tisa_server::client::get(addr, "/healthz").is_err(),
+        tisa_server::http::client::get(addr, "/healthz").is_err(),
         "the server stopped listening"
     );
 }

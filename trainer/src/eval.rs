@@ -260,7 +260,13 @@ pub fn evaluate_model(
     })
 }
 
-fn write_picture(dir: &Path, index: usize, scene: &tisa_scenes::Scene, plan: &Candidate, dt: f64) -> Result<(), EvalError> {
+fn write_picture(
+    dir: &Path,
+    index: usize,
+    scene: &tisa_scenes::Scene,
+    plan: &Candidate,
+    dt: f64,
+) -> Result<(), EvalError> {
     let path = dir.join(format!("plan-{index:05}.png"));
     let err = |message: String| EvalError::Picture {
         path: path.display().to_string(),

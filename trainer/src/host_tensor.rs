@@ -22,7 +22,10 @@ pub fn to_burn<const D: usize>(t: &HostTensor, device: &Device) -> Result<Tensor
 /// The tensor's values on the host.
 pub fn to_host<const D: usize>(t: Tensor<D>) -> Result<HostTensor, RuntimeError> {
     let shape = t.dims().to_vec();
-    let data = t.into_data().try_to_vec::<f32>().map_err(|e| burn_error(format!("{e:?}")))?;
+    let data = t
+        .into_data()
+        .try_to_vec::<f32>()
+        .map_err(|e| burn_error(format!("{e:?}")))?;
     HostTensor::new(shape, data).map_err(burn_error)
 }
 
@@ -38,6 +41,9 @@ mod tests {
         assert_eq!(t.dims(), [2, 3]);
         assert_eq!(to_host(t).unwrap(), host);
         let e = to_burn::<3>(&host, &device).unwrap_err();
-        assert!(e.to_string().contains("rank-3") && e.to_string().contains("[2, 3]"), "{e}");
+        assert!(
+            e.to_string().contains("rank-3") && e.to_string().contains("[2, 3]"),
+            "{e}"
+        );
     }
 }

@@ -4,9 +4,9 @@
 //! same sampling (`tisa_core::sampling`) and the same kinematics, and a seed gives the same plan
 //! wherever the logits agree.
 
+use crate::batch::HostBatch;
 use crate::host_tensor::{burn_error, to_burn, to_host};
 use crate::model::{KvCache, TisaPlanner};
-use crate::batch::HostBatch;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use tisa_core::ActionBins;
 use tisa_runtime::encoding::is_identity;
@@ -173,7 +173,11 @@ pub fn encoder_input(host: &HostBatch) -> Result<EncoderInput, PlanError> {
 
 /// The plans of `specs[b]` for scene b of `input`, all in one batch; the first scene that fails
 /// fails them all.
-pub fn plan_scenes(model: &TisaPlanner, input: &EncoderInput, specs: &[PlanSpec]) -> Result<Vec<Vec<Candidate>>, PlanError> {
+pub fn plan_scenes(
+    model: &TisaPlanner,
+    input: &EncoderInput,
+    specs: &[PlanSpec],
+) -> Result<Vec<Vec<Candidate>>, PlanError> {
     let rt = BurnRuntime::new(model);
     let tasks: Vec<SceneTask<'_>> = specs.iter().map(SceneTask::new).collect();
     rt.planner()
@@ -192,7 +196,10 @@ pub fn plan_greedy(model: &TisaPlanner, input: &EncoderInput, speeds: &[f64]) ->
 /// The candidates of one scene (`input` of batch 1): `spec.samples` of them, sample i drawing
 /// from `sample_rng(spec.seed, i)`.
 pub fn plan_samples(model: &TisaPlanner, input: &EncoderInput, spec: &PlanSpec) -> Result<Vec<Candidate>, PlanError> {
-    Ok(plan_scenes(model, input, std::slice::from_ref(spec))?.into_iter().flatten().collect())
+    Ok(plan_scenes(model, input, std::slice::from_ref(spec))?
+        .into_iter()
+        .flatten()
+        .collect())
 }
 
 #[cfg(test)]

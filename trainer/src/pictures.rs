@@ -2,9 +2,9 @@
 //! ego history, GT future in yellow) with the model's plan drawn over it in cyan, and optionally
 //! the sampled candidates beneath it, coloured from red (PDMS 0) to green (PDMS 1).
 
-use tisa_runtime::Candidate;
 use image::{Rgb, RgbImage};
 use tisa_core::BevConfig;
+use tisa_runtime::Candidate;
 use tisa_scenes::picture::bev_picture;
 use tisa_scenes::Scene;
 

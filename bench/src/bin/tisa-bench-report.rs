@@ -10,17 +10,16 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
-use tisa_bench::burn_step::BurnStep;
 use tisa_bench::floor::{floor_seconds, peak_flops, read_bandwidth, step_cost};
-use tisa_bench::latency::{cached_decode, encode_batch, encoder, median_of, one_step, plan, recomputed_decode};
+use tisa_bench::latency::{
+    cached_decode, encode_batch, encoder, median_of, one_step, plan, recomputed_decode, samples_spec,
+};
 use tisa_bench::load::{mean_batch, percentile, run, LoadConfig};
-use tisa_core::sampling::Sampling;
-use tisa_server::app::App;
+use tisa_runtime::{ModelFiles, Planner, Runtime, RuntimeKind, RuntimeOptions};
 use tisa_server::config::{BatchConfig, ServerConfig};
-use tisa_server::model::ModelFiles;
-use tisa_server::planner::{PlanSpec, Planner};
-use tisa_server::runtime::{self, Runtime, RuntimeKind, RuntimeOptions};
-use tisa_server::serve::RunningServer;
+use tisa_server::http::serve::RunningServer;
+use tisa_server::http::App;
+use tisa_trainer::infer::BurnRuntime;
 
 #[derive(Debug, Parser)]
 #[command(name = "tisa-bench-report")]
@@ -94,8 +93,8 @@ fn today() -> String {
 }
 
 fn load_runtime(model: &ModelFiles, kind: RuntimeKind, prepared: usize) -> Option<Box<dyn Runtime>> {
-    match runtime::load(
-        model,
+    match tisa_runtime::load(
+        &model.graphs(),
         &RuntimeOptions {
             kind,
             prepared,
@@ -116,7 +115,7 @@ fn tisa_on_off(
     md: &mut String,
     on: &ModelFiles,
     off_dir: &std::path::Path,
-    input: &runtime::EncoderInput,
+    input: &tisa_runtime::EncoderInput,
     reps: usize,
 ) -> anyhow::Result<()> {
     let off = ModelFiles::load(off_dir).map_err(|e| anyhow::anyhow!("{}: {e}", off_dir.display()))?;
@@ -180,11 +179,12 @@ fn main() -> anyhow::Result<()> {
         .into_iter()
         .filter_map(|k| load_runtime(&model, k, 1))
         .collect();
-    let names: Vec<&str> = rts.iter().map(|r| r.kind().name()).collect();
+    let names: Vec<&str> = rts.iter().map(|r| r.name()).collect();
     eprintln!("measuring {} ({}) in {:?}", model.model_id(), cfg.preset, names);
 
     let peak = peak_flops();
-    let burn = BurnStep::new(&cfg, &input).map_err(|e| anyhow::anyhow!("burn: {e}"))?;
+    let burn_model = tisa_bench::burn_model(&cfg).map_err(|e| anyhow::anyhow!(e))?;
+    let burn = BurnRuntime::new(&burn_model);
     let mut md = String::new();
     writeln!(md, "# tisa-bench results: preset `{}`\n", cfg.preset)?;
     writeln!(md, "- date: {}\n- machine: {}\n- model: `{}` (preset `{}`, d = {}, {} layers, cross-attention {}, TISA {}, {} env tokens) from `{}`", today(), machine(), model.model_id(), cfg.preset, cfg.d_model, cfg.decoder_layers, cfg.cross_attention, cfg.tisa, cfg.env_tokens(), dir.display())?;
@@ -229,7 +229,7 @@ fn main() -> anyhow::Result<()> {
             .iter()
             .map(|r| encode_batch(&**r, &input, batch))
             .collect::<Result<_, _>>()?;
-        let burn_encoded = burn.encoding(batch);
+        let burn_encoded = encode_batch(&burn, &input, batch)?;
         // One bandwidth probe per batch, at the smallest working set of its rows (past 0): a
         // larger set reads no faster, so the floor stays a lower bound for every row.
         let bandwidth = read_bandwidth(step_cost(&cfg, batch, 0).bytes as usize);
@@ -239,8 +239,7 @@ fn main() -> anyhow::Result<()> {
                 .zip(&encoded)
                 .map(|(r, e)| median_of(cli.reps, || one_step(&**r, e, past)).map(us))
                 .collect::<Result<_, _>>()?;
-            let burn_us =
-                us(median_of(cli.reps, || burn.one_step(&burn_encoded, past)).map_err(|e| anyhow::anyhow!(e))?);
+            let burn_us = us(median_of(cli.reps, || one_step(&burn, &burn_encoded, past))?);
             let cost = step_cost(&cfg, batch, past);
             // The slower of doing the FLOPs at the FMA peak and reading the bytes at the
             // bandwidth measured above.
@@ -299,7 +298,7 @@ fn main() -> anyhow::Result<()> {
             writeln!(
                 md,
                 "| {} | {batch} | {c:.0} | {f:.0} | {:.2} (goal ≤ 0.5) |",
-                r.kind().name(),
+                r.name(),
                 c / f
             )?;
         }
@@ -308,31 +307,14 @@ fn main() -> anyhow::Result<()> {
     // 3. Encoder and whole plans.
     writeln!(md, "\n## Encoder and whole plans (ms)\n")?;
     writeln!(md, "| runtime | encoder | plan, 1 sample (greedy) | plan, 16 samples | plan, 128 samples | 128 / 1 |\n|---|---|---|---|---|---|")?;
-    let planner = Planner {
-        bins: model.manifest.actions.clone(),
-        horizon: model.manifest.horizon,
-    };
+    let planner = Planner::of(&model.manifest);
     for r in &rts {
         let enc = median_of(cli.reps, || encoder(&**r, &input))?.as_secs_f64() * 1e3;
-        let mut row = format!("| {} | {enc:.2} |", r.kind().name());
+        let mut row = format!("| {} | {enc:.2} |", r.name());
         let mut plans = Vec::new();
         for samples in [1usize, 16, 128] {
-            let sampling = if samples == 1 {
-                Sampling::Greedy
-            } else {
-                Sampling::Sample {
-                    temperature: 1.0,
-                    top_k: 0,
-                }
-            };
-            let spec = PlanSpec {
-                input: input.clone(),
-                initial_speed: status.speed(),
-                samples,
-                sampling,
-                seed: 0,
-            };
-            let p = median_of(cli.reps.min(7), || plan(&**r, &planner, &spec))
+            let spec = samples_spec(samples, status.speed());
+            let p = median_of(cli.reps.min(7), || plan(&**r, &planner, &input, &spec))
                 .map_err(|e| anyhow::anyhow!(e))?
                 .as_secs_f64()
                 * 1e3;
@@ -385,7 +367,7 @@ fn main() -> anyhow::Result<()> {
             .checked()
             .map_err(|e| anyhow::anyhow!(e))?;
             let metrics = || {
-                tisa_server::client::get(server.addr, "/metrics")
+                tisa_server::http::client::get(server.addr, "/metrics")
                     .map(|r| r.text())
                     .unwrap_or_default()
             };
@@ -415,7 +397,7 @@ fn main() -> anyhow::Result<()> {
         }
     }
     if cli.batch_windows_us.is_empty() {
-        writeln!(md, "\n## Not measured here\n\n- dynamic batching (give `--batch-windows-us`; tract batches inexactly: see `tisa_server::invariance`).")?;
+        writeln!(md, "\n## Not measured here\n\n- dynamic batching (give `--batch-windows-us`; tract batches inexactly: see `tisa_server::planning::invariance`).")?;
     }
     let out = cli
         .out

@@ -45,7 +45,8 @@ fn main() -> anyhow::Result<()> {
         if !cli.addr.ip().is_loopback() {
             anyhow::bail!("{} is not a loopback address", cli.addr);
         }
-        let r = tisa_server::client::get(cli.addr, "/v1/model").map_err(|e| anyhow::anyhow!("GET /v1/model: {e}"))?;
+        let r =
+            tisa_server::http::client::get(cli.addr, "/v1/model").map_err(|e| anyhow::anyhow!("GET /v1/model: {e}"))?;
         let manifest: tisa_core::Manifest =
             serde_json::from_slice(&r.body).map_err(|e| anyhow::anyhow!("GET /v1/model: {e}"))?;
         bodies.push(serde_json::to_vec(&tisa_bench::inputs::features_request(
@@ -73,7 +74,7 @@ fn main() -> anyhow::Result<()> {
         cfg.path
     );
     let metrics = || {
-        tisa_server::client::get(cfg.addr, "/metrics")
+        tisa_server::http::client::get(cfg.addr, "/metrics")
             .map(|r| r.text())
             .unwrap_or_default()
     };

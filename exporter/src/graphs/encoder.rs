@@ -2,8 +2,8 @@
 //! [batch, 8] → `ego_token` [batch, d] and, with cross-attention, `memory.{i}.key/value`
 //! [batch, n_heads, n_env, d_head] (the decoder layers' keys/values of Env_t).
 
-use super::blocks::{attend_kv, ffn, key_value, layer_norm, linear, Heads};
 use super::backbone::backbone;
+use super::blocks::{attend_kv, ffn, key_value, layer_norm, linear, Heads};
 use super::ctx::{input_of, output_of, Ctx};
 use crate::error::ExportError;
 use crate::onnx::{ops, Value};

@@ -25,7 +25,11 @@ pub struct BuiltGraph {
 }
 
 /// Whether a built graph declared exactly the contract's tensors, in its order.
-fn check_declared(contract: &GraphContract, inputs: &[TensorContract], outputs: &[TensorContract]) -> Result<(), ExportError> {
+fn check_declared(
+    contract: &GraphContract,
+    inputs: &[TensorContract],
+    outputs: &[TensorContract],
+) -> Result<(), ExportError> {
     let names = |t: &[TensorContract]| t.iter().map(|t| t.name.clone()).collect::<Vec<_>>();
     if inputs != contract.inputs || outputs != contract.outputs {
         return Err(ExportError::Contract(format!(
@@ -101,7 +105,9 @@ pub fn build_graphs(
     let encoder = one("encoder", GraphContract::encoder(cfg), weights, &|c, g| {
         encoder::build(c, cfg, g, bn_eps)
     })?;
-    let step = one("step", GraphContract::step(cfg), weights, &|c, g| decoder::build_step(c, cfg, g))?;
+    let step = one("step", GraphContract::step(cfg), weights, &|c, g| {
+        decoder::build_step(c, cfg, g)
+    })?;
     let decoder_full = one("decoder_full", GraphContract::decoder_full(cfg), weights, &|c, g| {
         decoder::build_full(c, cfg, g)
     })?;

@@ -87,9 +87,19 @@ impl OrtGraph {
 
     /// Loads any graph with its own outputs, in its own order (tools that build graphs of their
     /// own, such as the backbone probe). Returns the output names too.
-    pub fn load_as_is(name: &'static str, bytes: &[u8], options: &RuntimeOptions) -> Result<(OrtGraph, Vec<String>), RuntimeError> {
+    pub fn load_as_is(
+        name: &'static str,
+        bytes: &[u8],
+        options: &RuntimeOptions,
+    ) -> Result<(OrtGraph, Vec<String>), RuntimeError> {
         let mut g = OrtGraph::load(name, bytes, &[], options, 1)?;
-        let names: Vec<String> = g.sessions.take()?.outputs().iter().map(|o| o.name().to_string()).collect();
+        let names: Vec<String> = g
+            .sessions
+            .take()?
+            .outputs()
+            .iter()
+            .map(|o| o.name().to_string())
+            .collect();
         g.outputs = names.clone();
         Ok((g, names))
     }

@@ -85,8 +85,10 @@ impl Runtime for OrtRuntime {
             (None, true) => return Err(RuntimeError::new(g, "the model takes a camera image")),
             _ => None,
         };
-        let mut inputs: Vec<(&str, SessionInputValue<'_>)> =
-            vec![(contract::LIDAR_BEV, (&lidar).into()), (contract::STATUS, (&status).into())];
+        let mut inputs: Vec<(&str, SessionInputValue<'_>)> = vec![
+            (contract::LIDAR_BEV, (&lidar).into()),
+            (contract::STATUS, (&status).into()),
+        ];
         if let Some(c) = &camera {
             inputs.push((contract::CAMERA, c.into()));
         }
@@ -105,9 +107,7 @@ impl Runtime for OrtRuntime {
         let encoded = if is_identity(rows, encoded.batch()) {
             encoded
         } else {
-            picked = encoded
-                .select_rows(rows)
-                .map_err(|m| RuntimeError::new(STEP_FILE, m))?;
+            picked = encoded.select_rows(rows).map_err(|m| RuntimeError::new(STEP_FILE, m))?;
             &picked
         };
         let batch = encoded.batch();

@@ -84,7 +84,9 @@ fn planner() -> Planner {
 
 /// Scene k: a sparse pattern and a status at `speed`.
 fn scene(k: usize, speed: f32) -> EncoderInput {
-    let bev = (0..18).map(|i| f32::from((i * 7 + k * 13) % 19 == 0)).collect();
+    let bev = (0..18)
+        .map(|i| f32::from((i * 7 + k * 13).is_multiple_of(19)))
+        .collect();
     EncoderInput {
         lidar_bev: Tensor::new(vec![1, 2, 3, 3], bev).unwrap(),
         camera: None,
@@ -92,28 +94,31 @@ fn scene(k: usize, speed: f32) -> EncoderInput {
     }
 }
 
-/// Greedy and sampled scenes, with several samples, a temperature or a top-k.
+/// Five scenes, greedy and sampled with several samples, a temperature or a top-k, so that rows
+/// of one scene sit at many batch positions.
 fn mix() -> (Vec<EncoderInput>, Vec<PlanSpec>) {
-    let sample = |temperature, top_k| Sampling::Sample { temperature, top_k };
-    let asks = [
-        (8.0, 1, Sampling::Greedy, 0),
-        (3.0, 3, sample(1.0, 0), 11),
-        (8.0, 1, Sampling::Greedy, 0),
-        (12.0, 4, sample(0.7, 20), 5),
-        (0.0, 2, sample(1.5, 0), 5),
-    ];
-    asks.iter()
-        .enumerate()
-        .map(|(k, &(speed, samples, sampling, seed))| {
-            (
-                scene(k, speed),
-                PlanSpec {
-                    initial_speed: speed as f64,
-                    samples,
-                    sampling,
-                    seed,
+    (0..5)
+        .map(|k| {
+            let speed = [8.0, 3.0, 8.0, 12.0, 0.0][k];
+            let sampling = match k % 3 {
+                0 => Sampling::Greedy,
+                1 => Sampling::Sample {
+                    temperature: 1.0 + 0.25 * k as f32,
+                    top_k: 0,
                 },
-            )
+                _ => Sampling::Sample {
+                    temperature: 0.7,
+                    top_k: 20,
+                },
+            };
+            let samples = if sampling == Sampling::Greedy { 1 } else { 2 + k % 3 };
+            let spec = PlanSpec {
+                initial_speed: speed as f64,
+                samples,
+                sampling,
+                seed: 5 + k as u64,
+            };
+            (scene(k, speed), spec)
         })
         .unzip()
 }
@@ -130,7 +135,9 @@ fn tasks(specs: &[PlanSpec]) -> Vec<SceneTask<'_>> {
 fn a_batch_plans_each_scene_as_if_alone() {
     let (inputs, specs) = mix();
     let rows: usize = specs.iter().map(PlanSpec::rows).sum();
-    let out = planner().plan_scenes(&PeakModel, &stacked(&inputs), &tasks(&specs)).unwrap();
+    let out = planner()
+        .plan_scenes(&PeakModel, &stacked(&inputs), &tasks(&specs))
+        .unwrap();
     for ((input, spec), b) in inputs.iter().zip(&specs).zip(out) {
         let b = b.unwrap();
         assert_eq!(b.batch, BatchShare { requests: 5, rows });
@@ -146,18 +153,27 @@ fn a_batch_plans_each_scene_as_if_alone() {
         assert_eq!(b.candidates, alone.candidates);
         assert_eq!(b.best, alone.best);
         assert_eq!(b.candidates.len(), spec.rows());
-        assert!(b.candidates.iter().all(|c| c.states.len() == 8 && c.initial.v == spec.initial_speed));
+        assert!(b
+            .candidates
+            .iter()
+            .all(|c| c.states.len() == 8 && c.initial.v == spec.initial_speed));
     }
 }
 
 #[test]
 fn samples_follow_their_seed_and_the_plan_is_the_most_likely() {
     let (inputs, specs) = mix();
-    let again = planner().plan(&PeakModel, &inputs[3], SceneTask::new(&specs[3])).unwrap();
-    let once = planner().plan(&PeakModel, &inputs[3], SceneTask::new(&specs[3])).unwrap();
+    let again = planner()
+        .plan(&PeakModel, &inputs[2], SceneTask::new(&specs[2]))
+        .unwrap();
+    let once = planner()
+        .plan(&PeakModel, &inputs[2], SceneTask::new(&specs[2]))
+        .unwrap();
     assert_eq!(once.candidates, again.candidates);
-    let other_seed = PlanSpec { seed: 6, ..specs[3] };
-    let other = planner().plan(&PeakModel, &inputs[3], SceneTask::new(&other_seed)).unwrap();
+    let other_seed = PlanSpec { seed: 60, ..specs[2] };
+    let other = planner()
+        .plan(&PeakModel, &inputs[2], SceneTask::new(&other_seed))
+        .unwrap();
     assert_ne!(once.candidates, other.candidates);
     assert_eq!(once.best, MostLikely.select(&once.candidates).unwrap());
 }
@@ -175,10 +191,14 @@ impl Select for Last {
 fn the_selection_is_each_scenes_own() {
     let (inputs, specs) = mix();
     let mut t = tasks(&specs);
-    t[3].select = &Last;
+    t[2].select = &Last;
     let out = planner().plan_scenes(&PeakModel, &stacked(&inputs), &t).unwrap();
-    assert_eq!(out[3].as_ref().unwrap().best, 3);
-    assert_eq!(out[1].as_ref().unwrap().best, MostLikely.select(&out[1].as_ref().unwrap().candidates).unwrap());
+    assert_eq!(specs[2].samples, 4);
+    assert_eq!(out[2].as_ref().unwrap().best, 3);
+    assert_eq!(
+        out[1].as_ref().unwrap().best,
+        MostLikely.select(&out[1].as_ref().unwrap().candidates).unwrap()
+    );
 }
 
 #[test]
@@ -186,13 +206,17 @@ fn a_scene_the_model_cannot_plan_fails_alone() {
     let (mut inputs, specs) = mix();
     // A negative speed makes the stand-in model's logits NaN.
     inputs[1].status.data[4] = -1.0;
-    let out = planner().plan_scenes(&PeakModel, &stacked(&inputs), &tasks(&specs)).unwrap();
+    let out = planner()
+        .plan_scenes(&PeakModel, &stacked(&inputs), &tasks(&specs))
+        .unwrap();
     for (i, r) in out.iter().enumerate() {
         match (i, r) {
             (1, Err(PlanError::BadOutput(m))) => assert!(m.contains("non-finite"), "{m}"),
             (1, other) => panic!("{other:?}"),
             (_, r) => {
-                let alone = planner().plan(&PeakModel, &inputs[i], SceneTask::new(&specs[i])).unwrap();
+                let alone = planner()
+                    .plan(&PeakModel, &inputs[i], SceneTask::new(&specs[i]))
+                    .unwrap();
                 assert_eq!(r.as_ref().unwrap().candidates, alone.candidates, "scene {i}");
             }
         }
@@ -227,6 +251,8 @@ fn the_observer_sees_every_steps_logits_and_a_mismatched_batch_is_refused() {
         })
         .unwrap();
     assert_eq!(seen, (0..8).map(|k| (k, rows * JOINT_ACTIONS)).collect::<Vec<_>>());
-    let e = planner().plan_scenes(&PeakModel, &inputs[0], &tasks(&specs)).unwrap_err();
+    let e = planner()
+        .plan_scenes(&PeakModel, &inputs[0], &tasks(&specs))
+        .unwrap_err();
     assert!(e.to_string().contains("1 scenes in the input for 5 tasks"), "{e}");
 }

@@ -89,7 +89,10 @@ impl TractGraph {
     /// Loads any graph with its own inputs and outputs, in its own order (tools that build
     /// graphs of their own, such as the backbone probe). Returns their names too.
     #[allow(clippy::type_complexity)]
-    pub fn load_as_is(name: &'static str, bytes: &[u8]) -> Result<(TractGraph, Vec<String>, Vec<String>), RuntimeError> {
+    pub fn load_as_is(
+        name: &'static str,
+        bytes: &[u8],
+    ) -> Result<(TractGraph, Vec<String>, Vec<String>), RuntimeError> {
         let err = |e: TractError| RuntimeError::new(name, format!("{e:#}"));
         let graph = tract_onnx::onnx()
             .model_for_read(&mut std::io::Cursor::new(bytes))
@@ -126,7 +129,11 @@ impl TractGraph {
         if inputs.len() != self.input_order.len() {
             return Err(RuntimeError::new(
                 self.name,
-                format!("{} inputs given, the graph takes {}", inputs.len(), self.input_order.len()),
+                format!(
+                    "{} inputs given, the graph takes {}",
+                    inputs.len(),
+                    self.input_order.len()
+                ),
             ));
         }
         let values = inputs

@@ -65,7 +65,10 @@ impl TractRuntime {
         if encoded.memory.len() * 2 != expected {
             return Err(RuntimeError::new(
                 STEP_FILE,
-                format!("{} memory tensors, the graph takes {expected}", encoded.memory.len() * 2),
+                format!(
+                    "{} memory tensors, the graph takes {expected}",
+                    encoded.memory.len() * 2
+                ),
             ));
         }
         let mut v = Vec::with_capacity(expected);
@@ -107,9 +110,7 @@ impl Runtime for TractRuntime {
         let encoded = if is_identity(rows, encoded.batch()) {
             encoded
         } else {
-            picked = encoded
-                .select_rows(rows)
-                .map_err(|m| RuntimeError::new(STEP_FILE, m))?;
+            picked = encoded.select_rows(rows).map_err(|m| RuntimeError::new(STEP_FILE, m))?;
             &picked
         };
         let batch = encoded.batch();
@@ -165,7 +166,8 @@ impl StepDecoder for TractDecoder<'_> {
         self.state_buf.clear();
         self.state_buf.extend(states.iter().flatten());
         self.inputs[1] = TValue::from(
-            Tensor::from_shape(&[self.batch, 4], &self.state_buf).map_err(|e| RuntimeError::new(g, format!("{e:#}")))?,
+            Tensor::from_shape(&[self.batch, 4], &self.state_buf)
+                .map_err(|e| RuntimeError::new(g, format!("{e:#}")))?,
         );
         let mut out = self.graph.run(&self.inputs)?;
         let presents = out.split_off(1);

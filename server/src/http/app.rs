@@ -20,7 +20,7 @@ use axum::{Json, Router};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
-use tisa_runtime::{InputShapes, MostLikely, ModelFiles, PlanError, Planner, Runtime};
+use tisa_runtime::{InputShapes, ModelFiles, MostLikely, PlanError, Planner, Runtime};
 use tokio::sync::Semaphore;
 
 /// Everything a request needs, shared by all of them.

@@ -4,12 +4,12 @@
 use super::error::ApiError;
 use super::json_fields::{base64_bytes, base64_f32, number, numbers, object, only_keys, shape, string, uint, Obj};
 use crate::inputs::Input;
-use tisa_runtime::{InputShapes, Tensor};
 use serde_json::Value;
 use tisa_core::bev::LidarPoint;
 use tisa_core::sampling::Sampling;
 use tisa_core::status::{Command, StatusVector};
 use tisa_core::JOINT_ACTIONS;
+use tisa_runtime::{InputShapes, Tensor};
 
 /// Bounds on what one request may ask for.
 #[derive(Debug, Clone, PartialEq)]
@@ -308,8 +308,8 @@ fn parse_sensors(v: &Value, shapes: &InputShapes, limits: &RequestLimits) -> Res
 
 #[cfg(test)]
 mod tests {
-    use super::*;
     use super::super::json_fields::encode_f32;
+    use super::*;
     use serde_json::json;
 
     fn shapes() -> InputShapes {

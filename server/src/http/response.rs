@@ -1,9 +1,9 @@
 //! The `POST /v1/plan` reply. It deserialises too, for clients, the load generator and tests.
 
-use tisa_runtime::{Candidate, PlanOutput};
 use serde::{Deserialize, Serialize};
 use tisa_core::sampling::Sampling;
 use tisa_core::trajectory::Horizon;
+use tisa_runtime::{Candidate, PlanOutput};
 
 /// One trajectory: the T states after each step, in the frame of t.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

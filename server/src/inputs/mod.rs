@@ -70,7 +70,9 @@ pub fn encoder_input(
                 )));
             }
             let camera = match (camera, &shapes.camera) {
-                (Some(bytes), Some(s)) if s.len() == 3 => Some(sensors::camera_tensor(bytes, s[2], s[1], "sensors.camera")?),
+                (Some(bytes), Some(s)) if s.len() == 3 => {
+                    Some(sensors::camera_tensor(bytes, s[2], s[1], "sensors.camera")?)
+                }
                 _ => None,
             };
             Ok((

@@ -5,8 +5,8 @@
 //! `tisa_scenes::example::status`. These are the sensor parts of `build_example`, which
 //! itself also needs the expert future for labels, a scene at serving time has none.
 
-use super::status::status_tensor;
 use super::error::InputError;
+use super::status::status_tensor;
 use tisa_core::status::StatusVector;
 use tisa_runtime::{EncoderInput, ModelFiles, Tensor};
 use tisa_scenes::example::ExampleConfig;
@@ -66,8 +66,7 @@ mod tests {
     #[test]
     fn bad_scenes_name_the_field() {
         assert_eq!(
-            parse_scene(&serde_json::json!({"agents": []})).unwrap_err()
-                .field(),
+            parse_scene(&serde_json::json!({"agents": []})).unwrap_err().field(),
             Some("scene")
         );
         let e = parse_scene(

@@ -2,9 +2,9 @@
 //! PNG/JPEG camera image decoded, resized to the model's camera size and scaled to [0, 1].
 
 use super::error::InputError;
-use tisa_runtime::Tensor;
 use image::imageops::FilterType;
 use tisa_core::bev::{build_bev, BevConfig, LidarPoint};
+use tisa_runtime::Tensor;
 
 /// The `lidar_bev` input [1, C, H, W] from points in the ego frame.
 pub fn lidar_tensor(points: &[LidarPoint], cfg: &BevConfig) -> Tensor {

@@ -65,7 +65,11 @@ impl Planning {
 
     /// Plans `request` alone on a worker, or hands it to the batcher. `cancel` is set when the
     /// caller gives up; the plan then stops before its next step.
-    pub async fn plan(self: &Arc<Self>, request: SceneRequest, cancel: Arc<AtomicBool>) -> Result<Planned, PlanningError> {
+    pub async fn plan(
+        self: &Arc<Self>,
+        request: SceneRequest,
+        cancel: Arc<AtomicBool>,
+    ) -> Result<Planned, PlanningError> {
         match &self.batcher {
             Some(batcher) => {
                 let (reply, answer) = tokio::sync::oneshot::channel();

@@ -61,7 +61,11 @@ impl<'a> BatchItem<'a> {
 /// each answer is the one the request gets alone. A request whose rows go wrong fails alone; a
 /// runtime failure fails them all. Requests whose inputs do not stack (cannot happen with
 /// validated requests of one model) are planned one by one.
-pub fn plan_requests(planner: &Planner, runtime: &dyn Runtime, items: &[BatchItem<'_>]) -> Vec<Result<PlanOutput, PlanError>> {
+pub fn plan_requests(
+    planner: &Planner,
+    runtime: &dyn Runtime,
+    items: &[BatchItem<'_>],
+) -> Vec<Result<PlanOutput, PlanError>> {
     let one_scene_each = items.iter().all(|it| it.request.input.batch() == 1);
     let stacked = one_scene_each
         .then(|| EncoderInput::stack(&items.iter().map(|it| &it.request.input).collect::<Vec<_>>()).ok())
@@ -94,8 +98,7 @@ mod tests {
         let model = ModelFiles::load(&dir).expect("the shipped model");
         let rt = tisa_runtime::load(&model.graphs(), &RuntimeOptions::default()).expect("tract");
         let planner = Planner::of(&model.manifest);
-        let good = super::super::invariance::probe_requests(&InputShapes::of(&model.manifest.config))
-            .swap_remove(0);
+        let good = super::super::invariance::probe_requests(&InputShapes::of(&model.manifest.config)).swap_remove(0);
         let mut odd = good.clone();
         odd.input.lidar_bev = Tensor::new(vec![1, 2, 2, 2], vec![0.5; 8]).expect("tensor");
         odd.select = Arc::new(MostLikely);

@@ -32,7 +32,11 @@ fn greedy_plans_are_the_argmax_of_decode_full_on_their_own_states() {
     let mut lp = 0.0;
     for k in 0..8 {
         let row = &logits.data[k * JOINT_ACTIONS..(k + 1) * JOINT_ACTIONS];
-        assert_eq!(tisa_core::sampling::argmax(row), plan.action_indices[k].joint(), "step {k}");
+        assert_eq!(
+            tisa_core::sampling::argmax(row),
+            plan.action_indices[k].joint(),
+            "step {k}"
+        );
         lp += log_prob(row, plan.action_indices[k].joint());
     }
     assert!((lp - plan.log_prob).abs() < 1e-3, "{lp} vs {}", plan.log_prob);

@@ -48,14 +48,7 @@ pub fn check_both(case: &Case, inputs: &[(&str, Tensor)], shape: &[usize], want:
     check_both_opset(case, Opset::default(), inputs, shape, want, tol)
 }
 
-pub fn check_both_opset(
-    case: &Case,
-    opset: Opset,
-    inputs: &[(&str, Tensor)],
-    shape: &[usize],
-    want: &[f32],
-    tol: f32,
-) {
+pub fn check_both_opset(case: &Case, opset: Opset, inputs: &[(&str, Tensor)], shape: &[usize], want: &[f32], tol: f32) {
     let bytes = case.bytes(opset, shape.len());
     let (tract, names, _) = TractGraph::load_as_is("case", &bytes).expect("tract loads the graph");
     let ordered: Vec<&Tensor> = names
