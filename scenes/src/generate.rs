@@ -5,7 +5,9 @@
 use crate::geometry::{box_corners, dist, point_in_polygon, quads_overlap, segment_intersection, Path, P2};
 use crate::layouts::{self, BuiltMap};
 use crate::scene::{Agent, AgentClass, Ego, Layout, Map, Scene, SceneTag, TrackState, FUTURE_STEPS, HISTORY_STEPS};
-use crate::traffic::{Event, ForcedChange, Idm, LaneChange, RoutePath, Simulation, Vehicle, Walker};
+use crate::traffic::{
+    BrakeScript, Event, ForcedChange, Idm, LaneChange, RoutePath, Simulation, Unseen, Vehicle, Walker,
+};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tisa_core::{Command, Pose2, VehicleParams};
@@ -32,22 +34,44 @@ pub struct Scenarios {
     pub cyclists: f64,
     /// Pedestrians strolling along the sidewalks.
     pub strollers: f64,
+    /// A vehicle stands in the ego's lane ahead, and the expert notices it only at t (world
+    /// version 4): the ego's state at t does not show it, only the sensors do.
+    pub stopped_lead: f64,
+    /// The vehicle ahead of the ego in its lane brakes hard to a stop around t (version 4).
+    pub braking_lead: f64,
 }
 
 impl Default for Scenarios {
     fn default() -> Self {
+        Scenarios::world(WORLD_VERSION)
+    }
+}
+
+/// The world version `generate` makes by default.
+pub const WORLD_VERSION: u8 = 4;
+
+impl Scenarios {
+    /// The scenario mix of a world version: 3 has no reaction scenes, 4 adds stopped and
+    /// braking leads. A scenario of probability 0 draws nothing from the scene's random
+    /// stream, so version 3 scenes are the ones the version-3 generator made.
+    pub fn world(version: u8) -> Scenarios {
+        let reactions = version >= 4;
         Scenarios {
             cut_in: 0.3,
             road_crossing: 0.35,
             intruding_parked_car: 0.4,
             cyclists: 0.3,
             strollers: 0.4,
+            stopped_lead: if reactions { 0.35 } else { 0.0 },
+            braking_lead: if reactions { 0.2 } else { 0.0 },
         }
     }
 }
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct GenConfig {
+    /// The world version this configuration makes (recorded in the shards).
+    pub world: u8,
     /// Relative frequency of each layout.
     pub layout_weights: Vec<(Layout, f64)>,
     pub scenarios: Scenarios,
@@ -55,7 +79,22 @@ pub struct GenConfig {
 
 impl Default for GenConfig {
     fn default() -> Self {
+        GenConfig::world(WORLD_VERSION)
+    }
+}
+
+impl GenConfig {
+    /// The generator of a world version (3 or 4); an unknown version is an error.
+    pub fn for_version(version: u8) -> Result<GenConfig, String> {
+        match version {
+            3 | 4 => Ok(GenConfig::world(version)),
+            v => Err(format!("unknown world version {v}: this build makes versions 3 and 4")),
+        }
+    }
+
+    fn world(version: u8) -> GenConfig {
         GenConfig {
+            world: version,
             layout_weights: vec![
                 (Layout::Straight, 0.22),
                 (Layout::Curved, 0.22),
@@ -63,9 +102,14 @@ impl Default for GenConfig {
                 (Layout::TJunction, 0.13),
                 (Layout::Merge, 0.12),
             ],
-            scenarios: Scenarios::default(),
+            scenarios: Scenarios::world(version),
         }
     }
+}
+
+/// A draw of probability `p` that takes nothing from the stream when `p` is 0.
+fn chance(rng: &mut ChaCha8Rng, p: f64) -> bool {
+    p > 0.0 && rng.random_bool(p.clamp(0.0, 1.0))
 }
 
 /// The path of a lane sequence (extended straight past its end), the speed limit at each path
@@ -126,7 +170,7 @@ fn crosswalk_spans(path: &Path, map: &Map, built: &BuiltMap) -> Vec<(f64, f64, u
 }
 
 /// Every route of the map as the simulation sees it.
-fn route_paths(built: &BuiltMap) -> Vec<RoutePath> {
+pub(crate) fn route_paths(built: &BuiltMap) -> Vec<RoutePath> {
     let merge_lanes: Vec<u32> = built
         .merge
         .iter()
@@ -356,6 +400,76 @@ fn cut_in_vehicle(
     cutter.yields_to_pedestrians = true;
     *next_id += 1;
     Some(cutter)
+}
+
+/// The gap (m, bumper to bumper) in which a vehicle at `v` stops braking at `decel`, plus a
+/// metre.
+pub fn stopping_gap(v: f64, decel: f64) -> f64 {
+    v * v / (2.0 * decel) + 1.0
+}
+
+/// Whether arc length `s` ± `half` of `route` lies in or near one of its junction or merge lanes.
+fn near_junction(route: &RoutePath, s: f64, half: f64) -> bool {
+    route
+        .spans
+        .iter()
+        .any(|&(a, b, _)| s + half > a - 3.0 && s - half < b + 3.0)
+}
+
+/// A vehicle standing in the ego's lane ahead of `ego` (the ego as it is at t), which the
+/// expert notices only at t (or up to half a second before): a stop the ego's state cannot
+/// predict. Its gap leaves room to stop at 6.5 m/s² or less.
+fn stopped_lead(
+    routes: &[RoutePath],
+    ego: &Vehicle,
+    rng: &mut ChaCha8Rng,
+    next_id: &mut u32,
+) -> Option<(Vehicle, Unseen)> {
+    let r = ego.route?;
+    let route = &routes[r];
+    let dims = agent_dims(rng);
+    let lo = stopping_gap(ego.v, 6.5).max(2.0);
+    // A few draws, for junction approaches where the far gaps land in the junction.
+    let s = (0..3)
+        .map(|_| ego.s + ego.front + rng.random_range(lo..lo.max(35.0) + 10.0) + dims.0 / 2.0)
+        .find(|&s| !near_junction(route, s, dims.0) && s < route.path.length() - 160.0)?;
+    let idm = Idm {
+        speed_factor: 0.0,
+        ..agent_idm(rng)
+    };
+    let car = Vehicle::on_route(*next_id, AgentClass::Vehicle, dims, r, route, s, 0.0, 0.0, idm);
+    let early = if rng.random_bool(0.5) {
+        0
+    } else {
+        rng.random_range(1..=5)
+    };
+    let unseen = Unseen {
+        id: *next_id,
+        until_step: T0 - early,
+    };
+    *next_id += 1;
+    Some((car, unseen))
+}
+
+/// The vehicle ahead of the ego in its lane, at a following distance and the ego's speed,
+/// scripted to brake hard to a stop between 1 s before and 1 s after t.
+fn braking_lead(routes: &[RoutePath], ego: &Vehicle, rng: &mut ChaCha8Rng, next_id: &mut u32) -> Option<Vehicle> {
+    let r = ego.route?;
+    let route = &routes[r];
+    let dims = agent_dims(rng);
+    let gap = 2.0 + ego.v * rng.random_range(0.9..1.8);
+    let s = ego.s + ego.front + gap + dims.0 / 2.0;
+    let limit = route.limits.first().copied().unwrap_or(10.0).max(1.0);
+    let mut idm = agent_idm(rng);
+    idm.speed_factor = (ego.v / limit).clamp(0.3, 1.1) * rng.random_range(0.95..1.05);
+    let mut lead = Vehicle::on_route(*next_id, AgentClass::Vehicle, dims, r, route, s, 0.0, ego.v, idm);
+    lead.brake = Some(BrakeScript {
+        from_step: rng.random_range(T0 - 10..=T0 + 10),
+        decel: rng.random_range(3.0..7.0),
+    });
+    lead.yields_to_pedestrians = true;
+    *next_id += 1;
+    Some(lead)
 }
 
 /// Draws the traffic on the lanes: vehicles following their routes, changing lanes on roads.
@@ -695,6 +809,70 @@ pub fn generate_with(seed: u64, cfg: &GenConfig) -> Scene {
     generate_traced(seed, cfg).0
 }
 
+/// What a simulation recorded: every road user's state at each step (the ego's at its rear
+/// axle, the others' at their box centres), the ego's controls and arc length, and what the
+/// tags need.
+struct Recording {
+    sim: Simulation,
+    records: Vec<Vec<TrackState>>,
+    ego_controls: Vec<(f64, f64, f64)>,
+    crossing_seen: bool,
+    nudged: bool,
+}
+
+impl Recording {
+    /// Whether the ego's box overlaps road user `id`'s from t on.
+    fn ego_hits(&self, id: u32) -> bool {
+        let Some(j) = self.sim.vehicles.iter().position(|v| v.id == id) else {
+            return false;
+        };
+        let p = VehicleParams::default();
+        let (ego, other) = (&self.records[0], &self.records[j]);
+        let o = &self.sim.vehicles[j];
+        (T0..ego.len().min(other.len())).any(|k| {
+            let me = box_corners(&p.center(&ego[k].pose), p.length(), p.width);
+            quads_overlap(&me, &box_corners(&other[k].pose, o.length, o.width))
+        })
+    }
+}
+
+/// Runs `sim` for `steps` steps, recording the start and every step.
+fn record_run(mut sim: Simulation, steps: usize) -> Recording {
+    let mut rec = Recording {
+        records: vec![Vec::with_capacity(steps + 1); sim.vehicles.len()],
+        ego_controls: Vec::with_capacity(steps + 1),
+        crossing_seen: false,
+        nudged: false,
+        sim: Simulation::new(vec![]),
+    };
+    let record = |sim: &Simulation, rec: &mut Recording| {
+        for (r, v) in rec.records.iter_mut().zip(&sim.vehicles) {
+            r.push(if v.is_ego { v.track_state() } else { v.center_state() });
+        }
+        let e = &sim.vehicles[0];
+        rec.ego_controls.push((e.a, e.yaw_rate, e.s));
+        if sim.steps >= WARMUP_STEPS {
+            if e.nudge.is_some() {
+                let (_, lat) = e.path.project_window([e.pose.x, e.pose.y], e.s - 2.0, e.s + 2.0);
+                rec.nudged |= (lat - e.base_offset).abs() > 0.25;
+            }
+            rec.crossing_seen |= sim.vehicles.iter().any(|v| {
+                v.walker
+                    .as_ref()
+                    .is_some_and(|w| w.crossing.is_some() && w.on_road(v.s))
+                    && v.pose.distance(&e.pose) < 50.0
+            });
+        }
+    };
+    record(&sim, &mut rec);
+    for _ in 0..steps {
+        sim.step();
+        record(&sim, &mut rec);
+    }
+    rec.sim = sim;
+    rec
+}
+
 /// A generated scene and what its simulation did (steps counted from the simulation's start;
 /// t is step `T0`).
 pub(crate) fn generate_traced(seed: u64, cfg: &GenConfig) -> (Scene, Vec<Event>) {
@@ -712,6 +890,8 @@ pub(crate) fn generate_traced(seed: u64, cfg: &GenConfig) -> (Scene, Vec<Event>)
     let want_cut_in = rng.random_bool(sc.cut_in.clamp(0.0, 1.0));
     let want_cyclists = !built.kerb_routes.is_empty() && rng.random_bool(sc.cyclists.clamp(0.0, 1.0));
     let want_strollers = rng.random_bool(sc.strollers.clamp(0.0, 1.0));
+    let want_stopped_lead = chance(&mut rng, sc.stopped_lead);
+    let want_braking_lead = !want_stopped_lead && chance(&mut rng, sc.braking_lead);
     let spec_index = ego_route(&built, &mut rng, want_intruder);
     let spec = built.routes[spec_index].clone();
     // The ego's route before crossings exist, to place a crossing ahead of it at t.
@@ -738,6 +918,21 @@ pub(crate) fn generate_traced(seed: u64, cfg: &GenConfig) -> (Scene, Vec<Event>)
             }
         }
     }
+    let mut reaction = None;
+    if want_braking_lead {
+        if let Some(lead) = braking_lead(&routes, &vehicles[0], &mut rng, &mut next_id) {
+            if fits(
+                &vehicles[1..],
+                &lead.path,
+                lead.s,
+                lead.v,
+                (lead.length, lead.width, lead.height),
+            ) {
+                reaction = Some((lead.id, SceneTag::BrakingLead));
+                vehicles.push(lead);
+            }
+        }
+    }
     place_traffic(&built, &routes, &mut rng, &mut vehicles, &mut next_id);
     place_parked(
         &built,
@@ -759,36 +954,51 @@ pub(crate) fn generate_traced(seed: u64, cfg: &GenConfig) -> (Scene, Vec<Event>)
     );
 
     let total = WARMUP_STEPS + HISTORY_STEPS + FUTURE_STEPS;
-    let merges = built.merge.iter().map(|m| (m.taper_lane, m.through_lane)).collect();
-    let mut sim = Simulation::with_world(vehicles, routes, neighbours, merges, built.map.drivable.clone());
-    let mut records: Vec<Vec<TrackState>> = vec![Vec::with_capacity(total + 1); sim.vehicles.len()];
-    let mut ego_controls = Vec::with_capacity(total + 1);
-    let mut crossing_seen = false;
-    let mut nudged = false;
-    let mut record = |sim: &Simulation, records: &mut Vec<Vec<TrackState>>, ctl: &mut Vec<(f64, f64, f64)>| {
-        for (r, v) in records.iter_mut().zip(&sim.vehicles) {
-            r.push(if v.is_ego { v.track_state() } else { v.center_state() });
-        }
-        let e = &sim.vehicles[0];
-        ctl.push((e.a, e.yaw_rate, e.s));
-        if sim.steps >= WARMUP_STEPS {
-            if e.nudge.is_some() {
-                let (_, lat) = e.path.project_window([e.pose.x, e.pose.y], e.s - 2.0, e.s + 2.0);
-                nudged |= (lat - e.base_offset).abs() > 0.25;
-            }
-            crossing_seen |= sim.vehicles.iter().any(|v| {
-                v.walker
-                    .as_ref()
-                    .is_some_and(|w| w.crossing.is_some() && w.on_road(v.s))
-                    && v.pose.distance(&e.pose) < 50.0
-            });
-        }
+    let merges: Vec<(u32, u32)> = built.merge.iter().map(|m| (m.taper_lane, m.through_lane)).collect();
+    let simulation = |vehicles: Vec<Vehicle>| {
+        Simulation::with_world(
+            vehicles,
+            routes.clone(),
+            neighbours.clone(),
+            merges.clone(),
+            built.map.drivable.clone(),
+        )
     };
-    record(&sim, &mut records, &mut ego_controls);
-    for _ in 0..total {
-        sim.step();
-        record(&sim, &mut records, &mut ego_controls);
+    if want_stopped_lead {
+        // Where the ego is at t decides the gap: a dry run to t finds it.
+        let dry = record_run(simulation(vehicles.clone()), T0);
+        if let Some((car, unseen)) = stopped_lead(&routes, &dry.sim.vehicles[0], &mut rng, &mut next_id) {
+            if fits(
+                &vehicles[1..],
+                &car.path,
+                car.s,
+                0.0,
+                (car.length, car.width, car.height),
+            ) {
+                reaction = Some((car.id, SceneTag::StoppedLead));
+                vehicles[0].unseen = Some(unseen);
+                vehicles.push(car);
+            }
+        }
     }
+    let mut run = record_run(simulation(vehicles.clone()), total);
+    if let Some((id, SceneTag::StoppedLead)) = reaction {
+        if run.ego_hits(id) {
+            // Seen too late after all (traffic before t moved the ego): the scene goes on
+            // without it.
+            vehicles.retain(|v| v.id != id);
+            vehicles[0].unseen = None;
+            reaction = None;
+            run = record_run(simulation(vehicles), total);
+        }
+    }
+    let Recording {
+        sim,
+        records,
+        ego_controls,
+        crossing_seen,
+        nudged,
+    } = run;
     let ego_track = &records[0];
     let (a, w, s_t0) = ego_controls[T0];
     let now = ego_track[T0];
@@ -861,6 +1071,9 @@ pub(crate) fn generate_traced(seed: u64, cfg: &GenConfig) -> (Scene, Vec<Event>)
     if agents.iter().any(|a| a.class == AgentClass::Cyclist) {
         tags.push(SceneTag::Cyclist);
     }
+    if let Some((_, tag)) = reaction.filter(|(id, _)| kept(*id)) {
+        tags.push(tag);
+    }
     tags.sort_unstable();
     tags.dedup();
     let mut scene = Scene {
@@ -879,6 +1092,21 @@ pub(crate) fn generate_traced(seed: u64, cfg: &GenConfig) -> (Scene, Vec<Event>)
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    const PINNED_V3_CRC: u32 = 1_590_226_219;
+
+    /// The checksum of the first 50 test scenes of world version 3, as the version-3 build
+    /// wrote them: version 3 stays reproducible after version 4 added its scenarios.
+    #[test]
+    fn world_version_3_is_the_version_3_generator() {
+        let v3 = GenConfig::for_version(3).unwrap();
+        let mut crc = crc32fast::Hasher::new();
+        for i in 0..50 {
+            let seed = crate::shard::scene_seed(crate::Split::Test, 0, i);
+            crc.update(&crate::codec::encode(&generate_with(seed, &v3)));
+        }
+        assert_eq!(crc.finalize(), PINNED_V3_CRC);
+    }
 
     #[test]
     fn same_seed_same_scene() {
@@ -923,9 +1151,12 @@ mod tests {
             intruding_parked_car: 0.0,
             cyclists: 0.0,
             strollers: 0.0,
+            stopped_lead: 0.0,
+            braking_lead: 0.0,
         };
         f(&mut sc);
         GenConfig {
+            world: WORLD_VERSION,
             layout_weights: vec![(layout, 1.0)],
             scenarios: sc,
         }
@@ -1143,6 +1374,58 @@ mod tests {
             through_taper >= 5,
             "only {through_taper} experts merged through the taper"
         );
+    }
+
+    #[test]
+    fn a_stopped_lead_is_noticed_at_t_and_the_expert_stops_behind_it() {
+        let cfg = only(Layout::Straight, |s| s.stopped_lead = 1.0);
+        let (mut tagged, mut unrevealed, mut brakes) = (0, 0, 0);
+        for seed in 0..100 {
+            let s = generate_with(seed, &cfg);
+            if !s.has_tag(SceneTag::StoppedLead) {
+                continue;
+            }
+            tagged += 1;
+            assert!(first_collision(&s).is_none(), "seed {seed}: {:?}", first_collision(&s));
+            // The ego's state at t does not give the stop away: it has not braked hard yet.
+            if s.ego.acceleration[0] > -1.0 {
+                unrevealed += 1;
+            }
+            let v0 = s.ego.velocity[0];
+            let v_min = s.ego.future.iter().map(|f| f.speed()).fold(f64::INFINITY, f64::min);
+            if v_min < 0.5 || v_min < 0.6 * v0 {
+                brakes += 1;
+            }
+        }
+        assert!(tagged >= 50, "only {tagged} of 100 scenes have a stopped lead");
+        assert!(
+            unrevealed * 2 >= tagged,
+            "{unrevealed} of {tagged} show no braking at t"
+        );
+        assert!(
+            brakes * 3 >= tagged * 2,
+            "the expert slowed for it in {brakes} of {tagged}"
+        );
+    }
+
+    #[test]
+    fn a_braking_lead_is_followed_without_collision() {
+        let cfg = only(Layout::Straight, |s| s.braking_lead = 1.0);
+        let (mut tagged, mut slowed) = (0, 0);
+        for seed in 0..100 {
+            let s = generate_with(seed, &cfg);
+            if !s.has_tag(SceneTag::BrakingLead) {
+                continue;
+            }
+            tagged += 1;
+            assert!(first_collision(&s).is_none(), "seed {seed}: {:?}", first_collision(&s));
+            let v0 = s.ego.velocity[0];
+            if s.ego.future.iter().any(|f| f.speed() < v0 - 2.0) {
+                slowed += 1;
+            }
+        }
+        assert!(tagged >= 50, "only {tagged} of 100 scenes have a braking lead");
+        assert!(slowed * 3 >= tagged * 2, "the expert slowed in {slowed} of {tagged}");
     }
 
     #[test]

@@ -255,10 +255,16 @@ pub enum SceneTag {
     Nudge,
     /// A cyclist is among the agents.
     Cyclist,
+    /// A vehicle stands in the ego's lane ahead and the expert notices it only at t (world
+    /// version 4).
+    StoppedLead,
+    /// The vehicle ahead in the ego's lane brakes hard to a stop around t (world version 4).
+    BrakingLead,
 }
 
 impl SceneTag {
-    pub const ALL: [SceneTag; 7] = [
+    /// In bit order: new tags go at the end, so stored bit sets keep their meaning.
+    pub const ALL: [SceneTag; 9] = [
         SceneTag::LaneChange,
         SceneTag::CutIn,
         SceneTag::Merge,
@@ -266,6 +272,8 @@ impl SceneTag {
         SceneTag::YieldToPedestrian,
         SceneTag::Nudge,
         SceneTag::Cyclist,
+        SceneTag::StoppedLead,
+        SceneTag::BrakingLead,
     ];
 
     pub fn name(self) -> &'static str {
@@ -277,6 +285,8 @@ impl SceneTag {
             SceneTag::YieldToPedestrian => "yield_to_pedestrian",
             SceneTag::Nudge => "nudge",
             SceneTag::Cyclist => "cyclist",
+            SceneTag::StoppedLead => "stopped_lead",
+            SceneTag::BrakingLead => "braking_lead",
         }
     }
 

@@ -3,8 +3,16 @@
 //!
 //! Layout (little-endian):
 //! ```text
-//! header (64 bytes): magic "TISASHRD", format u32, split u8, 3 × 0, count u32, seed u64,
-//!                    first_index u64, index_offset u64, 16 × 0, crc32 of bytes 0..60
+//! header (64 bytes): magic "TISASHRD", format u32, split u8, world u8, curated u8, 0,
+//!                    count u32, seed u64, first_index u64, index_offset u64, 16 × 0,
+//!                    crc32 of bytes 0..60
+//! ```
+//!
+//! `world` is the world version that generated the scenes (0: not recorded, as in shards
+//! written before it was; they are world version 3 or older). `curated` is 1 for a filtered
+//! subset of a split (`scenes curate`), whose `first_index` counts the kept scenes.
+//!
+//! ```text
 //! records:           per scene: length u32, crc32 u32, encoded scene (`codec`)
 //! index:             count × u64 record offsets, crc32 of the index
 //! ```
@@ -68,6 +76,9 @@ pub fn scene_seed(split: Split, seed: u64, index: u64) -> u64 {
 pub struct ShardHeader {
     pub format: u32,
     pub split: Split,
+    /// The world version of the scenes; 0 where it was not recorded.
+    pub world: u8,
+    pub curated: bool,
     pub count: u32,
     pub seed: u64,
     pub first_index: u64,
@@ -80,6 +91,8 @@ impl ShardHeader {
         b[0..8].copy_from_slice(MAGIC);
         b[8..12].copy_from_slice(&self.format.to_le_bytes());
         b[12] = self.split.index();
+        b[13] = self.world;
+        b[14] = u8::from(self.curated);
         b[16..20].copy_from_slice(&self.count.to_le_bytes());
         b[20..28].copy_from_slice(&self.seed.to_le_bytes());
         b[28..36].copy_from_slice(&self.first_index.to_le_bytes());
@@ -114,6 +127,8 @@ impl ShardHeader {
         Ok(ShardHeader {
             format,
             split,
+            world: b[13],
+            curated: b[14] == 1,
             count: le32(16..20),
             seed: le64(20),
             first_index: le64(28),
@@ -154,6 +169,8 @@ impl ShardWriter {
         let header = ShardHeader {
             format,
             split,
+            world: 0,
+            curated: false,
             count: 0,
             seed,
             first_index,
@@ -169,6 +186,13 @@ impl ShardWriter {
         };
         w.write(&header.to_bytes())?;
         Ok(w)
+    }
+
+    /// Records the world version of the scenes and whether they are a curated subset (the
+    /// header is written again by `finish`).
+    pub fn set_origin(&mut self, world: u8, curated: bool) {
+        self.header.world = world;
+        self.header.curated = curated;
     }
 
     fn write(&mut self, b: &[u8]) -> Result<(), SceneError> {
@@ -363,6 +387,26 @@ impl Dataset {
                 ),
             ));
         }
+        let origin = |h: &ShardHeader| (h.world, h.curated);
+        if let Some(s) = shards.iter().find(|s| origin(&s.header) != origin(&shards[0].header)) {
+            let describe = |h: &ShardHeader| {
+                let world = if h.world == 0 {
+                    "unrecorded".to_string()
+                } else {
+                    h.world.to_string()
+                };
+                format!("world {world}{}", if h.curated { ", curated" } else { "" })
+            };
+            return Err(SceneError::shard(
+                s.path(),
+                format!(
+                    "holds scenes of {}, but {} holds {}: one folder is one dataset",
+                    describe(&s.header),
+                    shards[0].path().display(),
+                    describe(&shards[0].header)
+                ),
+            ));
+        }
         // The same scenes twice (two runs of one seed with different counts into one folder)
         // would weigh them double: refused, naming both files.
         let mut ranges: Vec<(u64, u64, u64, &ShardReader)> = shards
@@ -411,6 +455,16 @@ impl Dataset {
         self.shards[0].header.split
     }
 
+    /// The world version of the scenes (0: not recorded, version 3 or older).
+    pub fn world(&self) -> u8 {
+        self.shards[0].header.world
+    }
+
+    /// Whether this is a curated subset of a split.
+    pub fn curated(&self) -> bool {
+        self.shards[0].header.curated
+    }
+
     pub fn len(&self) -> usize {
         self.starts[self.starts.len() - 1]
     }
@@ -451,12 +505,14 @@ pub struct Generated {
 /// Whether `path` is a finished shard of exactly these scenes in the current format, every record
 /// verified: what an interrupted run left behind and a new one may keep. (Shards are only
 /// renamed into place once complete, so a partial one never has the name.)
-fn finished_shard(path: &Path, split: Split, seed: u64, first_index: usize, count: usize) -> bool {
+fn finished_shard(path: &Path, split: Split, seed: u64, world: u8, first_index: usize, count: usize) -> bool {
     let Ok(r) = ShardReader::open(path) else {
         return false;
     };
     let h = r.header;
     h.format == FORMAT_VERSION
+        && h.world == world
+        && !h.curated
         && h.split == split
         && h.seed == seed
         && h.first_index == first_index as u64
@@ -498,8 +554,8 @@ fn refuse_stale_shards(out: &Path, split: Split, seed: u64, count: usize) -> Res
 ///
 /// Resumable: a shard an earlier run finished (same split, seed, scene range and format, every
 /// record verified) is kept rather than generated again, so an interrupted run picks up at its
-/// first missing shard. Shards record the seed but not `cfg`: generate with another `cfg` into
-/// another folder.
+/// first missing shard. Shards record the seed and `cfg.world` but not the rest of `cfg`:
+/// generate with another custom `cfg` into another folder.
 pub fn generate_shards(
     out: &Path,
     split: Split,
@@ -522,7 +578,7 @@ pub fn generate_shards(
     for (k, start) in (0..count).step_by(SCENES_PER_SHARD).enumerate() {
         let end = (start + SCENES_PER_SHARD).min(count);
         let path = out.join(format!("{}-s{seed:08}-{k:05}.{EXTENSION}", split.name()));
-        if finished_shard(&path, split, seed, start, end - start) {
+        if finished_shard(&path, split, seed, cfg.world, start, end - start) {
             let n = done.fetch_add((end - start) as u64, std::sync::atomic::Ordering::Relaxed);
             progress(n + (end - start) as u64);
             written.push(path);
@@ -539,6 +595,7 @@ pub fn generate_shards(
             })
             .collect();
         let mut w = ShardWriter::create(&path, split, seed, start as u64)?;
+        w.set_origin(cfg.world, false);
         for r in &records {
             w.push_encoded(r)?;
         }
@@ -550,6 +607,7 @@ pub fn generate_shards(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::GenConfig;
 
     fn make(dir: &Path, count: usize) -> Vec<PathBuf> {
         generate_shards(dir, Split::Val, count, 5, &crate::GenConfig::default(), &|_| {})
@@ -563,6 +621,7 @@ mod tests {
         let first = make(dir.path(), 3).remove(0);
         // Another copy of scenes 1..3 of the same seed, under another name.
         let mut w = ShardWriter::create(&dir.path().join("z.tshard"), Split::Val, 5, 1).unwrap();
+        w.set_origin(crate::generate::WORLD_VERSION, false);
         for i in 1..3 {
             w.push(&crate::generate(scene_seed(Split::Val, 5, i))).unwrap();
         }
@@ -576,9 +635,27 @@ mod tests {
         // Another seed's scenes beside them are a larger dataset, not a duplicate.
         std::fs::remove_file(dir.path().join("z.tshard")).unwrap();
         let mut w = ShardWriter::create(&dir.path().join("z.tshard"), Split::Val, 6, 0).unwrap();
+        w.set_origin(crate::generate::WORLD_VERSION, false);
         w.push(&crate::generate(scene_seed(Split::Val, 6, 0))).unwrap();
         w.finish().unwrap();
         assert_eq!(Dataset::open(dir.path()).unwrap().len(), 4);
+    }
+
+    #[test]
+    fn shards_record_their_world_and_one_folder_holds_one_world() {
+        let dir = tempfile::tempdir().unwrap();
+        make(dir.path(), 2);
+        let d = Dataset::open(dir.path()).unwrap();
+        assert_eq!((d.world(), d.curated()), (crate::generate::WORLD_VERSION, false));
+        // A world-3 shard of another seed beside it: refused, naming both worlds.
+        let v3 = crate::GenConfig::for_version(3).unwrap();
+        generate_shards(dir.path(), Split::Val, 1, 6, &v3, &|_| {}).unwrap();
+        let msg = Dataset::open(dir.path()).map(|_| ()).unwrap_err().to_string();
+        assert!(msg.contains("world 3") && msg.contains("world 4"), "{msg}");
+        // A rerun of another world does not keep the finished shard of this one.
+        let again = generate_shards(dir.path(), Split::Val, 1, 6, &crate::GenConfig::default(), &|_| {}).unwrap();
+        assert_eq!(again.kept, 0);
+        assert!(GenConfig::for_version(5).is_err());
     }
 
     #[test]

@@ -134,6 +134,23 @@ pub struct Nudge {
     pub ids: Vec<usize>,
 }
 
+/// A road user this vehicle does not perceive before a step (it is hidden, or the driver is
+/// looking elsewhere): the expert of a reaction scene notices an obstacle only at t, so that
+/// its state at t says nothing of what is ahead and only the sensors show it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Unseen {
+    pub id: u32,
+    pub until_step: usize,
+}
+
+/// A scripted hard stop: from `from_step` the vehicle brakes at `decel` until it stands, and
+/// then stays where it stopped.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BrakeScript {
+    pub from_step: usize,
+    pub decel: f64,
+}
+
 /// What a step of the simulation did, for scene tags.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Event {
@@ -223,6 +240,9 @@ pub struct Vehicle {
     pub lane_width: f64,
     /// A pedestrian: walks its own path instead of driving.
     pub walker: Option<Walker>,
+    /// A road user it ignores until a step.
+    pub unseen: Option<Unseen>,
+    pub brake: Option<BrakeScript>,
 }
 
 /// The acceleration that stops a vehicle at speed `v` before a line `gap` m ahead of its
@@ -311,6 +331,8 @@ impl Vehicle {
             yields_to_pedestrians: false,
             lane_width: 3.5,
             walker: None,
+            unseen: None,
+            brake: None,
         }
     }
 
@@ -688,6 +710,14 @@ impl Simulation {
         }
     }
 
+    /// Whether vehicle `i` perceives road user `j` now.
+    fn perceives(&self, i: usize, j: usize) -> bool {
+        let id = self.vehicles[j].id;
+        self.vehicles[i]
+            .unseen
+            .is_none_or(|u| u.id != id || self.steps >= u.until_step)
+    }
+
     fn refresh_conflicts(&mut self, i: usize) {
         for row in &mut self.conflicts {
             row.retain(|c| c.other != i);
@@ -741,7 +771,7 @@ impl Simulation {
         let my_lat = me.offset;
         let mut best: Option<Neighbour> = None;
         for (j, o) in self.vehicles.iter().enumerate() {
-            if j == i {
+            if j == i || !self.perceives(i, j) {
                 continue;
             }
             let c = o.center();
@@ -810,7 +840,7 @@ impl Simulation {
         let me = &self.vehicles[i];
         let (mut ahead, mut behind): (Option<Neighbour>, Option<Neighbour>) = (None, None);
         for (j, o) in self.vehicles.iter().enumerate() {
-            if j == i || o.is_walker() {
+            if j == i || o.is_walker() || !self.perceives(i, j) {
                 continue;
             }
             let c = o.center();
@@ -849,7 +879,7 @@ impl Simulation {
     fn yield_gap(&self, i: usize) -> Option<f64> {
         let me = &self.vehicles[i];
         let mut best: Option<f64> = None;
-        for c in &self.conflicts[i] {
+        for c in self.conflicts[i].iter().filter(|c| self.perceives(i, c.other)) {
             let o = &self.vehicles[c.other];
             let d_me = c.s_self - me.s;
             if d_me - me.front < -1.0 || d_me > 70.0 {
@@ -911,8 +941,11 @@ impl Simulation {
                 continue;
             }
             let corridor = 0.5 * me.width + 1.0;
-            for o in &self.vehicles {
+            for (j, o) in self.vehicles.iter().enumerate() {
                 let Some(w) = &o.walker else { continue };
+                if !self.perceives(i, j) {
+                    continue;
+                }
                 if w.crossing != Some(crossing) || o.s >= w.kerbs.1 {
                     continue;
                 }
@@ -947,6 +980,9 @@ impl Simulation {
 
     fn accel(&self, i: usize, leader: Option<Neighbour>, crosswalk: Option<f64>) -> f64 {
         let me = &self.vehicles[i];
+        if let Some(b) = me.brake.filter(|b| self.steps >= b.from_step) {
+            return if me.v > 0.0 { -b.decel } else { 0.0 };
+        }
         let p = me.idm;
         let v0 = me.desired_speed().max(0.0);
         let obstacles: Vec<(f64, f64)> = leader.map(|l| (l.gap, l.v)).into_iter().collect();
@@ -1114,7 +1150,7 @@ impl Simulation {
         let look = (12.0 + 3.5 * me.v).min(70.0);
         let mut found: Vec<(usize, f64, f64, f64)> = vec![]; // (index, s, half along, required offset)
         for (j, o) in self.vehicles.iter().enumerate() {
-            if j == i || o.is_walker() {
+            if j == i || o.is_walker() || !self.perceives(i, j) {
                 continue;
             }
             let slow_cyclist = o.class == AgentClass::Cyclist && o.v < 0.7 * v0 && me.class != AgentClass::Cyclist;
