@@ -10,8 +10,12 @@ use tisa_core::{Pose2, Trajectory};
 pub enum Planner {
     /// The expert's recorded future (the ground truth).
     Expert,
-    /// PDM-Closed: IDM along the centreline, best of several proposals.
+    /// PDM-Closed as NAVSIM runs it: IDM along the centreline, best of several proposals,
+    /// the other road users forecast at constant velocity.
     PdmClosed,
+    /// PDM-Closed simulating and scoring its proposals against the true future tracks
+    /// (privileged).
+    PdmClosedOracle,
     /// Keep the current speed and heading.
     ConstantVelocity,
     /// Stand still at the current pose.
@@ -23,6 +27,7 @@ impl Planner {
         match self {
             Planner::Expert => "expert",
             Planner::PdmClosed => "pdm-closed",
+            Planner::PdmClosedOracle => "pdm-closed-oracle",
             Planner::ConstantVelocity => "constant-velocity",
             Planner::Stop => "stop",
         }
@@ -79,19 +84,23 @@ pub fn stop(horizon: f64) -> Trajectory {
     }
 }
 
-/// The plan of `planner` for `scene`; PDM-Closed's comes from the prepared scorer.
+/// The plan of `planner` for `scene`; PDM-Closed's comes from the prepared scorer when it is
+/// the scorer's reference.
 pub fn plan(
     planner: Planner,
     scene: &Scene,
     scorer: &crate::score::SceneScorer,
     horizon: f64,
 ) -> Result<Trajectory, SceneError> {
+    use crate::pdm_closed::Forecast;
+    let pdm = |forecast: Forecast| match scorer.reference() {
+        Some(r) if scorer.reference_forecast() == forecast => Ok(r.clone()),
+        _ => crate::pdm_closed::plan(scene, forecast),
+    };
     match planner {
         Planner::Expert => expert(scene, horizon),
-        Planner::PdmClosed => scorer
-            .reference()
-            .cloned()
-            .ok_or_else(|| SceneError::Config("the scorer was prepared without PDM-Closed".into())),
+        Planner::PdmClosed => pdm(Forecast::ConstantVelocity),
+        Planner::PdmClosedOracle => pdm(Forecast::Oracle),
         Planner::ConstantVelocity => Ok(constant_velocity(scene, horizon)),
         Planner::Stop => Ok(stop(horizon)),
     }

@@ -1,12 +1,17 @@
 //! PDM-Closed (Dauner et al., as NAVSIM uses it): IDM along the route centreline at several
-//! target-speed fractions and lateral offsets, each proposal simulated against the agents'
-//! (privileged) future tracks and scored; the best proposal is the plan. It is the EP normaliser
-//! of the PDM score and a baseline.
+//! target-speed fractions and lateral offsets, each proposal simulated against the other road
+//! users and scored; the best proposal is the plan. It is the EP normaliser of the PDM score
+//! and a baseline.
+//!
+//! As NAVSIM runs it, PDM-Closed never sees the log's future: the road users are forecast at
+//! constant velocity from their state at t, for the simulation and for choosing among the
+//! proposals. The oracle variant simulates and scores against their true future tracks.
 
 use crate::geometry::Path;
 use crate::scene::{Scene, SCENE_DT};
 use crate::score::{PdmConfig, SceneScorer};
 use crate::traffic::{Idm, Simulation, Vehicle};
+use serde::{Deserialize, Serialize};
 use tisa_core::{Pose2, Trajectory};
 
 #[derive(Debug, Clone, PartialEq)]
@@ -161,8 +166,35 @@ pub fn plan_with(scene: &Scene, scorer: &SceneScorer, cfg: &PdmClosedConfig) -> 
     }
 }
 
-/// PDM-Closed's plan for `scene` (at 0.1 s, 41 states, in the frame of t).
-pub fn plan(scene: &Scene) -> Result<Trajectory, crate::SceneError> {
-    let scorer = SceneScorer::without_reference(scene, &PdmConfig::default())?;
-    Ok(plan_with(scene, &scorer, &PdmClosedConfig::default()))
+/// What PDM-Closed knows of the other road users' futures.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Forecast {
+    /// Constant velocity from their state at t (NAVSIM's PDM-Closed).
+    #[default]
+    ConstantVelocity,
+    /// Their recorded future tracks (privileged).
+    Oracle,
+}
+
+/// `scene` as a planner sees it at t: every road user's recorded future dropped, so that it is
+/// extrapolated at constant velocity from its state at t (`Agent::state_at`), and nothing else
+/// of the future (the ego's own included).
+pub fn present_only(scene: &Scene) -> Scene {
+    let mut seen = scene.clone();
+    for a in &mut seen.agents {
+        a.future.clear();
+    }
+    seen.ego.future.clear();
+    seen
+}
+
+/// PDM-Closed's plan for `scene` with `forecast` (at 0.1 s, 41 states, in the frame of t).
+pub fn plan(scene: &Scene, forecast: Forecast) -> Result<Trajectory, crate::SceneError> {
+    let seen = match forecast {
+        Forecast::ConstantVelocity => present_only(scene),
+        Forecast::Oracle => scene.clone(),
+    };
+    let scorer = SceneScorer::without_reference(&seen, &PdmConfig::default())?;
+    Ok(plan_with(&seen, &scorer, &PdmClosedConfig::default()))
 }

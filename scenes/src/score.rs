@@ -45,6 +45,10 @@ pub struct PdmConfig {
     /// Plan horizon (s) and spacing (s): 4 s at 0.1 s gives 41 states.
     pub horizon: f64,
     pub dt: f64,
+    /// The PDM-Closed that normalises EP: NAVSIM's (constant-velocity forecasts), or the
+    /// oracle that sees the agents' true futures (this project's reference before).
+    #[serde(default)]
+    pub reference: crate::pdm_closed::Forecast,
 }
 
 impl Default for PdmConfig {
@@ -58,6 +62,7 @@ impl Default for PdmConfig {
             collision_stopped_speed: 5e-2,
             horizon: 4.0,
             dt: SCENE_DT,
+            reference: crate::pdm_closed::Forecast::ConstantVelocity,
         }
     }
 }
@@ -243,10 +248,11 @@ fn segment_hits_quad(a: P2, b: P2, q: &[P2; 4]) -> bool {
 }
 
 impl SceneScorer {
-    /// Prepares `scene` and plans PDM-Closed, the EP normaliser.
+    /// Prepares `scene` and plans PDM-Closed (`cfg.reference`), the EP normaliser; its
+    /// progress counts as the scorer measures it against the true futures.
     pub fn new(scene: &Scene, cfg: &PdmConfig) -> Result<SceneScorer, SceneError> {
         let mut s = SceneScorer::without_reference(scene, cfg)?;
-        let plan = crate::pdm_closed::plan_with(scene, &s, &crate::pdm_closed::PdmClosedConfig::default());
+        let plan = crate::pdm_closed::plan(scene, cfg.reference)?;
         let raw = s.raw(&plan)?;
         s.reference_progress = Some(raw.progress * raw.multiplier());
         s.reference = Some(plan);
@@ -320,6 +326,11 @@ impl SceneScorer {
     /// PDM-Closed's plan, when prepared with [`SceneScorer::new`].
     pub fn reference(&self) -> Option<&Trajectory> {
         self.reference.as_ref()
+    }
+
+    /// Which PDM-Closed the reference is.
+    pub fn reference_forecast(&self) -> crate::pdm_closed::Forecast {
+        self.cfg.reference
     }
 
     pub fn centerline(&self) -> &Path {
@@ -885,16 +896,39 @@ mod tests {
 
     #[test]
     fn pdm_closed_stops_for_a_pedestrian_crossing_its_lane() {
-        // Crossing 25 m ahead at 1.2 m/s, in the lane from t = 1 s to 3 s.
+        use crate::pdm_closed::{plan, Forecast};
+        // Crossing 25 m ahead at 1.2 m/s, in the lane from t = 1 s to 3 s: walking at t, so
+        // the constant-velocity forecast sees it coming as well as the oracle.
         let mut s = road(10.0);
         s.agents
             .push(vulnerable(1, AgentClass::Pedestrian, 25.0, -3.0, 0.0, 1.2));
-        let plan = crate::pdm_closed::plan(&s).unwrap();
-        let r = score(&s, &plan);
-        assert_eq!(r.nc, 1.0, "{r:?}");
+        for forecast in [Forecast::ConstantVelocity, Forecast::Oracle] {
+            let r = score(&s, &plan(&s, forecast).unwrap());
+            assert_eq!(r.nc, 1.0, "{forecast:?}: {r:?}");
+        }
         // It did not just drive on.
         let cv_r = score(&s, &cv(10.0));
         assert_eq!(cv_r.nc, 0.0);
+    }
+
+    #[test]
+    fn only_the_oracle_pdm_closed_knows_that_a_standing_pedestrian_will_walk() {
+        use crate::pdm_closed::{plan, Forecast};
+        // Standing at the kerb at t, walking into the lane from t = 1 s (its recorded future).
+        let mut s = road(10.0);
+        let mut p = vulnerable(1, AgentClass::Pedestrian, 25.0, -3.0, 0.0, 0.0);
+        for (k, st) in p.future.iter_mut().enumerate() {
+            let walked = 1.6 * ((k + 1) as f64 * 0.1 - 1.0).max(0.0);
+            st.pose.y = -3.0 + walked;
+            st.velocity = [0.0, if walked > 0.0 { 1.6 } else { 0.0 }];
+        }
+        s.agents.push(p);
+        assert_eq!(score(&s, &plan(&s, Forecast::Oracle).unwrap()).nc, 1.0);
+        let honest = plan(&s, Forecast::ConstantVelocity).unwrap();
+        assert!(
+            honest.speeds.last().is_some_and(|&v| v > 5.0),
+            "the forecast has the pedestrian standing: PDM-Closed drives on"
+        );
     }
 
     #[test]
