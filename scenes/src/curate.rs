@@ -1,0 +1,230 @@
+//! NAVSIM-style curation of a split: the scenes that constant velocity already solves
+//! (PDMS ≥ 0.8) are dropped, and so are those the expert fails (PDMS < 0.8), so that what
+//! remains needs a planner that looks at its surroundings and is solvable by the log.
+
+use crate::baselines::{constant_velocity, expert};
+use crate::error::SceneError;
+use crate::scene::SceneTag;
+use crate::score::PdmScorer;
+use crate::shard::{Dataset, ShardWriter, EXTENSION, SCENES_PER_SHARD};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// The thresholds (NAVSIM's navtest: 0.8 both).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct CurationRule {
+    /// Scenes where constant velocity scores at least this are dropped as easy.
+    pub max_constant_velocity: f64,
+    /// Scenes where the expert scores less than this are dropped as unsolved.
+    pub min_expert: f64,
+}
+
+impl Default for CurationRule {
+    fn default() -> Self {
+        CurationRule {
+            max_constant_velocity: 0.8,
+            min_expert: 0.8,
+        }
+    }
+}
+
+/// Why a scene was dropped, or that it was kept.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Verdict {
+    Kept,
+    /// Constant velocity scores ≥ the rule's maximum.
+    ConstantVelocitySolves,
+    /// The expert scores < the rule's minimum.
+    ExpertFails,
+}
+
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct CurationReport {
+    pub source: PathBuf,
+    pub rule: CurationRule,
+    pub scenes: usize,
+    pub kept: usize,
+    pub dropped_constant_velocity_solves: usize,
+    pub dropped_expert_fails: usize,
+    /// Scenes carrying each tag, and how many of them were kept.
+    pub tags: BTreeMap<String, (usize, usize)>,
+    /// Mean PDMS of constant velocity and of the expert on the kept scenes.
+    pub kept_constant_velocity_pdms: f64,
+    pub kept_expert_pdms: f64,
+    pub files: Vec<PathBuf>,
+}
+
+/// The verdict on one scene, and the two scores it rests on (constant velocity, expert).
+pub fn judge(scene: &crate::Scene, scorer: &PdmScorer, rule: &CurationRule) -> Result<(Verdict, f64, f64), SceneError> {
+    let prepared = scorer.prepare(scene)?;
+    let horizon = scorer.config.horizon;
+    let cv = prepared.score(&constant_velocity(scene, horizon))?.pdms;
+    let ex = prepared.score(&expert(scene, horizon)?)?.pdms;
+    let verdict = if cv >= rule.max_constant_velocity {
+        Verdict::ConstantVelocitySolves
+    } else if ex < rule.min_expert {
+        Verdict::ExpertFails
+    } else {
+        Verdict::Kept
+    };
+    Ok((verdict, cv, ex))
+}
+
+/// Curates `source` into `out` (shards marked curated, of the source's split and world), in
+/// parallel on rayon's pool; `progress` gets the number of scenes judged so far. `out` must
+/// not hold shards already.
+pub fn curate(
+    source: &Dataset,
+    out: &Path,
+    rule: &CurationRule,
+    progress: &(dyn Fn(u64) + Sync),
+) -> Result<CurationReport, SceneError> {
+    use rayon::prelude::*;
+    std::fs::create_dir_all(out).map_err(|e| SceneError::io(out, e))?;
+    let existing = std::fs::read_dir(out)
+        .map_err(|e| SceneError::io(out, e))?
+        .filter_map(|e| e.ok())
+        .any(|e| e.path().extension().is_some_and(|x| x == EXTENSION));
+    if existing {
+        return Err(SceneError::shard(
+            out,
+            "already holds shards: curate into an empty folder".to_string(),
+        ));
+    }
+    let scorer = PdmScorer::default();
+    let done = std::sync::atomic::AtomicU64::new(0);
+    let header = source.shards()[0].header;
+    let mut report = CurationReport {
+        source: source.dir().to_path_buf(),
+        rule: *rule,
+        scenes: source.len(),
+        kept: 0,
+        dropped_constant_velocity_solves: 0,
+        dropped_expert_fails: 0,
+        tags: BTreeMap::new(),
+        kept_constant_velocity_pdms: 0.0,
+        kept_expert_pdms: 0.0,
+        files: vec![],
+    };
+    let mut writer: Option<ShardWriter> = None;
+    for start in (0..source.len()).step_by(SCENES_PER_SHARD) {
+        let end = (start + SCENES_PER_SHARD).min(source.len());
+        let judged = (start..end)
+            .into_par_iter()
+            .map(|i| {
+                let scene = source.get(i)?;
+                let (verdict, cv, ex) = judge(&scene, &scorer, rule)?;
+                progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
+                Ok((scene, verdict, cv, ex))
+            })
+            .collect::<Result<Vec<_>, SceneError>>()?;
+        for (scene, verdict, cv, ex) in judged {
+            for tag in &scene.tags {
+                let e = report.tags.entry(tag_name(*tag)).or_default();
+                e.0 += 1;
+                e.1 += usize::from(verdict == Verdict::Kept);
+            }
+            match verdict {
+                Verdict::ConstantVelocitySolves => report.dropped_constant_velocity_solves += 1,
+                Verdict::ExpertFails => report.dropped_expert_fails += 1,
+                Verdict::Kept => {
+                    if writer.as_ref().is_none_or(|_| report.kept % SCENES_PER_SHARD == 0) {
+                        if let Some(w) = writer.take() {
+                            report.files.push(w.finish()?);
+                        }
+                        let k = report.kept / SCENES_PER_SHARD;
+                        let path = out.join(format!("{}-curated-{k:05}.{EXTENSION}", header.split.name()));
+                        let mut w = ShardWriter::create(&path, header.split, header.seed, report.kept as u64)?;
+                        w.set_origin(header.world, true);
+                        writer = Some(w);
+                    }
+                    if let Some(w) = writer.as_mut() {
+                        w.push(&scene)?;
+                    }
+                    report.kept += 1;
+                    report.kept_constant_velocity_pdms += cv;
+                    report.kept_expert_pdms += ex;
+                }
+            }
+        }
+    }
+    if let Some(w) = writer.take() {
+        report.files.push(w.finish()?);
+    }
+    if report.kept > 0 {
+        report.kept_constant_velocity_pdms /= report.kept as f64;
+        report.kept_expert_pdms /= report.kept as f64;
+    }
+    let json = serde_json::to_string_pretty(&report).map_err(|e| SceneError::Config(e.to_string()))?;
+    let summary = out.join("curation.json");
+    std::fs::write(&summary, json).map_err(|e| SceneError::io(&summary, e))?;
+    Ok(report)
+}
+
+fn tag_name(tag: SceneTag) -> String {
+    tag.name().to_string()
+}
+
+impl CurationReport {
+    /// How many remain and why the others were dropped, as Markdown.
+    pub fn table(&self) -> String {
+        let pct = |n: usize| 100.0 * n as f64 / self.scenes.max(1) as f64;
+        let mut s = format!(
+            "| scenes | kept | constant velocity ≥ {} | expert < {} |\n| --- | --- | --- | --- |\n| {} | {} ({:.1} %) | {} ({:.1} %) | {} ({:.1} %) |\n\n",
+            self.rule.max_constant_velocity,
+            self.rule.min_expert,
+            self.scenes,
+            self.kept,
+            pct(self.kept),
+            self.dropped_constant_velocity_solves,
+            pct(self.dropped_constant_velocity_solves),
+            self.dropped_expert_fails,
+            pct(self.dropped_expert_fails)
+        );
+        s.push_str("| tag | scenes | kept |\n| --- | --- | --- |\n");
+        for (tag, (n, kept)) in &self.tags {
+            s.push_str(&format!("| {tag} | {n} | {kept} |\n"));
+        }
+        s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::shard::{generate_shards, Split};
+
+    #[test]
+    fn the_curated_split_holds_exactly_the_scenes_that_need_a_planner() {
+        let dir = tempfile::tempdir().unwrap();
+        let src = dir.path().join("src");
+        generate_shards(&src, Split::Val, 60, 2, &crate::GenConfig::default(), &|_| {}).unwrap();
+        let ds = Dataset::open(&src).unwrap();
+        let out = dir.path().join("curated");
+        let rule = CurationRule::default();
+        let report = curate(&ds, &out, &rule, &|_| {}).unwrap();
+        assert_eq!(
+            report.kept + report.dropped_constant_velocity_solves + report.dropped_expert_fails,
+            60
+        );
+        assert!(
+            report.kept > 0 && report.dropped_constant_velocity_solves > 0,
+            "{report:?}"
+        );
+        let curated = Dataset::open(&out).unwrap();
+        assert!(curated.curated());
+        assert_eq!(curated.world(), ds.world());
+        assert_eq!(curated.len(), report.kept);
+        let scorer = PdmScorer::default();
+        for scene in curated.iter() {
+            let (verdict, cv, ex) = judge(&scene.unwrap(), &scorer, &rule).unwrap();
+            assert_eq!(verdict, Verdict::Kept);
+            assert!(cv < 0.8 && ex >= 0.8);
+        }
+        assert!(out.join("curation.json").exists());
+        // A second run into the same folder is refused rather than mixed in.
+        assert!(curate(&ds, &out, &rule, &|_| {}).is_err());
+    }
+}
