@@ -4,7 +4,10 @@
 //! (y = +range), columns go right. So the raster looks like a map with the ego's forward up.
 //! Channel 0 counts points above `height_split` (obstacles), channel 1 points at or below it
 //! (ground returns); with `intensity_channel`, channel 2 holds the mean intensity of the ground
-//! returns (lane markings are bright). Counts are capped at `max_points_per_pixel` and divided by it.
+//! returns (lane markings are bright); with `past_sweep`, the last channel counts the obstacle
+//! points of a sweep that many seconds before t, moved into the ego frame at t (so a standing
+//! car is where it is now, and a moving one is behind its present returns: the raster shows
+//! motion). Counts are capped at `max_points_per_pixel` and divided by it.
 
 use serde::{Deserialize, Serialize};
 
@@ -31,6 +34,10 @@ pub struct BevConfig {
     /// Per-pixel cap of the point counts.
     pub max_points_per_pixel: u32,
     pub intensity_channel: bool,
+    /// The age (s) of the earlier sweep whose obstacle returns make the last channel; `None`:
+    /// one sweep only. Absent from manifests written before it existed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub past_sweep: Option<f64>,
 }
 
 impl Default for BevConfig {
@@ -43,17 +50,14 @@ impl Default for BevConfig {
             min_height: -1.0,
             max_points_per_pixel: 5,
             intensity_channel: false,
+            past_sweep: None,
         }
     }
 }
 
 impl BevConfig {
     pub fn channels(&self) -> usize {
-        if self.intensity_channel {
-            3
-        } else {
-            2
-        }
+        2 + usize::from(self.intensity_channel) + usize::from(self.past_sweep.is_some())
     }
 
     /// Half the side length, in metres.
@@ -81,6 +85,9 @@ impl BevConfig {
         }
         if !(self.min_height < self.height_split && self.height_split < self.max_height) {
             return Err("BEV heights must satisfy min_height < height_split < max_height".into());
+        }
+        if self.past_sweep.is_some_and(|dt| !(dt > 0.0 && dt <= 2.0)) {
+            return Err("BEV past_sweep must be in (0, 2] seconds".into());
         }
         Ok(())
     }
@@ -115,23 +122,47 @@ impl BevRaster {
     }
 }
 
-/// Builds the raster from points in the ego frame. Non-finite points are dropped.
+/// The (row, column) of a point the raster counts, and whether it is a ground return.
+fn bin(p: &LidarPoint, cfg: &BevConfig) -> Option<(usize, usize, bool)> {
+    if !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()) || p.z > cfg.max_height || p.z < cfg.min_height {
+        return None;
+    }
+    let (row, col) = cfg.cell(p.x as f64, p.y as f64)?;
+    Some((row, col, p.z <= cfg.height_split))
+}
+
+/// Builds the raster from the points of the sweep at t and, for a config with `past_sweep`,
+/// of the earlier one (`past`, already in the ego frame at t). Non-finite points are dropped.
+pub fn build_bev_with_past(points: &[LidarPoint], past: &[LidarPoint], cfg: &BevConfig) -> BevRaster {
+    let mut bev = build_bev(points, cfg);
+    if cfg.past_sweep.is_some() {
+        let n = cfg.size;
+        let mut counts = vec![0u32; n * n];
+        for (row, col, ground) in past.iter().filter_map(|p| bin(p, cfg)) {
+            if !ground {
+                counts[row * n + col] += 1;
+            }
+        }
+        let cap = cfg.max_points_per_pixel;
+        let start = (cfg.channels() - 1) * n * n;
+        for (v, c) in bev.data[start..].iter_mut().zip(counts) {
+            *v = c.min(cap) as f32 / cap as f32;
+        }
+    }
+    bev
+}
+
+/// Builds the raster from points in the ego frame (with `past_sweep`, its last channel is
+/// empty: see [`build_bev_with_past`]). Non-finite points are dropped.
 pub fn build_bev(points: &[LidarPoint], cfg: &BevConfig) -> BevRaster {
     let n = cfg.size;
     let plane = n * n;
     let mut counts = vec![0u32; 2 * plane];
     let mut intensity_sum = vec![0f32; if cfg.intensity_channel { plane } else { 0 }];
     for p in points {
-        if !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()) {
-            continue;
-        }
-        if p.z > cfg.max_height || p.z < cfg.min_height {
-            continue;
-        }
-        let Some((row, col)) = cfg.cell(p.x as f64, p.y as f64) else {
+        let Some((row, col, ground)) = bin(p, cfg) else {
             continue;
         };
-        let ground = p.z <= cfg.height_split;
         let idx = if ground { plane } else { 0 } + row * n + col;
         counts[idx] += 1;
         if ground && cfg.intensity_channel && p.intensity.is_finite() {
@@ -151,6 +182,7 @@ pub fn build_bev(points: &[LidarPoint], cfg: &BevConfig) -> BevRaster {
             }
         }));
     }
+    data.resize(cfg.channels() * plane, 0.0);
     BevRaster {
         channels: cfg.channels(),
         size: n,
@@ -208,6 +240,40 @@ mod tests {
             &cfg,
         );
         assert!(bev.data.iter().all(|&v| v == 0.0));
+    }
+
+    #[test]
+    fn the_past_sweep_is_the_last_channel_and_counts_obstacles_only() {
+        let cfg = BevConfig {
+            size: 4,
+            resolution: 1.0,
+            intensity_channel: true,
+            past_sweep: Some(0.5),
+            ..Default::default()
+        };
+        assert_eq!(cfg.channels(), 4);
+        let now = [pt(0.5, 0.5, 1.0)];
+        let past = [pt(1.5, 0.5, 1.0), pt(1.5, 0.5, 0.0)];
+        let bev = build_bev_with_past(&now, &past, &cfg);
+        assert_eq!(bev.shape(), [4, 4, 4]);
+        assert_eq!(bev.get(0, 1, 1), 0.2);
+        assert_eq!(bev.get(3, 0, 1), 0.2, "the past obstacle return");
+        assert_eq!(
+            bev.data[3 * 16..].iter().filter(|&&v| v > 0.0).count(),
+            1,
+            "no ground in it"
+        );
+        assert!(build_bev(&now, &cfg).data[3 * 16..].iter().all(|&v| v == 0.0));
+        assert!(BevConfig {
+            past_sweep: Some(0.0),
+            ..cfg.clone()
+        }
+        .validate()
+        .is_err());
+        // Configs written before the field read as one sweep and write back without it.
+        let old = serde_json::to_string(&BevConfig::default()).unwrap();
+        assert!(!old.contains("past_sweep"));
+        assert_eq!(serde_json::from_str::<BevConfig>(&old).unwrap().past_sweep, None);
     }
 
     #[test]

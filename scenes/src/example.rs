@@ -21,6 +21,13 @@ pub struct ExampleConfig {
     pub seg_target: bool,
     /// Render the camera image (three front views concatenated).
     pub camera: Option<crate::camera::CameraRenderConfig>,
+    /// Render the sensors; false (a model that sees only its status): the BEV is all zeros.
+    #[serde(default = "render_sensors")]
+    pub sensors: bool,
+}
+
+fn render_sensors() -> bool {
+    true
 }
 
 impl Default for ExampleConfig {
@@ -33,6 +40,7 @@ impl Default for ExampleConfig {
             bins: ActionBins::default(),
             seg_target: true,
             camera: None,
+            sensors: true,
         }
     }
 }
@@ -136,9 +144,17 @@ pub fn seg_target(scene: &Scene, bev: &BevConfig) -> Vec<u8> {
     g.data
 }
 
-/// Renders the LiDAR sweep and rasterises it with `tisa_core::bev::build_bev`.
+/// Renders the LiDAR sweep (and, for a BEV with `past_sweep`, the earlier sweep's obstacle
+/// returns from the scene's histories) and rasterises them with `tisa_core::bev`.
 pub fn lidar_bev(scene: &Scene, cfg: &ExampleConfig) -> tisa_core::BevRaster {
-    bev::build_bev(&lidar::render(scene, &cfg.lidar), &cfg.bev)
+    if !cfg.sensors {
+        return bev::build_bev(&[], &cfg.bev);
+    }
+    let now = lidar::render(scene, &cfg.lidar);
+    match cfg.bev.past_sweep {
+        Some(age) => bev::build_bev_with_past(&now, &lidar::render_past_obstacles(scene, &cfg.lidar, age), &cfg.bev),
+        None => bev::build_bev(&now, &cfg.bev),
+    }
 }
 
 /// Builds the training example of `scene`.
@@ -205,6 +221,53 @@ mod tests {
             }
         }
         assert!(peds > 0 && cycs > 0, "{peds} pedestrians, {cycs} cyclists in 40 scenes");
+    }
+
+    #[test]
+    fn the_past_sweep_shows_a_moving_car_behind_itself_and_a_standing_one_in_place() {
+        use crate::probe::{Body, Road};
+        use crate::scene::Layout;
+        let road = Road::new(Layout::Straight, 1);
+        let route = *road.ego_routes().last().unwrap();
+        let path = road.path(route).clone();
+        let cfg = ExampleConfig {
+            bev: BevConfig {
+                size: 128,
+                resolution: 0.5,
+                past_sweep: Some(1.0),
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        // The ego at 10 m/s; a car 25 m ahead, standing or driving away at 10 m/s.
+        let centre_of_mass = |bev: &tisa_core::BevRaster, channel: usize| {
+            let (mut w, mut x) = (0.0, 0.0);
+            for row in 0..bev.size {
+                for col in 0..bev.size {
+                    let v = bev.get(channel, row, col) as f64;
+                    let (cx, cy) = cfg.bev.cell_center(row, col);
+                    if v > 0.0 && cx > 10.0 && cy.abs() < 3.0 {
+                        w += v;
+                        x += v * cx;
+                    }
+                }
+            }
+            x / w
+        };
+        for (v_car, shift) in [(0.0, 0.0), (10.0, 10.0)] {
+            let mut scene = road.scene(5, route, 110.0, 10.0);
+            let s_car = 110.0 + 25.0;
+            scene.agents.push(crate::probe::agent(1, Body::CAR, false, |t| {
+                crate::probe::on_path(&path, s_car + v_car * t, 0.0, v_car)
+            }));
+            let bev = lidar_bev(&scene, &cfg);
+            assert_eq!(bev.channels, 3);
+            let moved = centre_of_mass(&bev, 0) - centre_of_mass(&bev, 2);
+            assert!(
+                (moved - shift).abs() < 1.5,
+                "car at {v_car} m/s: returns moved {moved} m in 1 s"
+            );
+        }
     }
 
     #[test]

@@ -4,12 +4,12 @@
 //! ego frame (z above the ground at the ego), ready for `tisa_core::bev::build_bev`.
 
 use crate::raster::{ground_grid, EgoGrid, GROUND_CROSSWALK, GROUND_MARKING, GROUND_OFFROAD};
-use crate::scene::{AgentClass, Scene};
+use crate::scene::{Agent, AgentClass, Scene, TrackState, SCENE_DT};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
-use tisa_core::LidarPoint;
+use tisa_core::{LidarPoint, Pose2};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LidarConfig {
@@ -84,13 +84,25 @@ pub(crate) struct RayBox {
 }
 
 pub(crate) fn boxes(scene: &Scene, mount: [f64; 3], max_range: f64) -> Vec<RayBox> {
-    let ego = scene.ego.pose;
+    boxes_seen_from(
+        &scene.ego.pose,
+        scene.agents.iter().map(|a| (a, a.state.pose)),
+        mount,
+        max_range,
+    )
+}
+
+/// The boxes of `agents` at the given box-centre poses, seen from an ego at `ego`.
+fn boxes_seen_from<'a>(
+    ego: &Pose2,
+    agents: impl Iterator<Item = (&'a Agent, Pose2)>,
+    mount: [f64; 3],
+    max_range: f64,
+) -> Vec<RayBox> {
     let (mx, my) = (mount[0], mount[1]);
-    scene
-        .agents
-        .iter()
-        .filter_map(|a| {
-            let c = ego.relative(&a.state.pose);
+    agents
+        .filter_map(|(a, pose)| {
+            let c = ego.relative(&pose);
             let (dx, dy) = (c.x - mx, c.y - my);
             let r = dx.hypot(dy);
             let radius = 0.5 * a.length.hypot(a.width);
@@ -264,6 +276,95 @@ pub fn render(scene: &Scene, cfg: &LidarConfig) -> Vec<LidarPoint> {
                 y: p[1] as f32,
                 z: p[2] as f32,
                 intensity: (intensity + jitter).clamp(0.0, 1.0),
+            });
+        }
+    }
+    points
+}
+
+/// The state `age` s before t of a track whose present is `now` and whose history (oldest
+/// first, at 0.1 s) is `history`; where the history is shorter, `now` moved back at its
+/// velocity (a caller's scene may carry no history).
+fn state_before(now: &TrackState, history: &[TrackState], age: f64) -> TrackState {
+    let k = (age / SCENE_DT).round() as usize;
+    if k == 0 {
+        return *now;
+    }
+    if k <= history.len() {
+        return history[history.len() - k];
+    }
+    let mut s = *now;
+    s.pose.x -= now.velocity[0] * age;
+    s.pose.y -= now.velocity[1] * age;
+    s
+}
+
+/// The ego's rear-axle pose `age` s before t.
+pub fn ego_pose_before(scene: &Scene, age: f64) -> Pose2 {
+    let e = &scene.ego;
+    let (sn, cs) = e.pose.heading.sin_cos();
+    let (vx, vy) = (e.velocity[0], e.velocity[1]);
+    let now = TrackState {
+        pose: e.pose,
+        velocity: [vx * cs - vy * sn, vx * sn + vy * cs],
+    };
+    state_before(&now, &e.history, age).pose
+}
+
+/// An agent's box-centre pose `age` s before t.
+pub fn agent_pose_before(agent: &Agent, age: f64) -> Pose2 {
+    state_before(&agent.state, &agent.history, age).pose
+}
+
+/// The obstacle returns of the sweep `age` s before t, in the ego frame at t: rays from where
+/// the ego was then against the agents' boxes where they were then. Only the obstacle channel
+/// reads them, so the ground is a flat road that ends rays, without kerbs or markings.
+pub fn render_past_obstacles(scene: &Scene, cfg: &LidarConfig, age: f64) -> Vec<LidarPoint> {
+    let then = ego_pose_before(scene, age);
+    let boxes = boxes_seen_from(
+        &then,
+        scene.agents.iter().map(|a| (a, agent_pose_before(a, age))),
+        cfg.mount,
+        cfg.max_range,
+    );
+    let to_now = scene.ego.pose.relative(&then);
+    let (sn, cs) = to_now.heading.sin_cos();
+    let mut rng = ChaCha8Rng::seed_from_u64(scene.id ^ 0x9A57_5EED_0000_0001);
+    let o = cfg.mount;
+    let mut points = vec![];
+    for i in 0..cfg.azimuth_steps {
+        let az = -PI + (i as f64 + 0.5) * 2.0 * PI / cfg.azimuth_steps as f64;
+        let candidates: Vec<&RayBox> = boxes.iter().filter(|b| b.may_hit(az)).collect();
+        if candidates.is_empty() {
+            continue;
+        }
+        let (sa, ca) = az.sin_cos();
+        for b in 0..cfg.beams {
+            let u = if cfg.beams > 1 {
+                b as f64 / (cfg.beams - 1) as f64
+            } else {
+                0.5
+            };
+            let el = (cfg.elevation_min_deg + u * (cfg.elevation_max_deg - cfg.elevation_min_deg)).to_radians();
+            let (se, ce) = el.sin_cos();
+            let d = [ce * ca, ce * sa, se];
+            let ground = if d[2] < -1e-6 { -o[2] / d[2] } else { f64::INFINITY };
+            let hit = candidates
+                .iter()
+                .filter_map(|bx| hit_box(bx, o, d).map(|(t, _)| (t, bx.intensity)))
+                .filter(|&(t, _)| t < ground)
+                .min_by(|a, b| a.0.total_cmp(&b.0));
+            let noise: f64 = rng.random_range(-1.0..1.0) * cfg.range_noise;
+            let drop = rng.random::<f64>() < cfg.dropout;
+            let Some((t, intensity)) = hit.filter(|&(t, _)| !drop && t <= cfg.max_range) else {
+                continue;
+            };
+            let p = along(o, d, t + noise);
+            points.push(LidarPoint {
+                x: (to_now.x + cs * p[0] - sn * p[1]) as f32,
+                y: (to_now.y + sn * p[0] + cs * p[1]) as f32,
+                z: p[2] as f32,
+                intensity,
             });
         }
     }
