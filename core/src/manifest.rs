@@ -93,6 +93,11 @@ pub struct ModelConfig {
     pub state_scale: [f32; 4],
     /// Divisors applied to the status vector (command one-hot, velocity, acceleration).
     pub status_scale: [f32; 8],
+    /// The ego-status baseline: no sensors reach the model; Env_t is the learned positional
+    /// tokens alone, so the plan is a function of the status vector (and the same decoder).
+    /// Absent in configs written before it.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub status_only: bool,
 }
 
 impl ModelConfig {
@@ -140,6 +145,9 @@ impl ModelConfig {
         }
         if self.decoder_layers == 0 || self.horizon.steps == 0 {
             return Err("decoder_layers and horizon.steps must be positive".into());
+        }
+        if self.status_only && (self.map_segmentation || self.detection || self.camera.is_some()) {
+            return Err("a status-only model has no sensors: no map segmentation, detection or camera".into());
         }
         self.bev.validate()
     }

@@ -128,6 +128,13 @@ pub fn export_model(model: &TisaPlanner, out_dir: &Path, opts: &ExportOptions) -
     let started = Instant::now();
     let progress = Progress(opts.progress);
     let cfg = model.config().clone();
+    if cfg.status_only {
+        return Err(ExportError::Config(
+            "a status-only model is the evaluation baseline that sees no sensors; it is scored with \
+             `trainer eval`, and has no graphs to serve"
+                .into(),
+        ));
+    }
     progress.say(&format!(
         "building the graphs ({} preset, opset {})",
         cfg.preset, opts.opset

@@ -7,6 +7,7 @@
 pub mod baselines;
 pub mod camera;
 pub mod codec;
+pub mod curate;
 pub mod error;
 pub mod example;
 pub mod generate;
@@ -15,6 +16,7 @@ pub mod layouts;
 pub mod lidar;
 pub mod pdm_closed;
 pub mod picture;
+pub mod probe;
 pub mod raster;
 pub mod savgol;
 pub mod scene;

@@ -34,6 +34,9 @@ enum Cmd {
         /// Worker threads (default: all cores).
         #[arg(long)]
         threads: Option<usize>,
+        /// World version: 4 (default) adds reaction scenes (stopped and braking leads) to 3.
+        #[arg(long, default_value_t = tisa_scenes::generate::WORLD_VERSION)]
+        world: u8,
     },
     /// Counts by layout, command, speed, agents, classes and tags, and how many segments label inference filters.
     Stats {
@@ -52,9 +55,38 @@ enum Cmd {
         /// Score only the first N scenes.
         #[arg(long)]
         limit: Option<usize>,
+        /// The PDM-Closed that normalises EP: `pdm-closed` (NAVSIM's, constant-velocity
+        /// forecasts) or `pdm-closed-oracle` (the true futures; this project's before).
+        #[arg(long, value_enum, default_value = "pdm-closed")]
+        reference: Reference,
         /// Print one JSON object as the last line.
         #[arg(long)]
         json: bool,
+    },
+    /// Reaction probes on a baseline planner: each family's reaction rate, false stops and how
+    /// far the plan moves when the thing is removed.
+    Probe {
+        #[arg(long, value_enum)]
+        planner: tisa_scenes::baselines::Planner,
+        /// The full set (the report's); by default the small one the tests run.
+        #[arg(long)]
+        full: bool,
+        /// Print the families as one JSON object as the last line.
+        #[arg(long)]
+        json: bool,
+    },
+    /// NAVSIM-style curation: keep the scenes constant velocity does not solve (PDMS < 0.8)
+    /// and the expert does (≥ 0.8); writes curated shards and `curation.json` into `--out`.
+    Curate {
+        #[arg(long)]
+        data: PathBuf,
+        /// An empty folder for the curated split.
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, default_value_t = 0.8)]
+        max_constant_velocity: f64,
+        #[arg(long, default_value_t = 0.8)]
+        min_expert: f64,
     },
     /// Draw one scene: BEV map with agents and futures, LiDAR raster, camera image, side by side.
     Show {
@@ -88,6 +120,7 @@ fn main() -> Result<()> {
             count,
             seed,
             threads,
+            world,
         } => {
             if let Some(t) = threads {
                 rayon::ThreadPoolBuilder::new()
@@ -104,10 +137,8 @@ fn main() -> Result<()> {
                     .context("progress style")?,
             );
             let start = std::time::Instant::now();
-            let generated =
-                shard::generate_shards(&out, split, count, seed, &tisa_scenes::GenConfig::default(), &|n| {
-                    bar.set_position(n)
-                })?;
+            let cfg = tisa_scenes::GenConfig::for_version(world).map_err(anyhow::Error::msg)?;
+            let generated = shard::generate_shards(&out, split, count, seed, &cfg, &|n| bar.set_position(n))?;
             bar.finish();
             let files = &generated.files;
             let bytes: u64 = files
@@ -173,8 +204,34 @@ fn main() -> Result<()> {
             data,
             planner,
             limit,
+            reference,
             json,
-        } => score(&data, planner, limit, json)?,
+        } => score(&data, planner, limit, reference.forecast(), json)?,
+        Cmd::Probe { planner, full, json } => probe(planner, full, json)?,
+        Cmd::Curate {
+            data,
+            out,
+            max_constant_velocity,
+            min_expert,
+        } => {
+            let ds = tisa_scenes::Dataset::open(&data)?;
+            let rule = tisa_scenes::curate::CurationRule {
+                max_constant_velocity,
+                min_expert,
+            };
+            let bar = ProgressBar::new(ds.len() as u64);
+            let start = std::time::Instant::now();
+            let report = tisa_scenes::curate::curate(&ds, &out, &rule, &|n| bar.set_position(n))?;
+            bar.finish_and_clear();
+            println!(
+                "curated {} ({} scenes) into {} in {:.1} s\n\n{}",
+                data.display(),
+                report.scenes,
+                out.display(),
+                start.elapsed().as_secs_f64(),
+                report.table()
+            );
+        }
         Cmd::Show { data, index, seed, out } => {
             let scene = load_scene(&data, index, seed)?;
             let cfg = tisa_scenes::ExampleConfig {
@@ -199,16 +256,67 @@ fn main() -> Result<()> {
     Ok(())
 }
 
+/// `scenes probe`: a baseline's plans of every probe case, with and without the thing.
+fn probe(planner: tisa_scenes::baselines::Planner, full: bool, json: bool) -> Result<()> {
+    use rayon::prelude::*;
+    use tisa_scenes::baselines::Planner;
+    use tisa_scenes::probe::{evaluate, probe_set, Size, HORIZON};
+    if planner == Planner::Expert {
+        bail!("probe scenes have no recorded future: the expert has no plan for them");
+    }
+    let cases = probe_set(if full { Size::Full } else { Size::Small });
+    let scorer = tisa_scenes::PdmScorer::default();
+    let plan = |scene: &tisa_scenes::Scene| -> Result<tisa_core::Trajectory> {
+        let prepared = scorer.prepare(scene)?;
+        Ok(tisa_scenes::baselines::plan(planner, scene, &prepared, HORIZON)?)
+    };
+    let start = std::time::Instant::now();
+    let with = cases.par_iter().map(|c| plan(&c.with)).collect::<Result<Vec<_>>>()?;
+    let without = cases.par_iter().map(|c| plan(&c.without)).collect::<Result<Vec<_>>>()?;
+    let report = evaluate(&cases, &with, &without).map_err(anyhow::Error::msg)?;
+    println!(
+        "{} on {} probe cases ({:.1} s)\n\n{}",
+        planner.name(),
+        cases.len(),
+        start.elapsed().as_secs_f64(),
+        report.table()
+    );
+    if json {
+        println!("{}", serde_json::to_string(&report.families)?);
+    }
+    Ok(())
+}
+
+/// The EP reference, as the command line names it.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum Reference {
+    PdmClosed,
+    PdmClosedOracle,
+}
+
+impl Reference {
+    fn forecast(self) -> tisa_scenes::pdm_closed::Forecast {
+        match self {
+            Reference::PdmClosed => tisa_scenes::pdm_closed::Forecast::ConstantVelocity,
+            Reference::PdmClosedOracle => tisa_scenes::pdm_closed::Forecast::Oracle,
+        }
+    }
+}
+
 fn score(
     data: &std::path::Path,
     planner: tisa_scenes::baselines::Planner,
     limit: Option<usize>,
+    reference: tisa_scenes::pdm_closed::Forecast,
     json: bool,
 ) -> Result<()> {
     use rayon::prelude::*;
     let ds = tisa_scenes::Dataset::open(data)?;
     let n = limit.unwrap_or(ds.len()).min(ds.len());
-    let scorer = tisa_scenes::PdmScorer::default();
+    let scorer = tisa_scenes::PdmScorer::new(tisa_scenes::score::PdmConfig {
+        reference,
+        ..Default::default()
+    });
     let bar = ProgressBar::new(n as u64);
     let start = std::time::Instant::now();
     let results: Vec<tisa_scenes::PdmResult> = (0..n)
@@ -224,11 +332,12 @@ fn score(
     bar.finish_and_clear();
     let s = tisa_scenes::PdmSummary::of(&results);
     println!(
-        "{} on {} scenes of {} ({:.1} s)",
+        "{} on {} scenes of {} ({:.1} s), EP reference {:?} PDM-Closed",
         planner.name(),
         s.scenes,
         data.display(),
-        start.elapsed().as_secs_f64()
+        start.elapsed().as_secs_f64(),
+        reference
     );
     println!("| planner | NC | DAC | TTC | C | EP | PDMS |");
     println!("| --- | --- | --- | --- | --- | --- | --- |");

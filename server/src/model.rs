@@ -294,6 +294,7 @@ mod tests {
             horizon: Horizon::default(),
             state_scale: [1.0; 4],
             status_scale: [1.0; 8],
+            status_only: false,
         };
         let names = GraphNames {
             layers: 1,

@@ -36,6 +36,16 @@ pub struct TrainConfig {
     /// those configs read and write back unchanged.
     #[serde(default = "default_det_weight", skip_serializing_if = "is_default_det_weight")]
     pub det_weight: f64,
+    /// The probability that an example's ego velocity and acceleration are zeroed in the
+    /// encoder's status input (the decoder still starts from the true speed): so that the plan
+    /// cannot be read off the ego's own motion and must come from what the sensors show.
+    /// Absent in configs written before it.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub status_dropout: f64,
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 pub const DEFAULT_DET_WEIGHT: f64 = 0.5;
@@ -69,6 +79,9 @@ impl TrainConfig {
         if !(0.0..=1.0).contains(&self.max_warmup_fraction) {
             return Err("max_warmup_fraction must be in [0, 1]".into());
         }
+        if !(0.0..=1.0).contains(&self.status_dropout) {
+            return Err("status_dropout must be in [0, 1]".into());
+        }
         Ok(())
     }
 }
@@ -79,11 +92,11 @@ pub struct Preset {
     pub train: TrainConfig,
 }
 
-pub const PRESET_NAMES: [&str; 3] = ["tiny", "small", "paper"];
+pub const PRESET_NAMES: [&str; 4] = ["tiny", "small", "paper", "ego-mlp"];
 
 #[derive(Debug, thiserror::Error)]
 pub enum PresetError {
-    #[error("unknown preset {0:?}: use tiny, small, paper or the path of a preset JSON file")]
+    #[error("unknown preset {0:?}: use tiny, small, paper, ego-mlp or the path of a preset JSON file")]
     Unknown(String),
     #[error("cannot read preset {path}: {source}")]
     Io { path: String, source: std::io::Error },
@@ -96,6 +109,7 @@ fn builtin(name: &str) -> Option<&'static str> {
         "tiny" => Some(include_str!("../presets/tiny.json")),
         "small" => Some(include_str!("../presets/small.json")),
         "paper" => Some(include_str!("../presets/paper.json")),
+        "ego-mlp" => Some(include_str!("../presets/ego-mlp.json")),
         _ => None,
     }
 }

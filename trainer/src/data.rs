@@ -88,6 +88,7 @@ pub struct BatchStream {
     seed: u64,
     position: DataPosition,
     order: Vec<usize>,
+    status_dropout: f64,
 }
 
 impl BatchStream {
@@ -109,12 +110,32 @@ impl BatchStream {
             seed,
             position: start,
             order,
+            status_dropout: 0.0,
         })
+    }
+
+    /// Zeroes the ego velocity and acceleration of the encoder's status input of each example
+    /// with probability `p`, drawn from the example's place in the data order (so a resumed run
+    /// drops the same ones).
+    pub fn with_status_dropout(mut self, p: f64) -> Self {
+        self.status_dropout = p;
+        self
+    }
+
+    fn drops_status(&self, position: DataPosition) -> bool {
+        if self.status_dropout <= 0.0 {
+            return false;
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(self.seed ^ 0x57a7_05d2_0f00_0001);
+        rng.set_stream(position.epoch);
+        rng.set_word_pos(2 * position.cursor as u128);
+        rng.random::<f64>() < self.status_dropout
     }
 
     pub fn next_batch(&mut self) -> Result<LoadedBatch, DataError> {
         let n = self.source.len();
         let mut examples = Vec::with_capacity(self.batch_size);
+        let mut dropped = Vec::with_capacity(self.batch_size);
         let mut filtered = 0u64;
         let mut since_usable = 0usize;
         while examples.len() < self.batch_size {
@@ -126,6 +147,7 @@ impl BatchStream {
                 self.order = epoch_order(self.seed, self.position.epoch, n);
             }
             let index = self.order[self.position.cursor];
+            let at = self.position;
             self.position.cursor += 1;
             let ex = self.source.example(index)?;
             if ex.labels.is_filtered() {
@@ -137,10 +159,14 @@ impl BatchStream {
                 continue;
             }
             since_usable = 0;
+            dropped.push(self.drops_status(at));
             examples.push(ex);
         }
         let refs: Vec<&Example> = examples.iter().collect();
-        let batch = HostBatch::from_examples(&refs, &self.config)?;
+        let mut batch = HostBatch::from_examples(&refs, &self.config)?;
+        for (row, _) in dropped.iter().enumerate().filter(|(_, d)| **d) {
+            batch.status[row * 8 + 4..row * 8 + 8].fill(0.0);
+        }
         Ok(LoadedBatch {
             batch,
             next: self.position,
@@ -216,5 +242,35 @@ mod tests {
         let loader = Loader::spawn(BatchStream::new(source, cfg, 4, 9, first.next).unwrap(), 2);
         assert_eq!(loader.next().unwrap().batch, second.batch);
         assert_eq!(loader.next().unwrap().batch, third.batch);
+    }
+
+    #[test]
+    fn status_dropout_zeroes_the_ego_motion_of_some_rows_the_same_way_on_resume() {
+        let cfg = Preset::builtin("tiny").unwrap().model;
+        let source: Arc<dyn ExampleSource> = Arc::new(InMemory(synthetic::examples(&cfg, 0, 40)));
+        let stream = |start| {
+            BatchStream::new(source.clone(), cfg.clone(), 20, 9, start)
+                .unwrap()
+                .with_status_dropout(0.5)
+        };
+        let plain = BatchStream::new(source.clone(), cfg.clone(), 20, 9, DataPosition::default())
+            .unwrap()
+            .next_batch()
+            .unwrap();
+        let mut a = stream(DataPosition::default());
+        let first = a.next_batch().unwrap();
+        let second = a.next_batch().unwrap();
+        let rows = |b: &HostBatch| b.status.chunks(8).map(|r| r.to_vec()).collect::<Vec<_>>();
+        let zeroed = rows(&first.batch)
+            .iter()
+            .filter(|r| r[4..].iter().all(|v| *v == 0.0))
+            .count();
+        assert!((4..=16).contains(&zeroed), "{zeroed} of 20 rows dropped at p = 0.5");
+        // Only the encoder's status changes: the command and the decoder's states stay.
+        for (d, p) in rows(&first.batch).iter().zip(rows(&plain.batch)) {
+            assert_eq!(d[..4], p[..4]);
+        }
+        assert_eq!(first.batch.states, plain.batch.states);
+        assert_eq!(stream(first.next).next_batch().unwrap().batch, second.batch);
     }
 }

@@ -18,6 +18,7 @@ pub mod model;
 pub mod pictures;
 pub mod prefs;
 pub mod probe;
+pub mod reaction_probes;
 pub mod scenes_source;
 pub mod schedule;
 pub mod set_loss;

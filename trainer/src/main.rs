@@ -31,7 +31,7 @@ struct Cli {
 enum Cmd {
     /// Imitation training; resumes from the run's last checkpoint by itself.
     Train {
-        /// tiny, small, paper, or the path of a preset JSON file.
+        /// tiny, small, paper, ego-mlp, or the path of a preset JSON file.
         #[arg(long)]
         preset: String,
         /// A `scenes generate` output directory (the train split).
@@ -189,6 +189,22 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// Reaction probes (stopped car, braking lead, pedestrian, parked car, crossing traffic,
+    /// lane end), each with and without the thing: reaction rate, false stops, how far the
+    /// plan moves when the thing is removed.
+    Probe {
+        #[arg(long)]
+        checkpoint: PathBuf,
+        /// The full set (the report's); by default the small one the tests run.
+        #[arg(long)]
+        full: bool,
+        /// Write every case's result as JSON here.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Print the report as one JSON object as the last line.
+        #[arg(long)]
+        json: bool,
+    },
     /// What a preference directory holds and which pairs it gives.
     PrefsStats {
         #[arg(long)]
@@ -213,6 +229,31 @@ fn run_and_scenes(run: &Path, dir: &Path, split: Option<&str>) -> Result<(RunCon
     let config = read_run_config(run)?;
     let source = open_scenes(dir, &config.model, split)?;
     Ok((config, source))
+}
+
+/// `trainer probe`.
+fn probe(checkpoint: &Path, full: bool, out: Option<&Path>, json: bool) -> Result<()> {
+    use tisa_scenes::probe::{probe_set, Size};
+    let (_, model) = tisa_trainer::checkpoint::load_model(checkpoint)?;
+    let cases = probe_set(if full { Size::Full } else { Size::Small });
+    let start = std::time::Instant::now();
+    let report = tisa_trainer::reaction_probes::probe_model(&model, &cases, 32)?;
+    eprintln!(
+        "{}: {} probe cases, {} plans in {:.1} s\n\n{}",
+        checkpoint.display(),
+        cases.len(),
+        2 * cases.len(),
+        start.elapsed().as_secs_f64(),
+        report.table()
+    );
+    if let Some(path) = out {
+        std::fs::write(path, serde_json::to_string_pretty(&report)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    if json {
+        println!("{}", serde_json::to_string(&report.families)?);
+    }
+    Ok(())
 }
 
 fn main() -> Result<()> {
@@ -419,6 +460,12 @@ fn main() -> Result<()> {
                 println!("{}", serde_json::to_string(&probe)?);
             }
         }
+        Cmd::Probe {
+            checkpoint,
+            full,
+            out,
+            json,
+        } => probe(&checkpoint, full, out.as_deref(), json)?,
         Cmd::PrefsStats { prefs, json } => {
             let (_, records) = read_prefs(&prefs)?;
             let summary = PrefsSummary::of(&records, &SelectConfig::default());

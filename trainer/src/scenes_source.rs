@@ -30,6 +30,7 @@ pub fn example_config(model: &ModelConfig) -> ExampleConfig {
         },
         seg_target: model.map_segmentation,
         camera,
+        sensors: !model.status_only,
         ..ExampleConfig::default()
     }
 }

@@ -180,14 +180,17 @@ impl TisaPlanner {
         x.reshape([b, d, h * w]).swap_dims(1, 2) + pos.val().unsqueeze_dim(0)
     }
 
-    /// The encoder and the BEV feature map (for the auxiliary heads).
-    pub fn encode_with_features(
-        &self,
-        bev: Tensor<4>,
-        status: Tensor<2>,
-        camera: Option<Tensor<4>>,
-    ) -> (EncoderOut, Tensor<4>) {
-        let [b, _] = status.dims();
+    /// Env_t of `bev` (+ `camera`): the sensor tokens, and the BEV feature map for the
+    /// auxiliary heads; for a status-only model, the learned positional tokens alone (no
+    /// sensor reaches it) and no feature map.
+    fn environment(&self, bev: Tensor<4>, camera: Option<Tensor<4>>) -> (Tensor<3>, Option<Tensor<4>>) {
+        if self.config.status_only {
+            let [b, ..] = bev.dims();
+            return (
+                self.bev_pos.val().unsqueeze_dim::<3>(0).expand([b as i64, -1, -1]),
+                None,
+            );
+        }
         let features = self.bev_backbone.forward(bev);
         let mut env = Self::tokens(&self.bev_proj, &self.bev_pos, features.clone());
         if let (Some(bb), Some(proj), Some(pos), Some(cam)) =
@@ -196,6 +199,18 @@ impl TisaPlanner {
             let cam_tokens = Self::tokens(proj, pos, bb.forward(cam));
             env = Tensor::cat(vec![env, cam_tokens], 1);
         }
+        (env, Some(features))
+    }
+
+    /// The encoder and the BEV feature map (for the auxiliary heads; `None` without sensors).
+    pub fn encode_with_features(
+        &self,
+        bev: Tensor<4>,
+        status: Tensor<2>,
+        camera: Option<Tensor<4>>,
+    ) -> (EncoderOut, Option<Tensor<4>>) {
+        let [b, _] = status.dims();
+        let (env, features) = self.environment(bev, camera);
         let cmd = self
             .cmd_embed
             .forward(status.clone().slice([0..b, 0..4]))
@@ -267,8 +282,8 @@ impl TisaPlanner {
     }
 
     /// The map-segmentation logits [B, seg_classes, h, w] of the BEV feature map, if the head is on.
-    pub fn segmentation(&self, features: Tensor<4>) -> Option<Tensor<4>> {
-        self.seg_head.as_ref().map(|head| head.forward(features))
+    pub fn segmentation(&self, features: Option<Tensor<4>>) -> Option<Tensor<4>> {
+        self.seg_head.as_ref().zip(features).map(|(head, f)| head.forward(f))
     }
 
     /// The detection head's boxes and class logits over Env_t, if the head is on.

@@ -274,3 +274,26 @@ fn the_detection_head_gives_a_box_and_class_logits_per_query() {
     assert_eq!(det.logits.dims(), [3, 7, detection::OBJECT_CLASSES + 1]);
     assert!(to_vec(det.boxes).iter().all(|v| v.is_finite()));
 }
+
+#[test]
+fn a_status_only_model_plans_the_same_whatever_its_sensors_show() {
+    let mut cfg = tiny();
+    cfg.status_only = true;
+    cfg.map_segmentation = false;
+    let device = Device::flex();
+    let model = TisaPlanner::new(&cfg, &device, 3).unwrap();
+    let (bev, status, states) = inputs(&cfg, 2, &device);
+    let (enc, features) = model.encode_with_features(bev.clone(), status.clone(), None);
+    assert!(features.is_none());
+    assert_eq!(enc.env.dims(), [2, cfg.env_tokens(), cfg.d_model]);
+    let other = model.encode(bev.ones_like(), status.clone(), None);
+    let a = to_vec(model.decode_full(enc.ego_token, states.clone(), &enc.memory));
+    let b = to_vec(model.decode_full(other.ego_token, states.clone(), &other.memory));
+    assert_eq!(a, b, "the BEV does not reach a status-only model");
+    // The status does.
+    let moved = model.encode(bev, status.add_scalar(1.0), None);
+    assert_ne!(a, to_vec(model.decode_full(moved.ego_token, states, &moved.memory)));
+    // No sensor heads on a model without sensors.
+    cfg.map_segmentation = true;
+    assert!(cfg.validate().is_err());
+}
