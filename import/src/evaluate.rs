@@ -1,0 +1,122 @@
+//! The score table of imported scenes: the human log (`expert`, the recorded future), the
+//! baselines, and a served model planning each scene greedily and best-of-N by likelihood
+//! (the server's `best` candidate), every plan scored by the project's PDM scorer.
+
+use crate::error::Result;
+use crate::served_model::{scene_request, trajectory, ServedModel};
+use tisa_scenes::baselines::{self, Planner};
+use tisa_scenes::{PdmResult, PdmScorer, PdmSummary, Scene};
+
+/// The planners of the table, in its row order.
+pub const BASELINES: [Planner; 3] = [Planner::Expert, Planner::PdmClosed, Planner::ConstantVelocity];
+
+/// How the model is asked.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sampling {
+    /// Candidates of the sampled request (temperature 1); 1 skips it.
+    pub samples: usize,
+    pub seed: u64,
+}
+
+/// Every plan's result for one scene, in the table's row order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SceneScores {
+    pub id: u64,
+    pub results: Vec<PdmResult>,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Evaluation {
+    /// Row names: the baselines', then the model's.
+    pub rows: Vec<String>,
+    pub scenes: Vec<SceneScores>,
+}
+
+/// Scores the baselines, and the model when one is served, on every scene.
+pub fn evaluate(
+    scenes: &[Scene],
+    model: Option<&ServedModel>,
+    sampling: Sampling,
+    progress: &dyn Fn(usize),
+) -> Result<Evaluation> {
+    let scorer = PdmScorer::default();
+    let mut rows: Vec<String> = BASELINES.iter().map(|p| p.name().to_string()).collect();
+    if let Some(m) = model {
+        rows.push(format!("{} greedy", m.model_id()));
+        if sampling.samples > 1 {
+            rows.push(format!("{} best of {} by likelihood", m.model_id(), sampling.samples));
+        }
+    }
+    let mut out = Vec::with_capacity(scenes.len());
+    for (i, scene) in scenes.iter().enumerate() {
+        let prepared = scorer.prepare(scene)?;
+        let mut results = Vec::with_capacity(rows.len());
+        for p in BASELINES {
+            let plan = baselines::plan(p, scene, &prepared, scorer.config.horizon)?;
+            results.push(prepared.score(&plan)?);
+        }
+        if let Some(m) = model {
+            let v0 = scene.ego.velocity[0];
+            let greedy = m.plan(&scene_request(scene, 1, 0))?;
+            results.push(prepared.score(&trajectory(&greedy.plan, greedy.horizon.dt, v0))?);
+            if sampling.samples > 1 {
+                let sampled = m.plan(&scene_request(scene, sampling.samples, sampling.seed))?;
+                results.push(prepared.score(&trajectory(&sampled.plan, sampled.horizon.dt, v0))?);
+            }
+        }
+        out.push(SceneScores { id: scene.id, results });
+        progress(i + 1);
+    }
+    Ok(Evaluation { rows, scenes: out })
+}
+
+impl Evaluation {
+    /// The mean of each row over the scenes.
+    pub fn summaries(&self) -> Vec<PdmSummary> {
+        (0..self.rows.len())
+            .map(|r| PdmSummary::of(&self.scenes.iter().map(|s| s.results[r]).collect::<Vec<_>>()))
+            .collect()
+    }
+
+    /// The markdown table: one row per planner, NAVSIM's sub-metrics and the PDMS.
+    pub fn table(&self) -> String {
+        let mut t =
+            String::from("| planner | NC | DAC | TTC | C | EP | PDMS |\n| --- | --- | --- | --- | --- | --- | --- |\n");
+        for (name, s) in self.rows.iter().zip(self.summaries()) {
+            t += &format!(
+                "| {name} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} |\n",
+                s.nc, s.dac, s.ttc, s.c, s.ep, s.pdms
+            );
+        }
+        t
+    }
+
+    /// Each scene's PDMS per planner, and the sub-metrics that failed.
+    pub fn per_scene(&self) -> String {
+        let mut t = format!(
+            "| scene | {} |\n|{}\n",
+            self.rows.join(" | "),
+            " --- |".repeat(self.rows.len() + 1)
+        );
+        for s in &self.scenes {
+            let cells: Vec<String> = s
+                .results
+                .iter()
+                .map(|r| {
+                    let mut failed = Vec::new();
+                    for (name, v) in [("NC", r.nc), ("DAC", r.dac), ("TTC", r.ttc), ("C", r.comfort)] {
+                        if v < 1.0 {
+                            failed.push(name);
+                        }
+                    }
+                    match failed.is_empty() {
+                        true => format!("{:.3}", r.pdms),
+                        false => format!("{:.3} ({})", r.pdms, failed.join(" ")),
+                    }
+                })
+                .collect();
+            t += &format!("| {} | {} |\n", s.id, cells.join(" | "));
+        }
+        t
+    }
+}
