@@ -91,7 +91,8 @@ impl Evaluation {
         t
     }
 
-    /// Each scene's PDMS per planner, and the sub-metrics that failed.
+    /// Each scene's PDMS per planner, with what cost it points: EP below 1 (the plan's progress
+    /// and PDM-Closed's), the first TTC infraction and collision (s after t), failed comfort limits.
     pub fn per_scene(&self) -> String {
         let mut t = format!(
             "| scene | {} |\n|{}\n",
@@ -99,24 +100,45 @@ impl Evaluation {
             " --- |".repeat(self.rows.len() + 1)
         );
         for s in &self.scenes {
-            let cells: Vec<String> = s
-                .results
-                .iter()
-                .map(|r| {
-                    let mut failed = Vec::new();
-                    for (name, v) in [("NC", r.nc), ("DAC", r.dac), ("TTC", r.ttc), ("C", r.comfort)] {
-                        if v < 1.0 {
-                            failed.push(name);
-                        }
-                    }
-                    match failed.is_empty() {
-                        true => format!("{:.3}", r.pdms),
-                        false => format!("{:.3} ({})", r.pdms, failed.join(" ")),
-                    }
-                })
-                .collect();
+            let cells: Vec<String> = s.results.iter().map(why).collect();
             t += &format!("| {} | {} |\n", s.id, cells.join(" | "));
         }
         t
+    }
+}
+
+/// The comfort limits in `PdmResult::comfort_checks` order.
+const COMFORT_CHECKS: [&str; 6] = ["lon accel", "lat accel", "jerk", "lon jerk", "yaw accel", "yaw rate"];
+
+/// A result's PDMS and the sub-metrics that cost it.
+fn why(r: &PdmResult) -> String {
+    let mut costs = Vec::new();
+    if r.nc < 1.0 {
+        costs.push(format!("NC {} at {:.1} s", r.nc, r.collision_time.unwrap_or(0.0)));
+    }
+    if r.dac < 1.0 {
+        costs.push("DAC 0".to_string());
+    }
+    if r.ttc < 1.0 {
+        costs.push(format!("TTC 0 at {:.1} s", r.ttc_time.unwrap_or(0.0)));
+    }
+    let failed: Vec<&str> = COMFORT_CHECKS
+        .iter()
+        .zip(r.comfort_checks)
+        .filter(|(_, ok)| !ok)
+        .map(|(n, _)| *n)
+        .collect();
+    if !failed.is_empty() {
+        costs.push(format!("C 0: {}", failed.join(", ")));
+    }
+    if r.ep < 0.995 && r.dac * r.nc > 0.0 {
+        costs.push(format!(
+            "EP {:.2}: {:.1} of {:.1} m",
+            r.ep, r.progress, r.reference_progress
+        ));
+    }
+    match costs.is_empty() {
+        true => format!("{:.3}", r.pdms),
+        false => format!("{:.3} ({})", r.pdms, costs.join("; ")),
     }
 }

@@ -4,7 +4,7 @@
 //! sweep's time and a ready `sensors` request (`lidar/`).
 
 use crate::error::{ImportError, Result};
-use crate::lidar_sweep::{sensors_request, sweep_points};
+use crate::lidar_sweep::{read_sweep, sensors_request};
 use crate::recording::{Recording, SceneOptions};
 use crate::scenario::Scenario;
 use crate::sensor_log::SensorLog;
@@ -21,6 +21,9 @@ pub struct SceneEntry {
     pub time_s: f64,
     pub timestamp_ns: i64,
     pub command: String,
+    /// The ego's speed (m/s) and acceleration [ax, ay] in its frame at t (m/s²).
+    pub speed: f64,
+    pub acceleration: [f64; 2],
     pub route: Vec<u32>,
     pub agents: usize,
 }
@@ -38,6 +41,8 @@ pub struct LidarEntry {
     pub timestamp_ns: i64,
     pub time_s: f64,
     pub points: usize,
+    /// The ground's height in the sweep's ego frame (m), which the points' z are measured from.
+    pub ground_height: f32,
     /// The shard holding the scene at the sweep's time (history as far as recorded).
     pub shard: PathBuf,
     /// The `POST /v1/plan` body with the sweep as the `sensors` input.
@@ -101,6 +106,8 @@ fn write_recording(
                     time_s: time_s(rec, k),
                     timestamp_ns: rec.time(k),
                     command: scene.ego.command.name().to_string(),
+                    speed: scene.ego.velocity[0].hypot(scene.ego.velocity[1]),
+                    acceleration: scene.ego.acceleration,
                     route: scene.route.clone(),
                     agents: scene.agents.len(),
                 });
@@ -181,7 +188,7 @@ pub fn import_log(dir: &Path, out: &Path, opts: &SceneOptions) -> Result<ImportR
                 continue;
             }
         };
-        let points = sweep_points(path)?;
+        let sweep = read_sweep(path)?;
         std::fs::create_dir_all(&lidar_dir).map_err(|e| ImportError::io(&lidar_dir, e))?;
         let name = format!("{}-{t}", rec.source);
         let shard = write_shard(
@@ -190,12 +197,13 @@ pub fn import_log(dir: &Path, out: &Path, opts: &SceneOptions) -> Result<ImportR
             &[&scene],
         )?;
         let request_path = lidar_dir.join(format!("{name}.sensors.json"));
-        let body = sensors_request(&points, &tisa_scenes::example::status(&scene));
+        let body = sensors_request(&sweep.points, &tisa_scenes::example::status(&scene));
         std::fs::write(&request_path, body.to_string()).map_err(|e| ImportError::io(&request_path, e))?;
         report.lidar.push(LidarEntry {
             timestamp_ns: *t,
             time_s: time_s(&rec, k),
-            points: points.len(),
+            points: sweep.points.len(),
+            ground_height: sweep.ground_height,
             shard,
             request: request_path,
         });

@@ -45,8 +45,17 @@ pub fn ground_height(points: &[RawPoint]) -> Option<f32> {
     Some(z[z.len() / 2])
 }
 
-/// The sweep as `LidarPoint`s in the ego frame at its timestamp, z above the ground.
-pub fn sweep_points(path: &Path) -> Result<Vec<LidarPoint>> {
+/// A sweep ready for the BEV builder.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sweep {
+    /// In the ego frame at the sweep's timestamp, z above the ground.
+    pub points: Vec<LidarPoint>,
+    /// The ground's height in the stored ego frame (m), subtracted from every z.
+    pub ground_height: f32,
+}
+
+/// Reads a sweep file into [`Sweep`].
+pub fn read_sweep(path: &Path) -> Result<Sweep> {
     let raw = read_raw(path)?;
     let ground = ground_height(&raw).ok_or_else(|| {
         ImportError::format(
@@ -57,7 +66,7 @@ pub fn sweep_points(path: &Path) -> Result<Vec<LidarPoint>> {
             ),
         )
     })?;
-    Ok(raw
+    let points = raw
         .iter()
         .map(|p| LidarPoint {
             x: p[0],
@@ -65,7 +74,11 @@ pub fn sweep_points(path: &Path) -> Result<Vec<LidarPoint>> {
             z: p[2] - ground,
             intensity: p[3] / 255.0,
         })
-        .collect())
+        .collect();
+    Ok(Sweep {
+        points,
+        ground_height: ground,
+    })
 }
 
 /// A ready `POST /v1/plan` body with the `sensors` input (points N × 4 f32, base64) and the

@@ -6,7 +6,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 use tisa_import::evaluate::{evaluate, Sampling};
-use tisa_import::served_model::{scene_request, ServedModel};
+use tisa_import::served_model::{scene_request, trajectory, ServedModel};
 use tisa_import::{ImportReport, SceneOptions};
 use tisa_scenes::{Dataset, Scene};
 use tisa_server::runtime::RuntimeKind;
@@ -136,10 +136,11 @@ fn print_report(r: &ImportReport, seconds: f64) {
     }
     for l in &r.lidar {
         println!(
-            "  LiDAR sweep {} (t = {:.1} s, {} points): scene {}, request {}",
+            "  LiDAR sweep {} (t = {:.1} s, {} points, ground at {:.2} m): scene {}, request {}",
             l.timestamp_ns,
             l.time_s,
             l.points,
+            l.ground_height,
             l.shard.display(),
             l.request.display()
         );
@@ -319,6 +320,29 @@ fn lidar(data: &Path, served: &ServedArgs, out: &Path) -> Result<()> {
             from_real.plan.poses.len(),
             from_real.horizon.duration()
         );
+        let pdm = tisa_scenes::PdmScorer::default();
+        let scorer = pdm.prepare(&scene)?;
+        let v0 = scene.ego.velocity[0];
+        for (what, plan) in [
+            (
+                "the plan from the real sweep",
+                trajectory(&from_real.plan, from_real.horizon.dt, v0),
+            ),
+            (
+                "the plan from the sensor model",
+                trajectory(&from_model.plan, from_model.horizon.dt, v0),
+            ),
+            (
+                "the human's recorded future",
+                tisa_scenes::baselines::expert(&scene, pdm.config.horizon)?,
+            ),
+        ] {
+            let r = scorer.score(&plan)?;
+            println!(
+                "PDMS of {what}: {:.3} (NC {} DAC {} TTC {} C {} EP {:.3})",
+                r.pdms, r.nc, r.dac, r.ttc, r.comfort, r.ep
+            );
+        }
         let img = tisa_import::lidar_compare::picture(&real_bev, &synth_bev, 2);
         img.save(out).with_context(|| format!("writing {}", out.display()))?;
         println!(

@@ -128,8 +128,12 @@ fn the_pittsburgh_sweep_becomes_a_sensors_request_with_every_point() {
     let l = &report.lidar[0];
     assert_eq!((l.timestamp_ns, l.points), (315973157959879000, 100_660));
     let sweep = av2.join(PITTSBURGH).join("sensors/lidar/315973157959879000.feather");
-    let points = tisa_import::lidar_sweep::sweep_points(&sweep).unwrap();
+    let read = tisa_import::lidar_sweep::read_sweep(&sweep).unwrap();
+    let points = &read.points;
     assert_eq!(points.len(), 100_660);
+    // The ego frame is the rear axle, a wheel radius above the road.
+    assert!((-0.45..-0.25).contains(&read.ground_height), "{}", read.ground_height);
+    assert_eq!(l.ground_height, read.ground_height);
     // Heights are above the road: the near ring's median is the ground.
     let near: Vec<f32> = points
         .iter()

@@ -52,12 +52,13 @@ fn the_default_model_plans_real_scenes_and_the_real_sweep() {
     let (mean, last) = plan_distance(&real.plan.poses, &rendered.plan.poses);
     assert!(mean.is_finite() && last >= 0.0);
     let cfg = tisa_server::scene::example_config(&model.app.model);
-    let points = tisa_import::lidar_sweep::sweep_points(&l.request.with_file_name("missing")).err();
+    let points = tisa_import::lidar_sweep::read_sweep(&l.request.with_file_name("missing")).err();
     assert!(points.is_some(), "a missing sweep is an error");
-    let real_points = tisa_import::lidar_sweep::sweep_points(
+    let real_points = tisa_import::lidar_sweep::read_sweep(
         &av2.join("logs/adcf7d18-0510-35b0-a2fa-b4cea13a6d76/sensors/lidar/315973157959879000.feather"),
     )
-    .unwrap();
+    .unwrap()
+    .points;
     let (cmp, _, _) = compare(&real_points, &tisa_scenes::lidar::render(&scene, &cfg.lidar), &cfg.bev);
     assert_eq!(cmp.real_points, 100_660);
     assert!(cmp.real_in_raster > 0 && cmp.synthetic_in_raster > 0);
