@@ -150,6 +150,45 @@ pub struct Recording {
     pub map: VectorMap,
 }
 
+/// One object's poses before they meet the grid.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RawTrack {
+    pub class: AgentClass,
+    /// Length, width, height (m).
+    pub size: [f64; 3],
+    pub series: PoseSeries,
+}
+
+impl Recording {
+    /// A recording of the AV2 vehicle: each raw track cut into its runs on `grid` (a gap longer
+    /// than [`MAX_GAP_NS`] splits it; every run is an object of its own id).
+    pub fn assemble(
+        source: &str,
+        grid: Grid,
+        origin: [f64; 2],
+        ego: EgoTrack,
+        tracks: &[RawTrack],
+        map: VectorMap,
+    ) -> Recording {
+        let mut objects = Vec::new();
+        for t in tracks {
+            for (first, poses) in t.series.on_grid(&grid, MAX_GAP_NS) {
+                let id = objects.len() as u32 + 1;
+                objects.push(ObjectTrack::new(id, t.class, t.size, first, &poses, grid.dt()));
+            }
+        }
+        Recording {
+            source: source.to_string(),
+            grid,
+            origin,
+            vehicle: av2_vehicle(),
+            ego,
+            objects,
+            map,
+        }
+    }
+}
+
 /// How scenes are cut.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SceneOptions {

@@ -92,7 +92,7 @@ impl Rigid3 {
         let r = &self.rotation;
         let trace = r[0][0] + r[1][1] + r[2][2];
         // Shepperd's method: divide by the largest of the four candidate components.
-        let q = if trace > 0.0 {
+        if trace > 0.0 {
             let s = 2.0 * (trace + 1.0).sqrt();
             [
                 0.25 * s,
@@ -124,8 +124,7 @@ impl Rigid3 {
                 (r[1][2] + r[2][1]) / s,
                 0.25 * s,
             ]
-        };
-        q
+        }
     }
 }
 

@@ -8,7 +8,7 @@
 use crate::categories::forecasting_type;
 use crate::error::{ImportError, Result};
 use crate::folder;
-use crate::recording::{av2_vehicle, EgoTrack, ObjectTrack, Recording, MAX_GAP_NS};
+use crate::recording::{EgoTrack, RawTrack, Recording};
 use crate::series::{Grid, PoseSeries};
 use crate::table::Table;
 use crate::vector_map::VectorMap;
@@ -70,7 +70,7 @@ impl Scenario {
             t.i64s("num_timestamps")?,
         );
         let n = count[0];
-        if n < 2 || !(end[0] > start[0]) {
+        if n < 2 || end[0].partial_cmp(&start[0]) != Some(std::cmp::Ordering::Greater) {
             return Err(ImportError::format(
                 path,
                 format!("{n} timestamps from {} to {} ns", start[0], end[0]),
@@ -123,7 +123,7 @@ impl Scenario {
             tracks: by_track.len(),
             ..Default::default()
         };
-        let mut objects = Vec::new();
+        let mut tracks = Vec::new();
         for (id, rows) in &by_track {
             if *id == EGO_TRACK {
                 continue;
@@ -133,29 +133,13 @@ impl Scenario {
                 *counts.unknown_types.entry(kind.clone()).or_default() += 1;
                 continue;
             };
-            for (first, poses) in series(rows)?.on_grid(&grid, MAX_GAP_NS) {
-                objects.push(ObjectTrack::new(
-                    objects.len() as u32 + 1,
-                    class,
-                    size,
-                    first,
-                    &poses,
-                    grid.dt(),
-                ));
-            }
+            tracks.push(RawTrack {
+                class,
+                size,
+                series: series(rows)?,
+            });
         }
         let map = VectorMap::read(&self.map)?.shifted(origin);
-        Ok((
-            Recording {
-                source: self.id.clone(),
-                grid,
-                origin,
-                vehicle: av2_vehicle(),
-                ego,
-                objects,
-                map,
-            },
-            counts,
-        ))
+        Ok((Recording::assemble(&self.id, grid, origin, ego, &tracks, map), counts))
     }
 }

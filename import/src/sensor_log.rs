@@ -9,7 +9,7 @@
 use crate::categories::{sensor_category, Role};
 use crate::error::{ImportError, Result};
 use crate::folder;
-use crate::recording::{av2_vehicle, EgoTrack, ObjectTrack, Recording, MAX_GAP_NS};
+use crate::recording::{EgoTrack, RawTrack, Recording};
 use crate::rigid::Rigid3;
 use crate::series::{Grid, PoseSeries};
 use crate::table::Table;
@@ -166,34 +166,18 @@ impl SensorLog {
                 format!("no ego pose at {} ns (grid step {k})", grid.time(k)),
             )
         })?;
-        let mut objects = Vec::new();
-        for raw in tracks {
-            let series = PoseSeries::new(raw.samples).map_err(|e| ImportError::format(path, e))?;
-            let size = median_size(&raw.sizes);
-            for (first, poses) in series.on_grid(&grid, MAX_GAP_NS) {
-                objects.push(ObjectTrack::new(
-                    objects.len() as u32 + 1,
-                    raw.class,
-                    size,
-                    first,
-                    &poses,
-                    grid.dt(),
-                ));
-            }
-        }
+        let tracks = tracks
+            .into_iter()
+            .map(|raw| {
+                Ok(RawTrack {
+                    class: raw.class,
+                    size: median_size(&raw.sizes),
+                    series: PoseSeries::new(raw.samples).map_err(|e| ImportError::format(path, e))?,
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
         let map = VectorMap::read(&self.map)?.shifted(origin);
-        Ok((
-            Recording {
-                source: self.id.clone(),
-                grid,
-                origin,
-                vehicle: av2_vehicle(),
-                ego,
-                objects,
-                map,
-            },
-            counts,
-        ))
+        Ok((Recording::assemble(&self.id, grid, origin, ego, &tracks, map), counts))
     }
 }
 

@@ -283,6 +283,12 @@ impl VectorMap {
             });
         }
         lanes.sort_by_key(|l| l.lane.id);
+        if let Some(w) = lanes.windows(2).find(|w| w[0].lane.id == w[1].lane.id) {
+            return Err(ImportError::format(
+                path,
+                format!("two lane segments have the id {}", w[0].lane.id),
+            ));
+        }
         let mut drivable = Vec::new();
         for (key, a) in &json.drivable_areas {
             let p = points(&a.area_boundary);
@@ -432,6 +438,10 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("8000000000") && e.contains("u32"), "{e}");
+        let e = read(&MAP.replace(r#""id": 8,"#, r#""id": 7,"#))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("two lane segments have the id 7"), "{e}");
         let e = read(&MAP[..MAP.len() / 2]).unwrap_err().to_string();
         assert!(
             e.contains("log_map_archive_x.json") && e.contains("not an Argoverse 2 map"),
