@@ -13,9 +13,6 @@ pub enum ImportError {
     /// A folder that lacks a file the import needs.
     #[error("{path}: {what}")]
     Missing { path: PathBuf, what: String },
-    /// The data read but cannot make a usable scene (too short, no ego, …).
-    #[error("{source_name}: {reason}")]
-    Unusable { source_name: String, reason: String },
     /// The planner server in this process refused to start or answered with an error.
     #[error("planner server: {0}")]
     Server(String),

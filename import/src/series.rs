@@ -72,18 +72,6 @@ impl PoseSeries {
         Ok(PoseSeries { times, poses })
     }
 
-    pub fn is_empty(&self) -> bool {
-        self.times.is_empty()
-    }
-
-    pub fn first_time(&self) -> Option<i64> {
-        self.times.first().copied()
-    }
-
-    pub fn last_time(&self) -> Option<i64> {
-        self.times.last().copied()
-    }
-
     /// The pose at `t` by linear interpolation between the samples around it; `None` outside
     /// the series or where those samples are more than `max_gap_ns` apart. The heading is
     /// unwrapped (continuous along the series).

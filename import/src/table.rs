@@ -62,22 +62,12 @@ impl Table {
         })
     }
 
-    pub fn path(&self) -> &Path {
-        &self.path
-    }
-
     pub fn len(&self) -> usize {
         self.batches.iter().map(|b| b.num_rows()).sum()
     }
 
     pub fn is_empty(&self) -> bool {
         self.len() == 0
-    }
-
-    pub fn has_column(&self, name: &str) -> bool {
-        self.batches
-            .first()
-            .is_some_and(|b| b.schema().column_with_name(name).is_some())
     }
 
     fn error(&self, reason: String) -> ImportError {
@@ -138,15 +128,6 @@ impl Table {
         Ok(chunks
             .iter()
             .flat_map(|c| c.as_string::<i32>().iter().map(|s| s.unwrap_or_default().to_string()))
-            .collect())
-    }
-
-    /// A boolean column.
-    pub fn bools(&self, name: &str) -> Result<Vec<bool>> {
-        let chunks = self.chunks(name, "booleans", |t| *t == DataType::Boolean, &DataType::Boolean)?;
-        Ok(chunks
-            .iter()
-            .flat_map(|c| c.as_boolean().iter().map(|b| b.unwrap_or(false)))
             .collect())
     }
 }
