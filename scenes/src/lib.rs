@@ -21,6 +21,7 @@ pub mod raster;
 pub mod savgol;
 pub mod scene;
 pub mod score;
+pub mod select;
 pub mod shard;
 pub mod stats;
 pub mod traffic;

@@ -1,9 +1,12 @@
 //! Request bodies for a scene of the world, in each of the three input kinds.
 
 use serde_json::{json, Value};
+use tisa_core::kinematics::EgoState;
+use tisa_core::{Pose2, Trajectory};
 use tisa_scenes::Scene;
 use tisa_server::json_fields::encode_f32;
 use tisa_server::model::ModelFiles;
+use tisa_server::response::PlanReply;
 use tisa_server::scene::example_config;
 
 /// The ego part of a request, from the scene's status.
@@ -41,4 +44,17 @@ pub fn features_request(scene: &Scene, model: &ModelFiles) -> Value {
 pub fn with(mut body: Value, key: &str, value: Value) -> Value {
     body[key] = value;
     body
+}
+
+/// The reply's plan as the PDM scorer and the probes read it: the ego at t (speed
+/// `initial_speed`), then the T poses at Δt, in the frame of t.
+pub fn trajectory(reply: &PlanReply, initial_speed: f64) -> Trajectory {
+    let dt = reply.horizon.dt;
+    let mut plan = Trajectory::from_states(&EgoState::initial(initial_speed), &[], dt, Vec::new());
+    for (k, (p, v)) in reply.plan.poses.iter().zip(&reply.plan.speeds).enumerate() {
+        plan.timestamps.push((k + 1) as f64 * dt);
+        plan.poses.push(Pose2::new(p[0], p[1], p[2]));
+        plan.speeds.push(*v);
+    }
+    plan
 }

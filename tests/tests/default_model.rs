@@ -4,10 +4,8 @@
 
 use serde_json::Value;
 use std::path::PathBuf;
-use tisa_core::kinematics::EgoState;
-use tisa_core::trajectory::Trajectory;
-use tisa_core::Pose2;
 use tisa_e2e::harness::{test_config, TestServer};
+use tisa_e2e::requests::trajectory;
 use tisa_scenes::{PdmScorer, Scene};
 use tisa_server::response::PlanReply;
 use tisa_server::runtime::RuntimeKind;
@@ -30,15 +28,7 @@ fn default_model_plans_the_example_scene_on_the_road_without_collision() {
     let reply: PlanReply = serde_json::from_slice(&response.body).expect("a plan reply");
     assert_eq!(reply.plan.poses.len(), reply.horizon.steps);
 
-    // The plan as the scorer reads it: the initial state, then the T poses at Δt.
-    let dt = reply.horizon.dt;
-    let initial = EgoState::initial(scene.ego.velocity[0]);
-    let mut plan = Trajectory::from_states(&initial, &[], dt, Vec::new());
-    for (k, (p, v)) in reply.plan.poses.iter().zip(&reply.plan.speeds).enumerate() {
-        plan.timestamps.push((k + 1) as f64 * dt);
-        plan.poses.push(Pose2::new(p[0], p[1], p[2]));
-        plan.speeds.push(*v);
-    }
+    let plan = trajectory(&reply, scene.ego.velocity[0]);
     let score = PdmScorer::default().score(&scene, &plan).expect("the plan scores");
     assert_eq!(
         score.nc, 1.0,

@@ -201,6 +201,10 @@ enum Cmd {
         /// Write every case's result as JSON here.
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Draw decisive cases (failures first, up to 3 per family) into this folder: the plan
+        /// with the thing in cyan, without it in magenta.
+        #[arg(long)]
+        pictures: Option<PathBuf>,
         /// Print the report as one JSON object as the last line.
         #[arg(long)]
         json: bool,
@@ -232,12 +236,17 @@ fn run_and_scenes(run: &Path, dir: &Path, split: Option<&str>) -> Result<(RunCon
 }
 
 /// `trainer probe`.
-fn probe(checkpoint: &Path, full: bool, out: Option<&Path>, json: bool) -> Result<()> {
+fn probe(checkpoint: &Path, full: bool, out: Option<&Path>, pictures: Option<&Path>, json: bool) -> Result<()> {
     use tisa_scenes::probe::{probe_set, Size};
+    use tisa_trainer::reaction_probes::{probe_model, write_pictures};
     let (_, model) = tisa_trainer::checkpoint::load_model(checkpoint)?;
     let cases = probe_set(if full { Size::Full } else { Size::Small });
     let start = std::time::Instant::now();
-    let report = tisa_trainer::reaction_probes::probe_model(&model, &cases, 32)?;
+    let (report, plans) = probe_model(&model, &cases, 32)?;
+    if let Some(dir) = pictures {
+        let written = write_pictures(dir, &cases, &report, &plans, 3)?;
+        eprintln!("{} pictures in {}", written.len(), dir.display());
+    }
     eprintln!(
         "{}: {} probe cases, {} plans in {:.1} s\n\n{}",
         checkpoint.display(),
@@ -464,8 +473,9 @@ fn main() -> Result<()> {
             checkpoint,
             full,
             out,
+            pictures,
             json,
-        } => probe(&checkpoint, full, out.as_deref(), json)?,
+        } => probe(&checkpoint, full, out.as_deref(), pictures.as_deref(), json)?,
         Cmd::PrefsStats { prefs, json } => {
             let (_, records) = read_prefs(&prefs)?;
             let summary = PrefsSummary::of(&records, &SelectConfig::default());

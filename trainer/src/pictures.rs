@@ -4,7 +4,7 @@
 
 use crate::infer::Plan;
 use image::{Rgb, RgbImage};
-use tisa_core::BevConfig;
+use tisa_core::{BevConfig, Trajectory};
 use tisa_scenes::picture::bev_picture;
 use tisa_scenes::Scene;
 
@@ -23,6 +23,43 @@ fn score_colour(pdms: f64) -> [u8; 3] {
     [r as u8, g as u8, 40]
 }
 
+/// The scene picture with `trajectories` (from t, in the frame of t) drawn over it, each in its
+/// colour and thickness (pixels either side), in order.
+pub fn trajectories_picture(
+    scene: &Scene,
+    trajectories: &[(&Trajectory, [u8; 3], i64)],
+    size: usize,
+    range: f64,
+) -> RgbImage {
+    let mut img = bev_picture(scene, size, range);
+    let grid = BevConfig {
+        size,
+        resolution: 2.0 * range / size as f64,
+        ..BevConfig::default()
+    };
+    for (t, colour, radius) in trajectories {
+        draw_trajectory(&mut img, &grid, t, *colour, *radius);
+    }
+    img
+}
+
+/// `t` at 0.1 s as a line of `radius` pixels either side.
+fn draw_trajectory(img: &mut RgbImage, grid: &BevConfig, t: &Trajectory, colour: [u8; 3], radius: i64) {
+    for pose in &t.resample(0.1).poses {
+        for dx in -radius..=radius {
+            for dy in -radius..=radius {
+                let (px, py) = (
+                    pose.x + dx as f64 * grid.resolution,
+                    pose.y + dy as f64 * grid.resolution,
+                );
+                if let Some((r, c)) = grid.cell(px, py) {
+                    img.put_pixel(c as u32, r as u32, Rgb(colour));
+                }
+            }
+        }
+    }
+}
+
 /// `plan_picture` with `candidates` (plan, PDMS) drawn thin beneath the thick `plan`.
 pub fn candidates_picture(
     scene: &Scene,
@@ -38,22 +75,8 @@ pub fn candidates_picture(
         resolution: 2.0 * range / size as f64,
         ..BevConfig::default()
     };
-    let mut draw = |p: &Plan, colour: [u8; 3], radius: i64| {
-        // The plan at 0.1 s, so that it reads as a line.
-        for pose in &p.trajectory(dt).resample(0.1).poses {
-            for dx in -radius..=radius {
-                for dy in -radius..=radius {
-                    let (px, py) = (
-                        pose.x + dx as f64 * grid.resolution,
-                        pose.y + dy as f64 * grid.resolution,
-                    );
-                    if let Some((r, c)) = grid.cell(px, py) {
-                        img.put_pixel(c as u32, r as u32, Rgb(colour));
-                    }
-                }
-            }
-        }
-    };
+    let mut draw =
+        |p: &Plan, colour: [u8; 3], radius: i64| draw_trajectory(&mut img, &grid, &p.trajectory(dt), colour, radius);
     // Worst first, so that the good candidates are on top.
     let mut order: Vec<&(Plan, f64)> = candidates.iter().collect();
     order.sort_by(|a, b| a.1.total_cmp(&b.1));

@@ -49,11 +49,68 @@ pub fn plan_scenes(model: &TisaPlanner, scenes: &[&Scene], batch: usize) -> Resu
     Ok(out)
 }
 
-/// The probe report of `model` on `cases`.
-pub fn probe_model(model: &TisaPlanner, cases: &[ProbeCase], batch: usize) -> Result<ProbeReport, EvalError> {
+/// The probes' plans: with the thing and without, per case.
+pub struct ProbePlans {
+    pub with: Vec<Trajectory>,
+    pub without: Vec<Trajectory>,
+}
+
+/// The probe report of `model` on `cases`, and the plans behind it.
+pub fn probe_model(
+    model: &TisaPlanner,
+    cases: &[ProbeCase],
+    batch: usize,
+) -> Result<(ProbeReport, ProbePlans), EvalError> {
     let with: Vec<&Scene> = cases.iter().map(|c| &c.with).collect();
     let without: Vec<&Scene> = cases.iter().map(|c| &c.without).collect();
-    let plans_with = plan_scenes(model, &with, batch)?;
-    let plans_without = plan_scenes(model, &without, batch)?;
-    evaluate(cases, &plans_with, &plans_without).map_err(EvalError::Input)
+    let plans = ProbePlans {
+        with: plan_scenes(model, &with, batch)?,
+        without: plan_scenes(model, &without, batch)?,
+    };
+    let report = evaluate(cases, &plans.with, &plans.without).map_err(EvalError::Input)?;
+    Ok((report, plans))
+}
+
+/// The plan with the thing (cyan) over the plan without it (magenta), on the scene with it.
+pub fn case_picture(case: &ProbeCase, with: &Trajectory, without: &Trajectory) -> image::RgbImage {
+    crate::pictures::trajectories_picture(
+        &case.with,
+        &[(without, [230, 60, 230], 0), (with, crate::pictures::PLAN_COLOUR, 1)],
+        400,
+        40.0,
+    )
+}
+
+/// Pictures of up to `per_family` decisive cases of each family, the failures first, into `dir`
+/// (`<family>-<n>-{pass,fail}.png`).
+pub fn write_pictures(
+    dir: &std::path::Path,
+    cases: &[ProbeCase],
+    report: &ProbeReport,
+    plans: &ProbePlans,
+    per_family: usize,
+) -> Result<Vec<std::path::PathBuf>, EvalError> {
+    std::fs::create_dir_all(dir).map_err(|e| EvalError::Picture {
+        path: dir.display().to_string(),
+        message: e.to_string(),
+    })?;
+    let mut written = vec![];
+    for family in tisa_scenes::probe::Family::ALL {
+        let mut picked: Vec<usize> = (0..cases.len())
+            .filter(|&i| cases[i].family == family && cases[i].decisive)
+            .collect();
+        picked.sort_by_key(|&i| report.cases[i].safe);
+        for (n, &i) in picked.iter().take(per_family).enumerate() {
+            let verdict = if report.cases[i].safe { "pass" } else { "fail" };
+            let path = dir.join(format!("{family:?}-{n}-{verdict}.png").to_lowercase());
+            case_picture(&cases[i], &plans.with[i], &plans.without[i])
+                .save(&path)
+                .map_err(|e| EvalError::Picture {
+                    path: path.display().to_string(),
+                    message: e.to_string(),
+                })?;
+            written.push(path);
+        }
+    }
+    Ok(written)
 }
