@@ -50,7 +50,9 @@ pub fn compare(
 ) -> (RasterComparison, BevRaster, BevRaster) {
     let (a, b) = (build_bev(real, cfg), build_bev(synthetic, cfg));
     let plane = cfg.size * cfg.size;
-    let channels = (0..a.channels)
+    // The sweep at t only: a past-sweep channel (the last) is empty in both rasters here.
+    let compared = a.channels - usize::from(cfg.past_sweep.is_some());
+    let channels = (0..compared)
         .map(|c| {
             let (ra, rb) = (&a.data[c * plane..(c + 1) * plane], &b.data[c * plane..(c + 1) * plane]);
             let (mut both, mut either, mut na, mut nb, mut diff) = (0usize, 0usize, 0usize, 0usize, 0f64);

@@ -91,6 +91,27 @@ pub fn sensors_request(points: &[LidarPoint], status: &StatusVector) -> serde_js
     })
 }
 
+/// `body` (a `sensors` request of the sweep at t) with the `past_lidar` a model with the
+/// past-sweep channel requires. The samples carry one sweep per log, so the earlier sweep's
+/// obstacle returns are rendered by the sensor model from the recorded boxes `age` seconds
+/// before t (`tisa_scenes::lidar::render_past_obstacles`): the real sweep at t, a synthetic
+/// past. A model without the channel gets `body` unchanged.
+pub fn with_past_sweep(
+    mut body: serde_json::Value,
+    scene: &tisa_scenes::Scene,
+    cfg: &tisa_scenes::example::ExampleConfig,
+) -> serde_json::Value {
+    if let Some(age) = cfg.bev.past_sweep {
+        let past = tisa_scenes::lidar::render_past_obstacles(scene, &cfg.lidar, age);
+        let flat: Vec<f32> = past.iter().flat_map(|p| [p.x, p.y, p.z, p.intensity]).collect();
+        body["sensors"]["past_lidar"] = serde_json::json!({
+            "shape": [past.len(), 4],
+            "points": tisa_server::json_fields::encode_f32(&flat),
+        });
+    }
+    body
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -276,6 +276,7 @@ fn lidar(data: &Path, served: &ServedArgs, out: &Path) -> Result<()> {
             &std::fs::read(&request_path).with_context(|| format!("reading {}", request_path.display()))?,
         )
         .with_context(|| format!("{} is not JSON", request_path.display()))?;
+        let body = tisa_import::lidar_sweep::with_past_sweep(body, &scene, &cfg);
         let real_points =
             tisa_server::request::parse(body.to_string().as_bytes(), &model.app.shapes, &Default::default())
                 .map_err(|e| anyhow::anyhow!("{}: {}: {}", request_path.display(), e.field, e.message))?;

@@ -44,14 +44,15 @@ fn the_default_model_plans_real_scenes_and_the_real_sweep() {
     // The sweep as the `sensors` input, and the same scene rendered by the sensor model.
     let l = &report.lidar[0];
     let body: serde_json::Value = serde_json::from_slice(&std::fs::read(&l.request).unwrap()).unwrap();
+    let scene = tisa_scenes::ShardReader::open(&l.shard).unwrap().get(0).unwrap();
+    let cfg = tisa_server::scene::example_config(&model.app.model);
+    let body = tisa_import::lidar_sweep::with_past_sweep(body, &scene, &cfg);
     let real = model.plan(&body).unwrap();
     assert_eq!((real.input.as_str(), real.plan.poses.len()), ("sensors", 8));
-    let scene = tisa_scenes::ShardReader::open(&l.shard).unwrap().get(0).unwrap();
     let rendered = model.plan(&scene_request(&scene, 1, 0)).unwrap();
     assert_eq!(rendered.input, "scene");
     let (mean, last) = plan_distance(&real.plan.poses, &rendered.plan.poses);
     assert!(mean.is_finite() && last >= 0.0);
-    let cfg = tisa_server::scene::example_config(&model.app.model);
     let points = tisa_import::lidar_sweep::read_sweep(&l.request.with_file_name("missing")).err();
     assert!(points.is_some(), "a missing sweep is an error");
     let real_points = tisa_import::lidar_sweep::read_sweep(

@@ -18,6 +18,9 @@ pub struct CurationRule {
     pub max_constant_velocity: f64,
     /// Scenes where the expert scores less than this are dropped as unsolved.
     pub min_expert: f64,
+    /// Stop once this many scenes are kept (the first ones, in the source's order).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_kept: Option<usize>,
 }
 
 impl Default for CurationRule {
@@ -25,6 +28,7 @@ impl Default for CurationRule {
         CurationRule {
             max_constant_velocity: 0.8,
             min_expert: 0.8,
+            max_kept: None,
         }
     }
 }
@@ -109,7 +113,12 @@ pub fn curate(
         files: vec![],
     };
     let mut writer: Option<ShardWriter> = None;
-    for start in (0..source.len()).step_by(SCENES_PER_SHARD) {
+    let full = |report: &CurationReport| rule.max_kept.is_some_and(|m| report.kept >= m);
+    'shards: for start in (0..source.len()).step_by(SCENES_PER_SHARD) {
+        if full(&report) {
+            report.scenes = start;
+            break;
+        }
         let end = (start + SCENES_PER_SHARD).min(source.len());
         let judged = (start..end)
             .into_par_iter()
@@ -120,7 +129,12 @@ pub fn curate(
                 Ok((scene, verdict, cv, ex))
             })
             .collect::<Result<Vec<_>, SceneError>>()?;
-        for (scene, verdict, cv, ex) in judged {
+        for (j, (scene, verdict, cv, ex)) in judged.into_iter().enumerate() {
+            if full(&report) {
+                // The scenes judged: those before the one that would have been the next kept.
+                report.scenes = start + j;
+                break 'shards;
+            }
             for tag in &scene.tags {
                 let e = report.tags.entry(tag_name(*tag)).or_default();
                 e.0 += 1;
@@ -229,5 +243,30 @@ mod tests {
         assert!(out.join("curation.json").exists());
         // A second run into the same folder is refused rather than mixed in.
         assert!(curate(&ds, &out, &rule, &|_| {}).is_err());
+    }
+
+    #[test]
+    fn max_kept_keeps_the_first_scenes_a_full_curation_keeps() {
+        let dir = tempfile::tempdir().unwrap();
+        let src = dir.path().join("src");
+        generate_shards(&src, Split::Val, 40, 2, &crate::GenConfig::default(), &|_| {}).unwrap();
+        let ds = Dataset::open(&src).unwrap();
+        let all = curate(&ds, &dir.path().join("all"), &CurationRule::default(), &|_| {}).unwrap();
+        assert!(all.kept >= 4, "{all:?}");
+        let rule = CurationRule {
+            max_kept: Some(3),
+            ..CurationRule::default()
+        };
+        let first = curate(&ds, &dir.path().join("first"), &rule, &|_| {}).unwrap();
+        assert_eq!(first.kept, 3);
+        assert!(first.scenes < ds.len());
+        let ids = |p: &str| -> Vec<u64> {
+            Dataset::open(dir.path().join(p))
+                .unwrap()
+                .iter()
+                .map(|s| s.unwrap().id)
+                .collect()
+        };
+        assert_eq!(ids("first"), ids("all")[..3]);
     }
 }

@@ -87,6 +87,9 @@ enum Cmd {
         max_constant_velocity: f64,
         #[arg(long, default_value_t = 0.8)]
         min_expert: f64,
+        /// Stop once this many scenes are kept (the first ones in the source's order).
+        #[arg(long)]
+        max_kept: Option<usize>,
     },
     /// Draw one scene: BEV map with agents and futures, LiDAR raster, camera image, side by side.
     Show {
@@ -213,11 +216,13 @@ fn main() -> Result<()> {
             out,
             max_constant_velocity,
             min_expert,
+            max_kept,
         } => {
             let ds = tisa_scenes::Dataset::open(&data)?;
             let rule = tisa_scenes::curate::CurationRule {
                 max_constant_velocity,
                 min_expert,
+                max_kept,
             };
             let bar = ProgressBar::new(ds.len() as u64);
             let start = std::time::Instant::now();

@@ -20,7 +20,11 @@ pub fn input_shapes(model: &ModelFiles) -> InputShapes {
             .encoder_input_shape(crate::model::CAMERA)
             .unwrap_or_else(|| vec![3, c.height, c.width])
     });
-    InputShapes { lidar_bev, camera }
+    InputShapes {
+        lidar_bev,
+        camera,
+        past_sweep: cfg.bev.past_sweep,
+    }
 }
 
 /// Status [1, 8] as the encoder takes it (the graph applies `status_scale` itself).
@@ -54,9 +58,9 @@ pub fn encoder_input(
                 status,
             ))
         }
-        Input::Sensors { points, camera } => {
+        Input::Sensors { points, past, camera } => {
             let status = ego()?;
-            let lidar_bev = lidar_tensor(points, &model.manifest.config.bev);
+            let lidar_bev = lidar_tensor(points, past, &model.manifest.config.bev);
             if lidar_bev.shape[1..] != shapes.lidar_bev[..] {
                 return Err(ApiError::internal(format!(
                     "the BEV builder gives {:?} but the encoder takes {:?}",

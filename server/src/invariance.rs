@@ -108,6 +108,7 @@ mod tests {
         let shapes = InputShapes {
             lidar_bev: vec![2, 4, 4],
             camera: Some(vec![3, 2, 8]),
+            past_sweep: None,
         };
         let specs = probe_specs(&shapes);
         assert_eq!(specs.len(), 5);

@@ -69,6 +69,9 @@ pub fn document() -> Value {
                         "lidar": {"type": "object", "required": ["shape", "points"], "properties": {
                             "shape": {"type": "array", "items": {"type": "integer"}, "description": "[N, 3] (x, y, z) or [N, 4] (+ intensity)"},
                             "points": {"type": "string", "format": "byte", "description": "base64 little-endian f32, ego frame"}}},
+                        "past_lidar": {"type": "object", "required": ["shape", "points"], "description": "Models whose BEV has a past-sweep channel (manifest config.bev.past_sweep): the sweep that many seconds before t, its points moved into the ego frame at t; refused by other models", "properties": {
+                            "shape": {"type": "array", "items": {"type": "integer"}, "description": "[N, 3] (x, y, z) or [N, 4] (+ intensity)"},
+                            "points": {"type": "string", "format": "byte", "description": "base64 little-endian f32, ego frame at t"}}},
                         "camera": {"type": "string", "format": "byte", "description": "PNG or JPEG, base64 (models with a camera)"}
                     }},
                     "scene": {"type": "object", "description": "A tisa-scenes Scene (ego, agents, lanes, drivable polygons), rendered with the training sensor model"},

@@ -445,6 +445,7 @@ mod tests {
         crate::invariance::probe_specs(&crate::request::InputShapes {
             lidar_bev: vec![2, 3, 3],
             camera: None,
+            past_sweep: None,
         })
     }
 

@@ -43,6 +43,9 @@ pub struct InputShapes {
     pub lidar_bev: Vec<usize>,
     /// [3, H, W] of `camera`, where the model takes one.
     pub camera: Option<Vec<usize>>,
+    /// How long before t the model's past sweep was taken (s), where its BEV has that channel:
+    /// then `sensors` must carry `past_lidar`.
+    pub past_sweep: Option<f64>,
 }
 
 /// Where the encoder's inputs come from.
@@ -50,9 +53,11 @@ pub struct InputShapes {
 pub enum Input {
     /// Ready tensors, each [1, …] as the encoder takes them.
     Features { lidar_bev: Tensor, camera: Option<Tensor> },
-    /// LiDAR points in the ego frame and an encoded (PNG/JPEG) camera image.
+    /// LiDAR points in the ego frame, the earlier sweep's (already moved into the ego frame at
+    /// t; empty for a model without the past channel) and an encoded (PNG/JPEG) camera image.
     Sensors {
         points: Vec<LidarPoint>,
+        past: Vec<LidarPoint>,
         camera: Option<Vec<u8>>,
     },
     /// A structured scene (tisa-scenes `Scene` JSON), rendered with the training sensor model.
@@ -279,51 +284,29 @@ fn camera_tensor(o: &Obj, shapes: &InputShapes) -> Result<Option<Tensor>, ApiErr
 
 fn parse_sensors(v: &Value, shapes: &InputShapes, limits: &RequestLimits) -> Result<Input, ApiError> {
     let o = object(v, "sensors")?;
-    only_keys(o, &["lidar", "camera"], "sensors")?;
-    let lidar = object(
+    only_keys(o, &["lidar", "past_lidar", "camera"], "sensors")?;
+    let points = parse_points(
         o.get("lidar")
             .ok_or_else(|| ApiError::invalid("sensors.lidar", "required"))?,
         "sensors.lidar",
+        limits,
     )?;
-    only_keys(lidar, &["points", "shape"], "sensors.lidar")?;
-    let s = shape(
-        lidar
-            .get("shape")
-            .ok_or_else(|| ApiError::invalid("sensors.lidar.shape", "required: [N, 3] or [N, 4]"))?,
-        "sensors.lidar.shape",
-        limits.max_points.max(4) as u64,
-    )?;
-    let (n, dims) = match s.as_slice() {
-        [n, d @ (3 | 4)] if *n <= limits.max_points => (*n, *d),
-        [n, 3 | 4] => {
+    let past = match (o.get("past_lidar"), shapes.past_sweep) {
+        (Some(p), Some(_)) => parse_points(p, "sensors.past_lidar", limits)?,
+        (Some(_), None) => {
             return Err(ApiError::invalid(
-                "sensors.lidar.shape",
-                format!("at most {} points, got {n}", limits.max_points),
+                "sensors.past_lidar",
+                "this model has no past-sweep channel",
             ))
         }
-        _ => {
+        (None, Some(dt)) => {
             return Err(ApiError::invalid(
-                "sensors.lidar.shape",
-                format!("must be [N, 3] or [N, 4] (x, y, z[, intensity]), got {s:?}"),
+                "sensors.past_lidar",
+                format!("required by this model: the sweep {dt} s before t, in the ego frame at t"),
             ))
         }
+        (None, None) => Vec::new(),
     };
-    let raw = base64_f32(
-        lidar
-            .get("points")
-            .ok_or_else(|| ApiError::invalid("sensors.lidar.points", "required"))?,
-        "sensors.lidar.points",
-        n * dims,
-    )?;
-    let points = raw
-        .chunks_exact(dims)
-        .map(|p| LidarPoint {
-            x: p[0],
-            y: p[1],
-            z: p[2],
-            intensity: if dims == 4 { p[3] } else { 0.0 },
-        })
-        .collect();
     let camera = match (o.get("camera"), &shapes.camera) {
         (Some(c), Some(_)) => Some(base64_bytes(c, "sensors.camera", limits.max_image_bytes)?),
         (Some(_), None) => return Err(ApiError::invalid("sensors.camera", "this model takes no camera")),
@@ -335,7 +318,53 @@ fn parse_sensors(v: &Value, shapes: &InputShapes, limits: &RequestLimits) -> Res
         }
         (None, None) => None,
     };
-    Ok(Input::Sensors { points, camera })
+    Ok(Input::Sensors { points, past, camera })
+}
+
+/// One sweep's points `{shape: [N, 3|4], points: base64 f32}` under `field`.
+fn parse_points(v: &Value, field: &str, limits: &RequestLimits) -> Result<Vec<LidarPoint>, ApiError> {
+    let lidar = object(v, field)?;
+    only_keys(lidar, &["points", "shape"], field)?;
+    let shape_field = format!("{field}.shape");
+    let s = shape(
+        lidar
+            .get("shape")
+            .ok_or_else(|| ApiError::invalid(&shape_field, "required: [N, 3] or [N, 4]"))?,
+        &shape_field,
+        limits.max_points.max(4) as u64,
+    )?;
+    let (n, dims) = match s.as_slice() {
+        [n, d @ (3 | 4)] if *n <= limits.max_points => (*n, *d),
+        [n, 3 | 4] => {
+            return Err(ApiError::invalid(
+                &shape_field,
+                format!("at most {} points, got {n}", limits.max_points),
+            ))
+        }
+        _ => {
+            return Err(ApiError::invalid(
+                &shape_field,
+                format!("must be [N, 3] or [N, 4] (x, y, z[, intensity]), got {s:?}"),
+            ))
+        }
+    };
+    let points_field = format!("{field}.points");
+    let raw = base64_f32(
+        lidar
+            .get("points")
+            .ok_or_else(|| ApiError::invalid(&points_field, "required"))?,
+        &points_field,
+        n * dims,
+    )?;
+    Ok(raw
+        .chunks_exact(dims)
+        .map(|p| LidarPoint {
+            x: p[0],
+            y: p[1],
+            z: p[2],
+            intensity: if dims == 4 { p[3] } else { 0.0 },
+        })
+        .collect())
 }
 
 #[cfg(test)]
@@ -348,6 +377,7 @@ mod tests {
         InputShapes {
             lidar_bev: vec![2, 4, 4],
             camera: None,
+            past_sweep: None,
         }
     }
 
@@ -381,6 +411,41 @@ mod tests {
             }
             other => panic!("{}", other.kind()),
         }
+    }
+
+    #[test]
+    fn the_past_sweep_is_required_by_a_model_with_its_channel_and_refused_by_others() {
+        let pts = encode_f32(&[1.0, 2.0, 0.5, -1.0, 0.0, 1.0]);
+        let lidar = json!({"shape": [2, 3], "points": pts});
+        let with_past = InputShapes {
+            lidar_bev: vec![3, 4, 4],
+            camera: None,
+            past_sweep: Some(0.5),
+        };
+        let parse_with =
+            |v: Value, shapes: &InputShapes| parse(v.to_string().as_bytes(), shapes, &RequestLimits::default());
+        let r = parse_with(
+            json!({"sensors": {"lidar": lidar, "past_lidar": lidar}, "ego": ego()}),
+            &with_past,
+        )
+        .expect("both sweeps");
+        match r.input {
+            Input::Sensors { points, past, .. } => {
+                assert_eq!(points.len(), 2);
+                assert_eq!(past, points);
+            }
+            other => panic!("{}", other.kind()),
+        }
+        let e = parse_with(json!({"sensors": {"lidar": lidar}, "ego": ego()}), &with_past).unwrap_err();
+        assert_eq!(e.field, "sensors.past_lidar");
+        let e = err(json!({"sensors": {"lidar": lidar, "past_lidar": lidar}, "ego": ego()}));
+        assert_eq!(e.field, "sensors.past_lidar");
+        let e = parse_with(
+            json!({"sensors": {"lidar": lidar, "past_lidar": {"shape": [2, 5], "points": pts}}, "ego": ego()}),
+            &with_past,
+        )
+        .unwrap_err();
+        assert_eq!(e.field, "sensors.past_lidar.shape");
     }
 
     #[test]

@@ -4,11 +4,12 @@
 use crate::error::ApiError;
 use crate::tensor::Tensor;
 use image::imageops::FilterType;
-use tisa_core::bev::{build_bev, BevConfig, LidarPoint};
+use tisa_core::bev::{build_bev_with_past, BevConfig, LidarPoint};
 
-/// The `lidar_bev` input [1, C, H, W] from points in the ego frame.
-pub fn lidar_tensor(points: &[LidarPoint], cfg: &BevConfig) -> Tensor {
-    let bev = build_bev(points, cfg);
+/// The `lidar_bev` input [1, C, H, W] from points in the ego frame (and, for a model with the
+/// past-sweep channel, the earlier sweep's, moved into the ego frame at t).
+pub fn lidar_tensor(points: &[LidarPoint], past: &[LidarPoint], cfg: &BevConfig) -> Tensor {
+    let bev = build_bev_with_past(points, past, cfg);
     Tensor {
         shape: vec![1, bev.channels, bev.size, bev.size],
         data: bev.data,
@@ -105,6 +106,7 @@ mod tests {
                 z: 1.0,
                 intensity: 0.0,
             }],
+            &[],
             &cfg,
         );
         assert_eq!(t.shape, vec![1, 2, 8, 8]);

@@ -25,12 +25,22 @@ pub fn scene_request(scene: &Scene) -> Value {
     json!({ "scene": s })
 }
 
-/// The scene's LiDAR sweep (the training sensor model) as N×4 points.
+/// The scene's LiDAR sweep (the training sensor model) as N×4 points, and for a model with the
+/// past-sweep channel the earlier sweep's obstacle returns in the ego frame at t.
 pub fn sensors_request(scene: &Scene, model: &ModelFiles) -> Value {
     let cfg = example_config(model);
     let points = tisa_scenes::lidar::render(scene, &cfg.lidar);
+    let mut sensors = json!({"lidar": points_json(&points)});
+    if let Some(age) = cfg.bev.past_sweep {
+        let past = tisa_scenes::lidar::render_past_obstacles(scene, &cfg.lidar, age);
+        sensors["past_lidar"] = points_json(&past);
+    }
+    json!({"sensors": sensors, "ego": ego(scene)})
+}
+
+fn points_json(points: &[tisa_core::bev::LidarPoint]) -> Value {
     let flat: Vec<f32> = points.iter().flat_map(|p| [p.x, p.y, p.z, p.intensity]).collect();
-    json!({"sensors": {"lidar": {"shape": [points.len(), 4], "points": encode_f32(&flat)}}, "ego": ego(scene)})
+    json!({"shape": [points.len(), 4], "points": encode_f32(&flat)})
 }
 
 /// The scene's BEV raster as a ready `features` tensor.

@@ -1,6 +1,7 @@
 //! `tisa-requests --out examples [--seed 3] [--model DIR]`: writes example `POST /v1/plan`
 //! bodies for a generated scene of the world: `plan_scene.json` (structured scene, any model),
-//! `plan_sensors.json` (its LiDAR sweep as points, any model), `plan_sampled.json` (the scene,
+//! `plan_sensors.json` (its LiDAR sweep as points; with `--model` a model with the past-sweep
+//! channel also gets the earlier sweep as `past_lidar`), `plan_sampled.json` (the scene,
 //! 8 samples) and, with `--model`, `plan_features.json` (its BEV at that model's raster).
 
 use clap::Parser;
@@ -44,15 +45,23 @@ fn main() -> anyhow::Result<()> {
         "plan_sampled.json",
         &json!({"scene": scene, "samples": 8, "temperature": 1.0, "top_k": 64, "seed": 7}),
     )?;
-    let lidar = tisa_scenes::lidar::render(&scene, &tisa_scenes::lidar::LidarConfig::default());
-    let flat: Vec<f32> = lidar.iter().flat_map(|p| [p.x, p.y, p.z, p.intensity]).collect();
-    write(
-        "plan_sensors.json",
-        &json!({"sensors": {"lidar": {"shape": [lidar.len(), 4], "points": encode_f32(&flat)}}, "ego": ego}),
-    )?;
-    if let Some(dir) = &cli.model {
-        let model = tisa_server::model::ModelFiles::load(dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
-        let cfg = tisa_server::scene::example_config(&model);
+    let model = match &cli.model {
+        Some(dir) => {
+            Some(tisa_server::model::ModelFiles::load(dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?)
+        }
+        None => None,
+    };
+    let lidar_cfg = tisa_scenes::lidar::LidarConfig::default();
+    let lidar = tisa_scenes::lidar::render(&scene, &lidar_cfg);
+    let mut sensors = json!({"lidar": points_json(&lidar)});
+    // A model whose BEV has the past-sweep channel also takes the earlier sweep.
+    if let Some(age) = model.as_ref().and_then(|m| m.manifest.config.bev.past_sweep) {
+        let past = tisa_scenes::lidar::render_past_obstacles(&scene, &lidar_cfg, age);
+        sensors["past_lidar"] = points_json(&past);
+    }
+    write("plan_sensors.json", &json!({"sensors": sensors, "ego": ego}))?;
+    if let Some(model) = &model {
+        let cfg = tisa_server::scene::example_config(model);
         let bev = tisa_scenes::example::lidar_bev(&scene, &cfg);
         write(
             "plan_features.json",
@@ -60,4 +69,10 @@ fn main() -> anyhow::Result<()> {
         )?;
     }
     Ok(())
+}
+
+/// A sweep as the request's `{shape: [N, 4], points}`.
+fn points_json(points: &[tisa_core::bev::LidarPoint]) -> serde_json::Value {
+    let flat: Vec<f32> = points.iter().flat_map(|p| [p.x, p.y, p.z, p.intensity]).collect();
+    json!({"shape": [points.len(), 4], "points": encode_f32(&flat)})
 }
