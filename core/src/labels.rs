@@ -282,10 +282,12 @@ mod tests {
         }
 
         /// Smooth off-grid trajectories (curvature and speed varying smoothly, within range)
-        /// reconstruct within 0.75 m at every step, so they are never filtered. The grid is
-        /// 0.197 m/s² × 0.048 rad/s, and the greedy choice of one action held over 3 steps lags a
-        /// ramping yaw rate. Seen over 3,000 cases with the default decay 0.3: at most 0.56 m (at
-        /// 19–30 m/s with acceleration and curvature both ramping); with equal weights, 0.94 m.
+        /// reconstruct closer than the filter's 1 m at every step, so they are never filtered.
+        /// The grid is 0.197 m/s² × 0.048 rad/s, and the greedy choice of one action held over 3
+        /// steps lags a ramping yaw rate. Seen over 3,000 cases with the default decay 0.3: at
+        /// most 0.56 m; a later CI run found 0.80 m (v0 18.2 m/s accelerating at 1.8 m/s², the
+        /// lateral-acceleration clamp bending the yaw rate as the speed grows; kept in
+        /// `proptest-regressions/labels.txt`); with equal weights, 0.94 m.
         #[test]
         fn smooth_trajectories_reconstruct_closely(
             v0 in 0.0..20.0f64, a0 in -3.0..2.0f64, da in -0.5..0.5f64,
@@ -307,8 +309,9 @@ mod tests {
                 y += v * th.sin() * h;
                 if i % 500 == 0 { gt.push(Pose2::new(x, y, th)); }
             }
-            let r = infer_labels(&gt, v0, &ActionBins::default(), &LabelConfig::default());
-            prop_assert!(r.max_error < 0.75, "max error {}", r.max_error);
+            let cfg = LabelConfig::default();
+            let r = infer_labels(&gt, v0, &ActionBins::default(), &cfg);
+            prop_assert!(r.max_error < cfg.max_position_error, "max error {}", r.max_error);
             prop_assert!(r.filtered.is_none());
         }
     }
