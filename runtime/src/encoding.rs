@@ -22,6 +22,9 @@ pub struct InputShapes {
     pub lidar_bev: Vec<usize>,
     /// [3, H, W] of `camera`, where the model takes one.
     pub camera: Option<Vec<usize>>,
+    /// How long before t the model's past sweep was taken (s), where its BEV has that channel:
+    /// then a sensors input must carry that sweep too.
+    pub past_sweep: Option<f64>,
 }
 
 impl InputShapes {
@@ -31,6 +34,7 @@ impl InputShapes {
         InputShapes {
             lidar_bev: row(tisa_core::graph::LIDAR_BEV).unwrap_or_default(),
             camera: row(tisa_core::graph::CAMERA),
+            past_sweep: cfg.bev.past_sweep,
         }
     }
 }

@@ -1,8 +1,13 @@
 //! PDM-Closed (Dauner et al., as NAVSIM uses it): IDM along the route centreline at several
-//! target-speed fractions and lateral offsets, each proposal simulated against the agents'
-//! (privileged) future tracks and scored; the best proposal is the plan. It is the EP normaliser
-//! of the PDM score and a baseline.
+//! target-speed fractions and lateral offsets, each proposal simulated against the other road
+//! users and scored; the best proposal is the plan. It is the EP normaliser of the PDM score
+//! and a baseline.
+//!
+//! As NAVSIM runs it, PDM-Closed never sees the log's future: the road users are forecast at
+//! constant velocity from their state at t, for the simulation and for choosing among the
+//! proposals. The oracle variant simulates and scores against their true future tracks.
 
+use crate::forecast::{seen_with, Forecast};
 use crate::geometry::Path;
 use crate::scene::{Scene, SCENE_DT};
 use crate::score::{PdmConfig, SceneScorer};
@@ -161,8 +166,9 @@ pub fn plan_with(scene: &Scene, scorer: &SceneScorer, cfg: &PdmClosedConfig) -> 
     }
 }
 
-/// PDM-Closed's plan for `scene` (at 0.1 s, 41 states, in the frame of t).
-pub fn plan(scene: &Scene) -> Result<Trajectory, crate::error::SceneError> {
-    let scorer = SceneScorer::without_reference(scene, &PdmConfig::default())?;
-    Ok(plan_with(scene, &scorer, &PdmClosedConfig::default()))
+/// PDM-Closed's plan for `scene` with `forecast` (at 0.1 s, 41 states, in the frame of t).
+pub fn plan(scene: &Scene, forecast: Forecast) -> Result<Trajectory, crate::error::SceneError> {
+    let seen = seen_with(scene, forecast);
+    let scorer = SceneScorer::without_reference(&seen, &PdmConfig::default())?;
+    Ok(plan_with(&seen, &scorer, &PdmClosedConfig::default()))
 }

@@ -1,9 +1,10 @@
-//! The PDM score with its EP normaliser: PDM-Closed plans the scene (`pdm_closed`), and the scorer
-//! (`score`) takes that plan as its reference, as NAVSIM passes PDM-Closed's proposals in. Neither
-//! of the two reaches for the other; this composes them.
+//! The PDM score with its EP normaliser: PDM-Closed plans the scene (`pdm_closed`, with the
+//! forecast the config names), and the scorer (`score`) takes that plan as its reference, as
+//! NAVSIM passes PDM-Closed's proposals in. The scorer does not reach for PDM-Closed; this
+//! composes them.
 
 use crate::error::SceneError;
-use crate::pdm_closed::{plan_with, PdmClosedConfig};
+use crate::pdm_closed::plan;
 use crate::scene::Scene;
 use crate::score::{PdmConfig, PdmResult, SceneScorer};
 use tisa_core::Trajectory;
@@ -19,10 +20,11 @@ impl PdmScorer {
         PdmScorer { config }
     }
 
-    /// Prepares a scene for repeated scoring (builds PDM-Closed once).
+    /// Prepares a scene for repeated scoring (builds PDM-Closed with `config.reference` once;
+    /// its progress counts as the scorer measures it against the true futures).
     pub fn prepare(&self, scene: &Scene) -> Result<SceneScorer, SceneError> {
         let scorer = SceneScorer::without_reference(scene, &self.config)?;
-        let reference = plan_with(scene, &scorer, &PdmClosedConfig::default());
+        let reference = plan(scene, self.config.reference)?;
         scorer.with_reference(reference)
     }
 

@@ -11,14 +11,13 @@ use tisa_runtime::{ModelFiles, RuntimeKind, RuntimeOptions};
 use tisa_server::config::{BatchConfig, ServerConfig};
 use tisa_server::http::client::{self, HttpResponse};
 use tisa_server::http::json_fields::encode_f32;
+use tisa_server::http::local::LocalServer;
 use tisa_server::http::response::PlanReply;
-use tisa_server::http::serve::RunningServer;
 use tisa_server::http::App;
 
 struct Server {
     addr: SocketAddr,
-    server: Option<RunningServer>,
-    rt: tokio::runtime::Runtime,
+    _server: LocalServer,
 }
 
 impl Server {
@@ -45,16 +44,10 @@ impl Server {
             Err(e) => panic!("{e}"),
         };
         let app = App::new(model, rt_model, config.clone());
-        let rt = tokio::runtime::Builder::new_multi_thread()
-            .worker_threads(2)
-            .enable_all()
-            .build()
-            .expect("tokio runtime");
-        let server = rt.block_on(RunningServer::start(app, config.addr)).expect("bind");
+        let server = LocalServer::start(app, config.addr).expect("serve on 127.0.0.1:0");
         Some(Server {
             addr: server.addr,
-            server: Some(server),
-            rt,
+            _server: server,
         })
     }
 
@@ -91,14 +84,6 @@ impl Server {
 
     fn get(&self, path: &str) -> String {
         client::get(self.addr, path).expect("GET").text()
-    }
-}
-
-impl Drop for Server {
-    fn drop(&mut self) {
-        if let Some(s) = self.server.take() {
-            let _ = self.rt.block_on(s.shutdown());
-        }
     }
 }
 

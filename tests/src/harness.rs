@@ -1,5 +1,5 @@
-//! A server on an ephemeral 127.0.0.1 port, in its own tokio runtime, driven by the blocking
-//! loopback client of `tisa_server::http::client` from the test thread.
+//! A server on an ephemeral 127.0.0.1 port, in its own tokio runtime (`tisa_server::http::local`),
+//! driven by the blocking loopback client of `tisa_server::http::client` from the test thread.
 
 use serde_json::Value;
 use std::net::SocketAddr;
@@ -9,14 +9,13 @@ use std::time::Duration;
 use tisa_runtime::{ModelFiles, RuntimeKind, RuntimeOptions};
 use tisa_server::config::ServerConfig;
 use tisa_server::http::client::{self, HttpResponse};
-use tisa_server::http::serve::RunningServer;
+use tisa_server::http::local::LocalServer;
 use tisa_server::http::App;
 
 pub struct TestServer {
     pub addr: SocketAddr,
     pub app: Arc<App>,
-    server: Option<RunningServer>,
-    rt: tokio::runtime::Runtime,
+    server: LocalServer,
 }
 
 /// A config for tests: loopback, ephemeral port.
@@ -39,19 +38,11 @@ impl TestServer {
         let rt_model =
             tisa_runtime::load(&model.graphs(), &opts).unwrap_or_else(|e| panic!("runtime {}: {e}", kind.name()));
         let app = App::new(model, rt_model, config.clone());
-        let rt = tokio::runtime::Builder::new_multi_thread()
-            .worker_threads(2)
-            .enable_all()
-            .build()
-            .expect("tokio runtime");
-        let server = rt
-            .block_on(RunningServer::start(app.clone(), config.addr))
-            .expect("bind 127.0.0.1:0");
+        let server = LocalServer::start(app.clone(), config.addr).expect("serve on 127.0.0.1:0");
         TestServer {
             addr: server.addr,
             app,
-            server: Some(server),
-            rt,
+            server,
         }
     }
 
@@ -69,18 +60,7 @@ impl TestServer {
     }
 
     /// Graceful shutdown: stops accepting and waits for the requests in flight.
-    pub fn shutdown(mut self) -> std::io::Result<()> {
-        match self.server.take() {
-            Some(s) => self.rt.block_on(s.shutdown()),
-            None => Ok(()),
-        }
-    }
-}
-
-impl Drop for TestServer {
-    fn drop(&mut self) {
-        if let Some(s) = self.server.take() {
-            let _ = self.rt.block_on(s.shutdown());
-        }
+    pub fn shutdown(self) -> std::io::Result<()> {
+        self.server.shutdown()
     }
 }

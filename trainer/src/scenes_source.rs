@@ -54,3 +54,37 @@ impl ExampleSource for ScenesSource {
         self.read_scene(index).map(Some)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use crate::config::Preset;
+    use tisa_scenes::example::lidar_bev;
+    use tisa_scenes::ExampleConfig;
+
+    fn model(preset: &str) -> tisa_core::ModelConfig {
+        Preset::load(preset).unwrap().model
+    }
+
+    #[test]
+    fn a_model_renders_what_it_sees_the_past_sweep_included_and_nothing_for_status_only() {
+        let scene = tisa_scenes::generate(1);
+        let plain = ExampleConfig::for_model(&model("tiny"));
+        assert!(plain.sensors && plain.bev.past_sweep.is_none());
+        assert!(lidar_bev(&scene, &plain).data.iter().any(|&v| v > 0.0));
+
+        let past = model(concat!(env!("CARGO_MANIFEST_DIR"), "/presets/study/small-past.json"));
+        let with_past = ExampleConfig::for_model(&past);
+        assert_eq!(with_past.bev.past_sweep, Some(0.5));
+        let bev = lidar_bev(&scene, &with_past);
+        assert_eq!(bev.channels, past.bev.channels());
+        assert_eq!(
+            bev.channels,
+            plain.bev.channels() + 1,
+            "the past sweep is one more channel"
+        );
+
+        let status_only = ExampleConfig::for_model(&model("ego-mlp"));
+        assert!(!status_only.sensors);
+        assert!(lidar_bev(&scene, &status_only).data.iter().all(|&v| v == 0.0));
+    }
+}

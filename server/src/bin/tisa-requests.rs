@@ -1,12 +1,13 @@
 //! `tisa-requests --out examples [--seed 3] [--model DIR]`: writes example `POST /v1/plan`
 //! bodies for a generated scene of the world: `plan_scene.json` (structured scene, any model),
-//! `plan_sensors.json` (its LiDAR sweep as points, any model), `plan_sampled.json` (the scene,
+//! `plan_sensors.json` (its LiDAR sweep as points; with `--model` a model with the past-sweep
+//! channel also gets the earlier sweep as `past_lidar`), `plan_sampled.json` (the scene,
 //! 8 samples) and, with `--model`, `plan_features.json` (its BEV at that model's raster).
 
 use clap::Parser;
 use serde_json::json;
 use std::path::PathBuf;
-use tisa_server::http::json_fields::encode_f32;
+use tisa_server::http::json_fields::{encode_f32, encode_points};
 
 #[derive(Debug, Parser)]
 #[command(name = "tisa-requests")]
@@ -24,12 +25,8 @@ struct Cli {
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     std::fs::create_dir_all(&cli.out)?;
-    let mut scene = tisa_scenes::generate(cli.seed);
     // What a caller has at serving time: no futures.
-    scene.ego.future.clear();
-    for a in &mut scene.agents {
-        a.future.clear();
-    }
+    let scene = tisa_scenes::forecast::present_only(&tisa_scenes::generate(cli.seed));
     let status = tisa_scenes::example::status(&scene);
     let ego =
         json!({"velocity": status.velocity, "acceleration": status.acceleration, "command": status.command.name()});
@@ -44,15 +41,21 @@ fn main() -> anyhow::Result<()> {
         "plan_sampled.json",
         &json!({"scene": scene, "samples": 8, "temperature": 1.0, "top_k": 64, "seed": 7}),
     )?;
-    let lidar = tisa_scenes::lidar::render(&scene, &tisa_scenes::lidar::LidarConfig::default());
-    let flat: Vec<f32> = lidar.iter().flat_map(|p| [p.x, p.y, p.z, p.intensity]).collect();
-    write(
-        "plan_sensors.json",
-        &json!({"sensors": {"lidar": {"shape": [lidar.len(), 4], "points": encode_f32(&flat)}}, "ego": ego}),
-    )?;
-    if let Some(dir) = &cli.model {
-        let model = tisa_runtime::ModelFiles::load(dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
-        let cfg = tisa_server::inputs::scene::example_config(&model);
+    let model = match &cli.model {
+        Some(dir) => Some(tisa_runtime::ModelFiles::load(dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?),
+        None => None,
+    };
+    let lidar_cfg = tisa_scenes::lidar::LidarConfig::default();
+    let lidar = tisa_scenes::lidar::render(&scene, &lidar_cfg);
+    let mut sensors = json!({"lidar": encode_points(&lidar)});
+    // A model whose BEV has the past-sweep channel also takes the earlier sweep.
+    if let Some(age) = model.as_ref().and_then(|m| m.manifest.config.bev.past_sweep) {
+        let past = tisa_scenes::lidar::render_past_obstacles(&scene, &lidar_cfg, age);
+        sensors["past_lidar"] = encode_points(&past);
+    }
+    write("plan_sensors.json", &json!({"sensors": sensors, "ego": ego}))?;
+    if let Some(model) = &model {
+        let cfg = tisa_server::inputs::scene::example_config(model);
         let bev = tisa_scenes::example::lidar_bev(&scene, &cfg);
         write(
             "plan_features.json",

@@ -1,8 +1,10 @@
-//! Reading fields out of a JSON request, each failure a 422 that names the field's path.
+//! Reading fields out of a JSON request, each failure a 422 that names the field's path, and
+//! the wire encodings of f32 arrays and sweeps for the clients.
 
 use super::error::ApiError;
 use base64::Engine;
 use serde_json::{Map, Value};
+use tisa_core::bev::LidarPoint;
 
 pub type Obj = Map<String, Value>;
 
@@ -136,6 +138,13 @@ pub fn base64_f32(v: &Value, field: &str, count: usize) -> Result<Vec<f32>, ApiE
 pub fn encode_f32(values: &[f32]) -> String {
     let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
     base64::engine::general_purpose::STANDARD.encode(bytes)
+}
+
+/// A sweep as a request carries it (`sensors.lidar`, `sensors.past_lidar`): `{shape: [N, 4],
+/// points}`, x, y, z and intensity as [`encode_f32`], for clients and tests.
+pub fn encode_points(points: &[LidarPoint]) -> Value {
+    let flat: Vec<f32> = points.iter().flat_map(|p| [p.x, p.y, p.z, p.intensity]).collect();
+    serde_json::json!({"shape": [points.len(), 4], "points": encode_f32(&flat)})
 }
 
 fn describe(v: &Value) -> String {

@@ -1,8 +1,10 @@
 //! The `POST /v1/plan` reply. It deserialises too, for clients, the load generator and tests.
 
 use serde::{Deserialize, Serialize};
+use tisa_core::kinematics::EgoState;
 use tisa_core::sampling::Sampling;
-use tisa_core::trajectory::Horizon;
+use tisa_core::trajectory::{Horizon, Trajectory};
+use tisa_core::Pose2;
 use tisa_runtime::{Candidate, PlanOutput};
 
 /// One trajectory: the T states after each step, in the frame of t.
@@ -29,6 +31,20 @@ impl From<&Candidate> for TrajectoryReply {
             action_indices: c.action_indices.iter().map(|a| a.joint()).collect(),
             log_prob: c.log_prob,
         }
+    }
+}
+
+impl TrajectoryReply {
+    /// The plan as the PDM scorer reads it: the ego at t (at `speed_at_t`), then the T poses
+    /// at `dt`, in the frame of t.
+    pub fn trajectory(&self, dt: f64, speed_at_t: f64) -> Trajectory {
+        let mut plan = Trajectory::from_states(&EgoState::initial(speed_at_t), &[], dt, Vec::new());
+        for (k, (p, v)) in self.poses.iter().zip(&self.speeds).enumerate() {
+            plan.timestamps.push((k + 1) as f64 * dt);
+            plan.poses.push(Pose2::new(p[0], p[1], p[2]));
+            plan.speeds.push(*v);
+        }
+        plan
     }
 }
 

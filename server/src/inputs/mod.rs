@@ -20,9 +20,11 @@ use tisa_runtime::{EncoderInput, InputShapes, ModelFiles, Tensor};
 pub enum Input {
     /// Ready tensors, each [1, …] as the encoder takes them.
     Features { lidar_bev: Tensor, camera: Option<Tensor> },
-    /// LiDAR points in the ego frame and an encoded (PNG/JPEG) camera image.
+    /// LiDAR points in the ego frame, the earlier sweep's (already moved into the ego frame at
+    /// t; empty for a model without the past channel) and an encoded (PNG/JPEG) camera image.
     Sensors {
         points: Vec<LidarPoint>,
+        past: Vec<LidarPoint>,
         camera: Option<Vec<u8>>,
     },
     /// A structured scene (tisa-scenes `Scene` JSON), rendered with the training sensor model.
@@ -59,9 +61,9 @@ pub fn encoder_input(
                 status,
             ))
         }
-        Input::Sensors { points, camera } => {
+        Input::Sensors { points, past, camera } => {
             let status = ego()?;
-            let lidar_bev = sensors::lidar_tensor(points, &model.manifest.config.bev);
+            let lidar_bev = sensors::lidar_tensor(points, past, &model.manifest.config.bev);
             if lidar_bev.shape[1..] != shapes.lidar_bev[..] {
                 return Err(InputError::Model(format!(
                     "the BEV builder gives {:?} but the encoder takes {:?}",

@@ -111,6 +111,7 @@ mod tests {
         let shapes = InputShapes {
             lidar_bev: vec![2, 4, 4],
             camera: Some(vec![3, 2, 8]),
+            past_sweep: None,
         };
         let requests = probe_requests(&shapes);
         assert_eq!(requests.len(), 5);
