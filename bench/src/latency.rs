@@ -40,6 +40,7 @@ pub fn samples_spec(samples: usize, initial_speed: f64) -> PlanSpec {
         samples,
         sampling,
         seed: 0,
+        greedy_first: false,
     }
 }
 

@@ -42,6 +42,7 @@ fn one_seed_gives_the_same_candidates_in_burn_tract_and_ort() {
             samples: if i == 1 { 1 } else { 8 },
             sampling: sampling(i),
             seed: 1000 + i as u64,
+            greedy_first: false,
         })
         .collect();
     let tasks: Vec<SceneTask<'_>> = specs.iter().map(SceneTask::new).collect();

@@ -33,6 +33,10 @@ pub struct PlanSpec {
     pub samples: usize,
     pub sampling: Sampling,
     pub seed: u64,
+    /// Decode the first sample greedily whatever `sampling` says, so that the greedy plan is
+    /// always among the candidates (a selection that scores them can then never lose it). The
+    /// other samples keep their own random streams, as without it.
+    pub greedy_first: bool,
 }
 
 impl PlanSpec {
@@ -43,6 +47,16 @@ impl PlanSpec {
             samples: 1,
             sampling: Sampling::Greedy,
             seed: 0,
+            greedy_first: false,
+        }
+    }
+
+    /// The sampling of the `i`-th sample of this plan.
+    pub fn sampling_of(&self, i: usize) -> Sampling {
+        if self.greedy_first && i == 0 {
+            Sampling::Greedy
+        } else {
+            self.sampling
         }
     }
 
@@ -274,7 +288,8 @@ impl Planner {
                         scene.stopped = Some(PlanError::BadOutput(format!("non-finite logits at step {k}")));
                         break;
                     }
-                    let choice = sampler.choose(row, t.spec.sampling, &mut rngs[i]);
+                    let sampling = t.spec.sampling_of(i - scene.rows.start);
+                    let choice = sampler.choose(row, sampling, &mut rngs[i]);
                     let index = ActionIndex::new(choice.index).ok_or_else(|| {
                         PlanError::BadOutput(format!("action {} outside the vocabulary", choice.index))
                     })?;

@@ -68,6 +68,7 @@ fn one_seed_gives_the_same_candidates_in_tract_and_ort_and_again() {
             samples: if i == 1 { 1 } else { 8 },
             sampling: if i == 1 { Sampling::Greedy } else { sampling },
             seed: 40 + i as u64,
+            greedy_first: false,
         })
         .collect();
     let rts = runtimes(&model);
@@ -100,6 +101,7 @@ fn one_seed_gives_the_same_candidates_in_tract_and_ort_and_again() {
         .iter()
         .map(|s| PlanSpec {
             seed: s.seed + 100,
+            greedy_first: false,
             ..*s
         })
         .collect();

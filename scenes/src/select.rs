@@ -1,20 +1,47 @@
 //! Choosing among a planner's candidates with what a caller has at t: the PDM scorer's
 //! sub-metrics and aggregation (`score.rs`, not a second scorer) against the scene as it is
 //! now — the other road users forecast at constant velocity from their state at t
-//! (`forecast::present_only`), the drivable area, lanes and route — with progress normalised
+//! (`forecast::present_only`) or at constant acceleration from their recent history
+//! (`forecast::present_accelerating`), the drivable area, lanes and route — with progress normalised
 //! by the best candidate's, as PDM-Closed scores its own proposals.
 
 use crate::error::SceneError;
-use crate::forecast::present_only;
+use crate::forecast::SeenForecast;
 use crate::scene::Scene;
 use crate::score::{PdmConfig, PdmResult, SceneScorer};
 use tisa_core::Trajectory;
 
 /// Each candidate's score at t (trajectories from t = 0 in the frame of t, as the scorer
-/// reads them).
+/// reads them), the road users forecast at constant velocity.
 pub fn score_candidates(scene: &Scene, candidates: &[Trajectory]) -> Result<Vec<PdmResult>, SceneError> {
-    let seen = present_only(scene);
-    let scorer = SceneScorer::without_reference(&seen, &PdmConfig::default())?;
+    score_candidates_with(scene, candidates, SeenForecast::ConstantVelocity)
+}
+
+/// [`score_candidates`] with the road users forecast by `forecast`: each candidate's lowest
+/// score over the forecast's scenes.
+pub fn score_candidates_with(
+    scene: &Scene,
+    candidates: &[Trajectory],
+    forecast: SeenForecast,
+) -> Result<Vec<PdmResult>, SceneError> {
+    let mut lowest: Option<Vec<PdmResult>> = None;
+    for seen in forecast.scenes(scene) {
+        let scores = score_seen(&seen, candidates)?;
+        lowest = Some(match lowest {
+            None => scores,
+            Some(low) => low
+                .into_iter()
+                .zip(scores)
+                .map(|(a, b)| if b.pdms < a.pdms { b } else { a })
+                .collect(),
+        });
+    }
+    Ok(lowest.unwrap_or_default())
+}
+
+/// Each candidate's score against a scene whose road users' futures are the forecast.
+fn score_seen(seen: &Scene, candidates: &[Trajectory]) -> Result<Vec<PdmResult>, SceneError> {
+    let scorer = SceneScorer::without_reference(seen, &PdmConfig::default())?;
     let raws = candidates
         .iter()
         .map(|c| scorer.raw(c))
@@ -74,6 +101,33 @@ mod tests {
         assert_eq!(scores[0].nc, 0.0);
         assert_eq!(scores[1].nc, 1.0);
         assert_eq!(best_index(&scores), Some(1));
+    }
+
+    #[test]
+    fn the_cautious_forecast_sees_a_lead_braking_at_t_that_constant_velocity_does_not() {
+        let road = Road::new(Layout::Straight, 1);
+        let route = *road.ego_routes().last().unwrap();
+        let path = road.path(route).clone();
+        let mut scene = road.scene(3, route, 110.0, 10.0);
+        // A lead 25 m ahead at 10 m/s at t, braking at 5 m/s² since 1 s before t.
+        let s0 = 110.0 + 25.0;
+        scene.agents.push(agent(1, Body::CAR, false, |t| {
+            let v = (10.0 - 5.0 * t).clamp(0.0, 15.0);
+            let s = if t <= 2.0 {
+                s0 + 10.0 * t - 2.5 * t * t
+            } else {
+                s0 + 10.0
+            };
+            on_path(&path, s, 0.0, v)
+        }));
+        let candidates = [straight(10.0, 0.0), straight(10.0, -3.0)];
+        let cv = score_candidates_with(&scene, &candidates, SeenForecast::ConstantVelocity).unwrap();
+        assert_eq!(cv[0].nc, 1.0, "at constant velocity the lead keeps its distance");
+        let cautious = score_candidates_with(&scene, &candidates, SeenForecast::Cautious).unwrap();
+        assert_eq!(cautious[0].nc, 0.0, "braking on, the lead is hit");
+        assert_eq!(cautious[1].nc, 1.0);
+        assert_eq!(best_index(&cautious), Some(1));
+        assert!(cautious.iter().zip(&cv).all(|(a, b)| a.pdms <= b.pdms));
     }
 
     #[test]

@@ -24,12 +24,14 @@ pub enum Stage {
     Step,
     /// Choosing actions and kinematics.
     Sampling,
+    /// Scoring the candidates against the scene (`"select": "score"` only).
+    Scoring,
     /// The whole plan request, from body to reply.
     Request,
 }
 
 impl Stage {
-    pub const ALL: [Stage; 8] = [
+    pub const ALL: [Stage; 9] = [
         Stage::Decode,
         Stage::Features,
         Stage::Queue,
@@ -37,6 +39,7 @@ impl Stage {
         Stage::Encoder,
         Stage::Step,
         Stage::Sampling,
+        Stage::Scoring,
         Stage::Request,
     ];
 
@@ -49,6 +52,7 @@ impl Stage {
             Stage::Encoder => "encoder",
             Stage::Step => "step",
             Stage::Sampling => "sampling",
+            Stage::Scoring => "scoring",
             Stage::Request => "request",
         }
     }

@@ -112,6 +112,72 @@ fn the_same_seed_gives_the_same_sampled_plan() {
     assert_eq!(a.plan.action_indices, best.action_indices);
 }
 
+/// `body` asking for the best-scored of `samples` candidates.
+fn scored(body: Value, samples: usize) -> Value {
+    with(with(body, "select", json!("score")), "samples", json!(samples))
+}
+
+#[test]
+fn scored_selection_returns_the_greedy_plan_when_every_candidate_scores_the_same() {
+    let s = TestServer::start(model(), RuntimeKind::Tract, test_config());
+    let sc = scene();
+    let greedy = reply(&s.post(&scene_request(&sc)));
+    // At temperature 0 every candidate is the greedy plan: equal scores, and the first wins.
+    let same = reply(&s.post(&with(scored(scene_request(&sc), 6), "temperature", json!(0.0))));
+    assert_eq!(same.selection.rule, "score");
+    let scores = same.selection.scores.as_ref().expect("scores with select: score");
+    assert_eq!(scores.len(), 6);
+    assert!(scores.windows(2).all(|w| w[0] == w[1]), "{scores:?}");
+    assert_eq!(same.best, 0);
+    assert_eq!(same.plan.action_indices, greedy.plan.action_indices);
+    assert!(same.timing_ms.scoring > 0.0);
+    assert_eq!(greedy.selection.rule, "likelihood");
+    assert!(greedy.selection.scores.is_none());
+    // Sampled, the first candidate is still the greedy plan, and the plan the best-scored.
+    let sampled = reply(&s.post(&scored(scene_request(&sc), 16)));
+    let candidates = sampled.candidates.as_ref().expect("candidates");
+    assert_eq!(candidates[0].action_indices, greedy.plan.action_indices);
+    let scores = sampled.selection.scores.as_ref().expect("scores");
+    let best = scores[sampled.best].pdms;
+    assert!(scores.iter().all(|c| c.pdms <= best));
+    assert!(
+        scores.iter().take(sampled.best).all(|c| c.pdms < best),
+        "ties go to the first"
+    );
+    assert_eq!(sampled.plan, candidates[sampled.best]);
+}
+
+#[test]
+fn scored_selection_gives_the_same_plan_in_tract_and_ort_and_from_a_scene_beside_the_features() {
+    let m = files();
+    let tract = TestServer::start(model(), RuntimeKind::Tract, test_config());
+    let ort = TestServer::start(model(), RuntimeKind::Ort, test_config());
+    for seed in [1u64, 4, 7] {
+        let sc = tisa_scenes::generate(seed);
+        let body = with(scored(scene_request(&sc), 16), "seed", json!(seed));
+        let a = reply(&tract.post(&body));
+        let b = reply(&ort.post(&body));
+        assert_eq!(a.best, b.best, "scene {seed}");
+        assert_eq!(a.plan.action_indices, b.plan.action_indices, "scene {seed}");
+        let pdms = |p: &PlanReply| {
+            p.selection
+                .scores
+                .as_ref()
+                .map(|s| s.iter().map(|c| c.pdms).collect::<Vec<_>>())
+        };
+        assert_eq!(pdms(&a), pdms(&b));
+        // The features rendered from the same scene, the scene beside them to score against.
+        let beside = with(
+            with(scored(features_request(&sc, &m), 16), "seed", json!(seed)),
+            "scene",
+            scene_request(&sc)["scene"].clone(),
+        );
+        let c = reply(&tract.post(&beside));
+        assert_eq!(c.input, "features");
+        assert_eq!((c.best, &c.plan.action_indices), (a.best, &a.plan.action_indices));
+    }
+}
+
 #[test]
 fn bad_requests_get_their_4xx_naming_the_field_and_the_server_stays_up() {
     let m = files();

@@ -1,6 +1,6 @@
 //! The shipped model reacts: the small set of reaction probes (`tisa_scenes::probe`), every
 //! case posted as a `scene` request to tisa-server serving `models/default` (tract), with and
-//! without the thing it controls. A regression test of what `docs/results.md` reports on the
+//! without the thing it controls, greedy and with the server's scored selection. A regression test of what `docs/results.md` reports on the
 //! full set.
 
 use std::path::PathBuf;
@@ -11,25 +11,37 @@ use tisa_scenes::probe::{evaluate, probe_set, Family, Size};
 use tisa_scenes::Scene;
 use tisa_server::http::response::PlanReply;
 
-fn plan(server: &TestServer, scene: &Scene) -> tisa_core::Trajectory {
-    let response = server.post(&scene_request(scene));
+/// Candidates and their temperature for `"select": "score"`.
+#[derive(Clone, Copy)]
+struct Selection {
+    samples: usize,
+    temperature: f64,
+}
+
+fn plan(server: &TestServer, scene: &Scene, selection: Option<Selection>) -> tisa_core::Trajectory {
+    let mut body = scene_request(scene);
+    if let Some(s) = selection {
+        body["select"] = "score".into();
+        body["samples"] = s.samples.into();
+        body["temperature"] = s.temperature.into();
+    }
+    let response = server.post(&body);
     assert_eq!(response.status, 200, "{}", response.text());
     let reply: PlanReply = serde_json::from_slice(&response.body).expect("a plan reply");
     reply.plan.trajectory(reply.horizon.dt, scene.ego.velocity[0])
 }
 
-#[test]
-fn the_shipped_model_reacts_to_what_is_ahead() {
+/// Plans every small-set case with and without its thing (`selection`: the best-scored of its
+/// candidates, else greedy) and checks each family against `minima`.
+fn check_reactions(selection: Option<Selection>, minima: &[(Family, f64, f64)]) {
     let repo = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
     let server = TestServer::start(&repo.join("models/default"), RuntimeKind::Tract, test_config());
     let cases = probe_set(Size::Small);
-    let with: Vec<_> = cases.iter().map(|c| plan(&server, &c.with)).collect();
-    let without: Vec<_> = cases.iter().map(|c| plan(&server, &c.without)).collect();
+    let with: Vec<_> = cases.iter().map(|c| plan(&server, &c.with, selection)).collect();
+    let without: Vec<_> = cases.iter().map(|c| plan(&server, &c.without, selection)).collect();
     let report = evaluate(&cases, &with, &without).expect("the plans evaluate");
     eprintln!("{}", report.table());
-    // What the shipped model reaches on the small set, a little below what it scores (the
-    // figures are in docs/results.md): a change that makes it stop reacting fails here.
-    for (family, min_reaction, max_false_stops) in MINIMA {
+    for &(family, min_reaction, max_false_stops) in minima {
         let f = report.family(family).expect("every family has cases");
         let rate = f.reaction_rate().unwrap_or(0.0);
         assert!(
@@ -52,6 +64,22 @@ fn the_shipped_model_reacts_to_what_is_ahead() {
     server.shutdown().expect("graceful shutdown");
 }
 
+#[test]
+fn the_shipped_model_reacts_to_what_is_ahead() {
+    // What the shipped model reaches on the small set, a little below what it scores (the
+    // figures are in docs/results.md): a change that makes it stop reacting fails here.
+    check_reactions(None, &MINIMA);
+}
+
+#[test]
+fn with_scored_selection_the_shipped_model_reacts_to_what_is_ahead() {
+    let selection = Selection {
+        samples: 16,
+        temperature: 1.5,
+    };
+    check_reactions(Some(selection), &SELECTED_MINIMA);
+}
+
 /// (family, lowest reaction rate, highest false-stop rate): a little below what `models/default`
 /// reaches on the small set (`trainer probe --checkpoint` of its run: 5/27, 2/17, 7/29, 9/11,
 /// 1/7, 7/7, no false stops), so that one case changing between burn and tract does not fail it.
@@ -62,4 +90,16 @@ const MINIMA: [(Family, f64, f64); 6] = [
     (Family::ParkedCar, 0.5, 0.05),
     (Family::CrossingTraffic, 0.0, 0.05),
     (Family::LaneEnd, 0.7, 0.05),
+];
+
+/// The same with `"select": "score"` over 16 candidates at temperature 1.5, a little below what
+/// `tisa-eval probes --select score --samples 16 --temperature 1.5` finds on the small set
+/// (23/27, 16/17, 12/29, 11/11, 4/7, 7/7, no false stops).
+const SELECTED_MINIMA: [(Family, f64, f64); 6] = [
+    (Family::StoppedVehicle, 0.75, 0.05),
+    (Family::BrakingLead, 0.8, 0.05),
+    (Family::Pedestrian, 0.3, 0.05),
+    (Family::ParkedCar, 0.9, 0.05),
+    (Family::CrossingTraffic, 0.4, 0.05),
+    (Family::LaneEnd, 0.9, 0.05),
 ];

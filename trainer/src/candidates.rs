@@ -60,6 +60,7 @@ pub fn scene_candidates_figure(
         samples,
         sampling: Sampling::Sample { temperature, top_k: 0 },
         seed,
+        greedy_first: false,
     };
     let sampled = plan_samples(model, &input, &spec)?;
     let greedy: Candidate = plan_greedy(model, &input, &[speed])?

@@ -117,6 +117,7 @@ fn mix() -> (Vec<EncoderInput>, Vec<PlanSpec>) {
                 samples,
                 sampling,
                 seed: 5 + k as u64,
+                greedy_first: false,
             };
             (scene(k, speed), spec)
         })
@@ -255,4 +256,33 @@ fn the_observer_sees_every_steps_logits_and_a_mismatched_batch_is_refused() {
         .plan_scenes(&PeakModel, &inputs[0], &tasks(&specs))
         .unwrap_err();
     assert!(e.to_string().contains("1 scenes in the input for 5 tasks"), "{e}");
+}
+
+#[test]
+fn greedy_first_puts_the_greedy_plan_first_and_keeps_the_other_samples() {
+    let (inputs, specs) = mix();
+    let sampled = specs[2];
+    let with_greedy = PlanSpec {
+        greedy_first: true,
+        ..sampled
+    };
+    let plain = planner()
+        .plan(&PeakModel, &inputs[2], SceneTask::new(&sampled))
+        .unwrap();
+    let first = planner()
+        .plan(&PeakModel, &inputs[2], SceneTask::new(&with_greedy))
+        .unwrap();
+    let greedy = planner()
+        .plan(
+            &PeakModel,
+            &inputs[2],
+            SceneTask::new(&PlanSpec::greedy(sampled.initial_speed)),
+        )
+        .unwrap();
+    assert_eq!(first.candidates[0], greedy.candidates[0]);
+    assert_ne!(
+        plain.candidates[0], greedy.candidates[0],
+        "the first sample is not greedy without it"
+    );
+    assert_eq!(first.candidates[1..], plain.candidates[1..]);
 }

@@ -2,7 +2,7 @@
 //! bodies for a generated scene of the world: `plan_scene.json` (structured scene, any model),
 //! `plan_sensors.json` (its LiDAR sweep as points; with `--model` a model with the past-sweep
 //! channel also gets the earlier sweep as `past_lidar`), `plan_sampled.json` (the scene,
-//! 8 samples) and, with `--model`, `plan_features.json` (its BEV at that model's raster).
+//! 8 samples), `plan_scored.json` (the scene, the best-scored of 32) and, with `--model`, `plan_features.json` (its BEV at that model's raster).
 
 use clap::Parser;
 use serde_json::json;
@@ -40,6 +40,10 @@ fn main() -> anyhow::Result<()> {
     write(
         "plan_sampled.json",
         &json!({"scene": scene, "samples": 8, "temperature": 1.0, "top_k": 64, "seed": 7}),
+    )?;
+    write(
+        "plan_scored.json",
+        &json!({"scene": scene, "samples": 32, "select": "score", "seed": 7}),
     )?;
     let model = match &cli.model {
         Some(dir) => Some(tisa_runtime::ModelFiles::load(dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?),

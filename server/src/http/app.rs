@@ -3,11 +3,13 @@
 
 use super::error::ApiError;
 use super::request;
-use super::response::{PlanReply, ReplyContext, SamplingReply, TimingReply};
+use super::response::{PlanReply, ReplyContext, SamplingReply, SelectionReply, TimingReply};
 use crate::config::ServerConfig;
-use crate::inputs::encoder_input;
+use crate::inputs::scene::{parse_scene, render_scene};
+use crate::inputs::{encoder_input, Input};
 use crate::metrics::{BatchingInfo, Metrics, Stage};
 use crate::planning::requests::{Planned, SceneRequest};
+use crate::planning::selection::{ScoreSelect, SelectRule, Selection};
 use crate::planning::Planning;
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
@@ -20,7 +22,9 @@ use axum::{Json, Router};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
-use tisa_runtime::{InputShapes, ModelFiles, MostLikely, PlanError, Planner, Runtime};
+use tisa_core::status::StatusVector;
+use tisa_runtime::{EncoderInput, InputShapes, ModelFiles, PlanError, Planner, Runtime};
+use tisa_scenes::forecast::SeenForecast;
 use tokio::sync::Semaphore;
 
 /// Everything a request needs, shared by all of them.
@@ -233,15 +237,43 @@ async fn plan_request(
     })?
 }
 
+/// The encoder inputs, the ego status and the selection of a parsed request. A scene that is
+/// both the input and the one scored is parsed once.
+fn prepare(
+    req: &request::PlanRequest,
+    model: &ModelFiles,
+    shapes: &InputShapes,
+    dt: f64,
+) -> Result<(EncoderInput, StatusVector, Selection), ApiError> {
+    let scene = match (req.select, req.scoring_scene()) {
+        (SelectRule::Likelihood, _) => {
+            let (input, status) = encoder_input(&req.input, req.ego, model, shapes)?;
+            return Ok((input, status, Selection::Likelihood));
+        }
+        (SelectRule::Score, Some(v)) => parse_scene(v)?,
+        (SelectRule::Score, None) => return Err(ApiError::invalid("select", "score needs a scene")),
+    };
+    let (input, status) = match &req.input {
+        Input::Scene(_) => render_scene(&scene, model),
+        other => encoder_input(other, req.ego, model, shapes)?,
+    };
+    Ok((
+        input,
+        status,
+        Selection::Score(Arc::new(ScoreSelect::new(scene, SeenForecast::Cautious, dt))),
+    ))
+}
+
 async fn compute(app: Arc<App>, body: Bytes, cancel: Arc<AtomicBool>, start: Instant) -> Result<PlanReply, ApiError> {
     let a = app.clone();
-    let (req, input, status, decode_ms, features_ms) = tokio::task::spawn_blocking(move || {
+    let (req, input, status, selection, decode_ms, features_ms) = tokio::task::spawn_blocking(move || {
         let t = Instant::now();
         let req = request::parse(&body, &a.shapes, &a.config.limits)?;
         let decode_ms = ms(t);
         let t = Instant::now();
-        let (input, status) = encoder_input(&req.input, req.ego, &a.model, &a.shapes)?;
-        Ok::<_, ApiError>((req, input, status, decode_ms, ms(t)))
+        let dt = a.planning.planner.horizon.dt;
+        let (input, status, selection) = prepare(&req, &a.model, &a.shapes, dt)?;
+        Ok::<_, ApiError>((req, input, status, selection, decode_ms, ms(t)))
     })
     .await
     .map_err(join_error)??;
@@ -255,8 +287,9 @@ async fn compute(app: Arc<App>, body: Bytes, cancel: Arc<AtomicBool>, start: Ins
             samples: req.samples,
             sampling: req.sampling,
             seed: req.seed,
+            greedy_first: req.select == SelectRule::Score,
         },
-        select: Arc::new(MostLikely),
+        select: selection.select(),
     };
     let planned: Planned = app
         .planning
@@ -266,10 +299,15 @@ async fn compute(app: Arc<App>, body: Bytes, cancel: Arc<AtomicBool>, start: Ins
     app.metrics.observe(Stage::Queue, planned.queue_ms / 1e3);
     let out = planned.result.map_err(plan_error)?;
     app.metrics.observe(Stage::Sampling, out.timing.sampling_ms / 1e3);
+    let scored = selection.scored();
+    if let Some(s) = &scored {
+        app.metrics.observe(Stage::Scoring, s.scoring_ms / 1e3);
+    }
     let timing = TimingReply {
         decode: decode_ms,
         features: features_ms,
         queue: planned.queue_ms,
+        scoring: scored.as_ref().map_or(0.0, |s| s.scoring_ms),
         total: ms(start),
         ..Default::default()
     };
@@ -281,6 +319,7 @@ async fn compute(app: Arc<App>, body: Bytes, cancel: Arc<AtomicBool>, start: Ins
             input: req.input.kind(),
             horizon: app.planning.planner.horizon,
             sampling: SamplingReply::new(req.sampling, req.seed, req.samples),
+            selection: SelectionReply::new(selection.rule(), scored.as_ref()),
             timing,
             batch_window_ms: app.planning.batching().map(|_| planned.window_ms),
         },

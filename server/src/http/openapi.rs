@@ -62,7 +62,7 @@ pub fn document() -> Value {
             }},
             "PlanRequest": {
                 "type": "object",
-                "description": "Exactly one of features, sensors, scene. ego is required with features and sensors, refused with scene.",
+                "description": "Exactly one of features, sensors, scene as the model's input; with \"select\": \"score\", a scene may also come beside features or sensors, as the scene the candidates are scored against. ego is required with features and sensors, refused with scene alone.",
                 "properties": {
                     "features": {"type": "object", "properties": {"lidar_bev": {"$ref": "#/components/schemas/Tensor"}, "camera": {"$ref": "#/components/schemas/Tensor"}}},
                     "sensors": {"type": "object", "properties": {
@@ -79,10 +79,15 @@ pub fn document() -> Value {
                     "samples": {"type": "integer", "minimum": 1, "default": 1, "description": "Trajectories sampled in one batch"},
                     "temperature": {"type": "number", "minimum": 0, "description": "0: greedy; default 1 when sampling"},
                     "top_k": {"type": "integer", "minimum": 0, "maximum": 8192, "description": "0: all actions"},
-                    "seed": {"type": "integer", "minimum": 0, "default": 0}
+                    "seed": {"type": "integer", "minimum": 0, "default": 0},
+                    "select": {"type": "string", "enum": ["likelihood", "score"], "default": "likelihood", "description": "How the plan is chosen among the samples. likelihood: the most likely. score: candidate 0 is decoded greedily, and the plan is the candidate of the best PDM score (NAVSIM's sub-metrics and aggregation) against the scene at t: each candidate's lower score with the agents forecast at constant velocity and at constant acceleration (measured over their last 0.5 s of history), the drivable area, lanes and route; ties go to the greedy plan. Needs a scene (the input, or beside features or sensors, in the same ego frame)."}
                 }
             },
             "Trajectory": trajectory,
+            "CandidateScore": {"type": "object", "description": "PDM score and sub-metrics, each in [0, 1]", "properties": {
+                "pdms": {"type": "number"}, "nc": {"type": "number", "description": "no at-fault collision"},
+                "dac": {"type": "number", "description": "drivable-area compliance"}, "ttc": {"type": "number", "description": "time to collision"},
+                "ep": {"type": "number", "description": "ego progress relative to the best candidate's"}, "comfort": {"type": "number"}}},
             "PlanReply": {"type": "object", "allOf": [{"$ref": "#/components/schemas/Trajectory"}], "properties": {
                 "model_id": {"type": "string"}, "runtime": {"type": "string", "enum": ["tract", "ort"]},
                 "input": {"type": "string", "enum": ["features", "sensors", "scene"]},
@@ -90,7 +95,10 @@ pub fn document() -> Value {
                 "candidates": {"type": "array", "items": {"$ref": "#/components/schemas/Trajectory"}, "description": "When samples > 1"},
                 "best": {"type": "integer"},
                 "sampling": {"type": "object"},
-                "timing_ms": {"type": "object", "description": "decode, features, queue, encoder, steps[], steps_total, sampling, plan, total"},
+                "selection": {"type": "object", "required": ["rule"], "properties": {
+                    "rule": {"type": "string", "enum": ["likelihood", "score"]},
+                    "scores": {"type": "array", "description": "With score: each candidate's score against the scene, in candidate order; best is the chosen one", "items": {"$ref": "#/components/schemas/CandidateScore"}}}},
+                "timing_ms": {"type": "object", "description": "decode, features, queue, encoder, steps[], steps_total, sampling, plan, scoring (select: score), total"},
                 "batch": {"type": "object", "description": "With dynamic batching on: requests and rows planned together (encoder and steps in timing_ms are the batch's), window_ms waited for the batch to close", "properties": {
                     "requests": {"type": "integer"}, "rows": {"type": "integer"}, "window_ms": {"type": "number"}}}
             }},

@@ -4,6 +4,7 @@
 use super::error::ApiError;
 use super::json_fields::{base64_bytes, base64_f32, number, numbers, object, only_keys, shape, string, uint, Obj};
 use crate::inputs::Input;
+use crate::planning::selection::SelectRule;
 use serde_json::Value;
 use tisa_core::bev::LidarPoint;
 use tisa_core::sampling::Sampling;
@@ -45,6 +46,20 @@ pub struct PlanRequest {
     pub samples: usize,
     pub sampling: Sampling,
     pub seed: u64,
+    pub select: SelectRule,
+    /// A scene given beside `features` or `sensors`, for `"select": "score"` only (with `scene`
+    /// as the input, that scene is the one scored).
+    pub scene_beside: Option<Box<Value>>,
+}
+
+impl PlanRequest {
+    /// The scene the candidates are scored against, when there is one.
+    pub fn scoring_scene(&self) -> Option<&Value> {
+        match &self.input {
+            Input::Scene(v) => Some(v),
+            _ => self.scene_beside.as_deref(),
+        }
+    }
 }
 
 const TOP: &[&str] = &[
@@ -56,6 +71,7 @@ const TOP: &[&str] = &[
     "temperature",
     "top_k",
     "seed",
+    "select",
 ];
 const INPUTS: [&str; 3] = ["features", "sensors", "scene"];
 
@@ -65,24 +81,40 @@ pub fn parse(body: &[u8], shapes: &InputShapes, limits: &RequestLimits) -> Resul
         serde_json::from_slice(body).map_err(|e| ApiError::bad_request("body", format!("is not valid JSON: {e}")))?;
     let o = object(&v, "body")?;
     only_keys(o, TOP, "")?;
+    let select = match o.get("select") {
+        Some(v) => {
+            let name = string(v, "select")?;
+            SelectRule::parse(name)
+                .ok_or_else(|| ApiError::invalid("select", format!("must be likelihood or score, got {name:?}")))?
+        }
+        None => SelectRule::Likelihood,
+    };
     let given: Vec<&str> = INPUTS.iter().copied().filter(|k| o.contains_key(*k)).collect();
-    let input = match given.as_slice() {
+    let (input, scene_beside) = match given.as_slice() {
         [] => return Err(ApiError::invalid("input", "give one of features, sensors or scene")),
-        [one] => match *one {
-            "features" => parse_features(&o["features"], shapes)?,
-            "sensors" => parse_sensors(&o["sensors"], shapes, limits)?,
-            _ => Input::Scene(Box::new(o["scene"].clone())),
-        },
+        [one] => (parse_input(o, one, shapes, limits)?, None),
+        // A scene beside the sensor input is what a scored selection scores against.
+        [first, "scene"] if select == SelectRule::Score => (
+            parse_input(o, first, shapes, limits)?,
+            Some(Box::new(o["scene"].clone())),
+        ),
         [_, second, ..] => {
             return Err(ApiError::invalid(
                 *second,
                 format!(
-                    "give only one of features, sensors or scene (got {})",
+                    "give only one of features, sensors or scene (got {}); a scene beside features or \
+                     sensors is only for \"select\": \"score\"",
                     given.join(" and ")
                 ),
             ))
         }
     };
+    if select == SelectRule::Score && !given.contains(&"scene") {
+        return Err(ApiError::invalid(
+            "select",
+            "score needs the scene to score against: give scene, alone or beside features or sensors",
+        ));
+    }
     let ego = match (o.get("ego"), &input) {
         (Some(_), Input::Scene(_)) => {
             return Err(ApiError::invalid(
@@ -122,7 +154,17 @@ pub fn parse(body: &[u8], shapes: &InputShapes, limits: &RequestLimits) -> Resul
         samples,
         sampling: sampling_mode(samples, temperature, top_k),
         seed,
+        select,
+        scene_beside,
     })
+}
+
+fn parse_input(o: &Obj, key: &str, shapes: &InputShapes, limits: &RequestLimits) -> Result<Input, ApiError> {
+    match key {
+        "features" => parse_features(&o[key], shapes),
+        "sensors" => parse_sensors(&o[key], shapes, limits),
+        _ => Ok(Input::Scene(Box::new(o[key].clone()))),
+    }
 }
 
 /// Greedy when the temperature is 0, or when a single sample asks for neither temperature nor
@@ -442,6 +484,36 @@ mod tests {
         assert_eq!(r.input.kind(), "scene");
         assert!(r.ego.is_none());
         assert_eq!(err(json!({"scene": {}, "ego": ego()})).field, "ego");
+    }
+
+    #[test]
+    fn score_selection_takes_its_scene_alone_or_beside_the_sensor_input() {
+        let alone = ok(json!({"scene": {"ego": {}}, "select": "score", "samples": 8}));
+        assert_eq!(alone.select, SelectRule::Score);
+        assert_eq!(alone.scoring_scene(), Some(&json!({"ego": {}})));
+        let beside = ok(json!({"features": features(), "ego": ego(), "scene": {"ego": {}}, "select": "score"}));
+        assert_eq!(beside.input.kind(), "features");
+        assert!(beside.ego.is_some(), "the features still need their ego");
+        assert_eq!(beside.scoring_scene(), Some(&json!({"ego": {}})));
+        let default = ok(json!({"scene": {}}));
+        assert_eq!(default.select, SelectRule::Likelihood);
+        let named = ok(json!({"scene": {}, "select": "likelihood"}));
+        assert_eq!(named.select, SelectRule::Likelihood);
+        for (body, field) in [
+            (
+                json!({"features": features(), "ego": ego(), "select": "score"}),
+                "select",
+            ),
+            (json!({"scene": {}, "select": "best"}), "select"),
+            (json!({"scene": {}, "select": 1}), "select"),
+            (json!({"features": features(), "ego": ego(), "scene": {}}), "scene"),
+            (
+                json!({"features": features(), "sensors": {}, "ego": ego(), "scene": {}, "select": "score"}),
+                "sensors",
+            ),
+        ] {
+            assert_eq!(err(body.clone()).field, field, "{body}");
+        }
     }
 
     #[test]

@@ -7,6 +7,8 @@ use tisa_core::trajectory::{Horizon, Trajectory};
 use tisa_core::Pose2;
 use tisa_runtime::{Candidate, PlanOutput};
 
+use crate::planning::selection::{Scored, SelectRule};
+
 /// One trajectory: the T states after each step, in the frame of t.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrajectoryReply {
@@ -81,6 +83,53 @@ impl SamplingReply {
     }
 }
 
+/// One candidate's PDM score against the scene at t (NAVSIM's sub-metrics, each in [0, 1]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CandidateScore {
+    pub pdms: f64,
+    /// No at-fault collision.
+    pub nc: f64,
+    /// Drivable-area compliance.
+    pub dac: f64,
+    /// Time to collision within bounds.
+    pub ttc: f64,
+    /// Ego progress, relative to the best candidate's.
+    pub ep: f64,
+    pub comfort: f64,
+}
+
+/// How the plan was chosen among the candidates.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SelectionReply {
+    /// `likelihood` or `score`.
+    pub rule: String,
+    /// With `score`: each candidate's score, in candidate order (the plan is `best`; candidate 0
+    /// is the greedy plan).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scores: Option<Vec<CandidateScore>>,
+}
+
+impl SelectionReply {
+    pub fn new(rule: SelectRule, scored: Option<&Scored>) -> SelectionReply {
+        SelectionReply {
+            rule: rule.name().to_string(),
+            scores: scored.map(|s| {
+                s.scores
+                    .iter()
+                    .map(|r| CandidateScore {
+                        pdms: r.pdms,
+                        nc: r.nc,
+                        dac: r.dac,
+                        ttc: r.ttc,
+                        ep: r.ep,
+                        comfort: r.comfort,
+                    })
+                    .collect()
+            }),
+        }
+    }
+}
+
 /// Milliseconds per stage.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct TimingReply {
@@ -98,6 +147,9 @@ pub struct TimingReply {
     pub sampling: f64,
     /// Encoder + steps + sampling.
     pub plan: f64,
+    /// Scoring the candidates against the scene (`"select": "score"`; 0 otherwise).
+    #[serde(default)]
+    pub scoring: f64,
     /// From the body received to the reply built.
     pub total: f64,
 }
@@ -120,7 +172,7 @@ pub struct PlanReply {
     /// `features`, `sensors` or `scene`.
     pub input: String,
     pub horizon: Horizon,
-    /// The plan: the most likely candidate.
+    /// The plan: the candidate `selection` chose.
     #[serde(flatten)]
     pub plan: TrajectoryReply,
     /// Every sampled trajectory, when `samples` > 1.
@@ -129,6 +181,7 @@ pub struct PlanReply {
     /// Index of the plan among the candidates.
     pub best: usize,
     pub sampling: SamplingReply,
+    pub selection: SelectionReply,
     pub timing_ms: TimingReply,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub batch: Option<BatchReply>,
@@ -141,6 +194,7 @@ pub struct ReplyContext<'a> {
     pub input: &'a str,
     pub horizon: Horizon,
     pub sampling: SamplingReply,
+    pub selection: SelectionReply,
     pub timing: TimingReply,
     /// With batching on: how long the request waited for its batch to close, ms.
     pub batch_window_ms: Option<f64>,
@@ -175,6 +229,7 @@ impl PlanReply {
             candidates,
             best: out.best,
             sampling: ctx.sampling,
+            selection: ctx.selection,
             timing_ms: timing,
             batch: ctx.batch_window_ms.map(|window_ms| BatchReply {
                 requests: out.batch.requests,
@@ -233,6 +288,7 @@ mod tests {
                     3,
                     2,
                 ),
+                selection: SelectionReply::new(SelectRule::Likelihood, None),
                 timing: TimingReply::default(),
                 batch_window_ms: Some(0.25),
             },
@@ -245,6 +301,7 @@ mod tests {
         assert_eq!(v["candidates"].as_array().unwrap().len(), 2);
         assert_eq!(v["timing_ms"]["steps_total"], 3.0);
         assert_eq!(v["sampling"]["mode"], "sample");
+        assert_eq!(v["selection"], serde_json::json!({"rule": "likelihood"}));
         assert_eq!(
             v["batch"],
             serde_json::json!({"requests": 3, "rows": 5, "window_ms": 0.25})

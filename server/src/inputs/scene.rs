@@ -34,29 +34,33 @@ pub fn example_config(model: &ModelFiles) -> ExampleConfig {
 
 /// Renders the scene's sensors for the ego at t.
 pub fn render(v: &serde_json::Value, model: &ModelFiles) -> Result<(EncoderInput, StatusVector), InputError> {
-    let scene = parse_scene(v)?;
+    Ok(render_scene(&parse_scene(v)?, model))
+}
+
+/// Renders a parsed scene's sensors for the ego at t.
+pub fn render_scene(scene: &Scene, model: &ModelFiles) -> (EncoderInput, StatusVector) {
     let cfg = example_config(model);
-    let bev = tisa_scenes::example::lidar_bev(&scene, &cfg);
+    let bev = tisa_scenes::example::lidar_bev(scene, &cfg);
     let lidar_bev = Tensor {
         shape: vec![1, bev.channels, bev.size, bev.size],
         data: bev.data,
     };
     let camera = cfg.camera.as_ref().map(|c| {
-        let img = tisa_scenes::camera::render(&scene, c);
+        let img = tisa_scenes::camera::render(scene, c);
         Tensor {
             shape: vec![1, 3, img.height, img.width],
             data: img.data,
         }
     });
-    let status = tisa_scenes::example::status(&scene);
-    Ok((
+    let status = tisa_scenes::example::status(scene);
+    (
         EncoderInput {
             lidar_bev,
             camera,
             status: status_tensor(&status),
         },
         status,
-    ))
+    )
 }
 
 #[cfg(test)]

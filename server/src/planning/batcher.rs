@@ -189,6 +189,7 @@ mod tests {
                 samples,
                 sampling: Sampling::Greedy,
                 seed: samples as u64,
+                greedy_first: false,
             },
             select: Arc::new(MostLikely),
         };

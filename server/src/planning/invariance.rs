@@ -56,6 +56,7 @@ pub fn probe_requests(shapes: &InputShapes) -> Vec<SceneRequest> {
                     samples,
                     sampling,
                     seed,
+                    greedy_first: false,
                 },
                 select: Arc::new(MostLikely),
             }

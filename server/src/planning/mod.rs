@@ -4,6 +4,7 @@
 pub mod batcher;
 pub mod invariance;
 pub mod requests;
+pub mod selection;
 
 use crate::config::BatchConfig;
 use crate::metrics::{Metrics, Stage};

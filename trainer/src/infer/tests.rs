@@ -59,6 +59,7 @@ fn samples_reproduce_by_seed_and_top_1_is_greedy() {
             top_k: 50,
         },
         seed: 17,
+        greedy_first: false,
     };
     let a = plan_samples(&model, &input, &spec).unwrap();
     let b = plan_samples(&model, &input, &spec).unwrap();

@@ -114,6 +114,7 @@ pub fn scene_candidates(
             top_k: sampling.top_k,
         },
         seed,
+        greedy_first: false,
     };
     plans.extend(plan_samples(model, &input, &spec)?);
     let scene_scorer = scorer.prepare(&scene).map_err(|e| PrefsError::Score {
