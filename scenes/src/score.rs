@@ -28,7 +28,7 @@ use crate::error::SceneError;
 use crate::geometry::{box_corners, point_in_polygon, quads_overlap, segment_intersection, Path, P2};
 use crate::raster::to_ego;
 use crate::savgol::{round8, savgol_filter};
-use crate::scene::{AgentClass, Scene, SCENE_DT};
+use crate::scene::{AgentClass, Scene, TrackState, SCENE_DT};
 use serde::{Deserialize, Serialize};
 use tisa_core::{Pose2, Trajectory, VehicleParams};
 
@@ -105,6 +105,10 @@ pub struct RawMetrics {
     pub progress: f64,
     pub collision_time: Option<f64>,
     pub ttc_time: Option<f64>,
+    /// Index in the scene's `agents` of the first at-fault collision's road user.
+    pub collision_agent: Option<usize>,
+    /// Time of the first state with a footprint corner off the drivable area (s), if any.
+    pub off_road_time: Option<f64>,
 }
 
 impl RawMetrics {
@@ -182,13 +186,27 @@ fn boxes_touch(a: &Frame, b: &Frame) -> bool {
 
 #[derive(Debug, Clone)]
 struct Track {
+    /// Index in the scene's `agents`.
+    index: usize,
     /// An agent (vehicle, pedestrian, cyclist) rather than a static object.
     agent: bool,
-    /// NAVSIM's `is_track_stopped` on the state at t.
-    stopped: bool,
+    /// Whether the track counts as stopped at each frame: NAVSIM's `is_track_stopped` on the
+    /// state at t for every frame, or each frame's own state for a closed-loop drive.
+    stopped: Vec<bool>,
     /// The box heading at t (NAVSIM uses the first-seen state's heading).
     heading: f64,
     frames: Vec<Frame>,
+}
+
+/// How the scorer reads the road users' tracks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum TrackReading {
+    /// NAVSIM's open-loop PDM score: a track is stopped or not as it is at t, and tracks
+    /// further than 150 m at t are left out.
+    AtT,
+    /// A closed-loop drive (nuPlan's at-fault rule): stopped as the track is at the moment of
+    /// the contact, and every track counts.
+    AtEachState,
 }
 
 /// One ego state of the plan, in the frame of t.
@@ -217,7 +235,8 @@ pub struct SceneScorer {
     reference: Option<Trajectory>,
 }
 
-fn lane_polygon(center: &[P2], width: f64) -> Vec<P2> {
+/// A lane's area: its centreline ± half its width.
+pub(crate) fn lane_polygon(center: &[P2], width: f64) -> Vec<P2> {
     let mut left = crate::geometry::offset_polyline(center, width / 2.0);
     let mut right = crate::geometry::offset_polyline(center, -width / 2.0);
     right.reverse();
@@ -262,6 +281,19 @@ impl SceneScorer {
     /// Prepares `scene` without a PDM-Closed reference (EP is then normalised by the plan's
     /// own progress alone).
     pub fn without_reference(scene: &Scene, cfg: &PdmConfig) -> Result<SceneScorer, SceneError> {
+        SceneScorer::prepared(scene, cfg, TrackReading::AtT)
+    }
+
+    /// Prepares a closed-loop drive for scoring the ego's executed path: `scene` holds the ego
+    /// at the drive's start and the road users' executed states as their futures. The at-fault
+    /// rules are the PDM score's, with a track stopped or not as it is at the moment of the
+    /// contact (as nuPlan's closed-loop metric reads it), and no track left out for its
+    /// distance at the start.
+    pub fn for_drive(scene: &Scene, cfg: &PdmConfig) -> Result<SceneScorer, SceneError> {
+        SceneScorer::prepared(scene, cfg, TrackReading::AtEachState)
+    }
+
+    fn prepared(scene: &Scene, cfg: &PdmConfig, reading: TrackReading) -> Result<SceneScorer, SceneError> {
         scene.validate()?;
         if !(cfg.dt > 0.0 && cfg.horizon >= cfg.dt) {
             return Err(SceneError::Config("PDM horizon and dt must be positive".into()));
@@ -270,20 +302,24 @@ impl SceneScorer {
         let n_obs = ((cfg.horizon + 1.0) / cfg.dt).round() as usize + 1;
         let stride = (cfg.dt / SCENE_DT).round().max(1.0) as i64;
         let mut tracks = vec![];
-        for a in &scene.agents {
+        for (index, a) in scene.agents.iter().enumerate() {
             let first = ego.relative(&a.state.pose);
-            if first.x.hypot(first.y) > 150.0 {
+            if reading == TrackReading::AtT && first.x.hypot(first.y) > 150.0 {
                 continue;
             }
-            let frames = (0..n_obs)
-                .map(|k| {
-                    let p = ego.relative(&a.state_at(k as i64 * stride).pose);
-                    frame(box_corners(&p, a.length, a.width))
-                })
+            let states: Vec<TrackState> = (0..n_obs).map(|k| a.state_at(k as i64 * stride)).collect();
+            let frames = states
+                .iter()
+                .map(|s| frame(box_corners(&ego.relative(&s.pose), a.length, a.width)))
                 .collect();
             let agent = a.class != AgentClass::StaticObject;
-            let stopped = !agent || a.state.speed() <= cfg.collision_stopped_speed;
+            let is_stopped = |s: &TrackState| !agent || s.speed() <= cfg.collision_stopped_speed;
+            let stopped = match reading {
+                TrackReading::AtT => vec![is_stopped(&a.state); n_obs],
+                TrackReading::AtEachState => states.iter().map(is_stopped).collect(),
+            };
             tracks.push(Track {
+                index,
                 agent,
                 stopped,
                 heading: first.heading,
@@ -349,60 +385,10 @@ impl SceneScorer {
         (self.cfg.horizon / self.cfg.dt).round() as usize
     }
 
-    /// The plan at 0.1 s from the ego's state at t (prepended when the plan starts after t,
-    /// replacing its first state otherwise); times past the plan's end hold its last state.
+    /// The plan at the scorer's spacing from the ego's state at t, over its horizon
+    /// ([`plan_states`]).
     pub fn plan_states(&self, traj: &Trajectory) -> Result<Vec<PlanState>, SceneError> {
-        traj.validate().map_err(|reason| SceneError::Invalid {
-            field: "trajectory".into(),
-            reason,
-        })?;
-        if traj.is_empty() {
-            return Err(SceneError::Invalid {
-                field: "trajectory".into(),
-                reason: "has no poses".into(),
-            });
-        }
-        let mut t = traj.clone();
-        t.actions.clear();
-        if t.timestamps[0] < -1e-9 {
-            return Err(SceneError::Invalid {
-                field: "trajectory.timestamps".into(),
-                reason: "must start at or after 0".into(),
-            });
-        }
-        // The plan starts from the ego's actual state at t, as NAVSIM prepends it.
-        if t.timestamps[0] > 1e-9 {
-            t.timestamps.insert(0, 0.0);
-            t.poses.insert(0, Pose2::default());
-            t.speeds.insert(0, self.ego_speed);
-        } else {
-            t.poses[0] = Pose2::default();
-            t.speeds[0] = self.ego_speed;
-        }
-        let r = t.resample(self.cfg.dt);
-        let n = self.steps() + 1;
-        let mut poses = r.poses;
-        let mut speeds = r.speeds;
-        poses.resize(n, *poses.last().unwrap_or(&Pose2::default()));
-        speeds.resize(n, *speeds.last().unwrap_or(&0.0));
-        poses.truncate(n);
-        speeds.truncate(n);
-        let dt = self.cfg.dt;
-        let states = (0..n)
-            .map(|i| {
-                let j = if i + 1 < n { i } else { i.saturating_sub(1) };
-                let (a, b) = (j, (j + 1).min(n - 1));
-                let ax = (speeds[b] - speeds[a]) / dt;
-                let yaw_rate = tisa_core::se2::wrap_angle(poses[b].heading - poses[a].heading) / dt;
-                PlanState {
-                    pose: poses[i],
-                    speed: speeds[i],
-                    accel_x: ax,
-                    accel_y: speeds[i] * yaw_rate,
-                }
-            })
-            .collect();
-        Ok(states)
+        plan_states(traj, self.ego_speed, self.cfg.dt, self.steps() + 1)
     }
 
     fn off_road(&self, corners: &[P2; 4]) -> bool {
@@ -447,6 +433,7 @@ impl SceneScorer {
         // No at-fault collisions.
         let mut nc: f64 = 1.0;
         let mut collision_time = None;
+        let mut collision_agent = None;
         let mut ignored = vec![false; self.tracks.len()];
         for i in 0..n {
             let rear_axle = states[i].pose;
@@ -460,7 +447,7 @@ impl SceneScorer {
                 }
                 let at_fault = if states[i].speed <= self.cfg.collision_stopped_speed {
                     false // stopped ego
-                } else if tr.stopped {
+                } else if tr.stopped[i] {
                     true // stopped track
                 } else if is_behind(&rear_axle, f.center) {
                     false // rear collision
@@ -472,12 +459,14 @@ impl SceneScorer {
                 if at_fault {
                     nc = nc.min(if tr.agent { 0.0 } else { 0.5 });
                     collision_time.get_or_insert(i as f64 * self.cfg.dt);
+                    collision_agent.get_or_insert(tr.index);
                 } else {
                     ignored[k] = true;
                 }
             }
         }
-        let dac = if off_road.iter().any(|&o| o) { 0.0 } else { 1.0 };
+        let off_road_time = off_road.iter().position(|&o| o).map(|i| i as f64 * self.cfg.dt);
+        let dac = if off_road_time.is_some() { 0.0 } else { 1.0 };
 
         // Time to collision.
         let mut ttc: f64 = 1.0;
@@ -534,6 +523,8 @@ impl SceneScorer {
             progress,
             collision_time,
             ttc_time,
+            collision_agent,
+            off_road_time,
         }
     }
 
@@ -591,6 +582,61 @@ impl SceneScorer {
             })
             .collect()
     }
+}
+
+/// `n` states of `traj` at `dt` from the ego's state at t, speed `ego_speed` (prepended when the
+/// plan starts after t, replacing its first state otherwise); times past the plan's end hold
+/// its last state. Accelerations are the states' finite differences.
+pub fn plan_states(traj: &Trajectory, ego_speed: f64, dt: f64, n: usize) -> Result<Vec<PlanState>, SceneError> {
+    traj.validate().map_err(|reason| SceneError::Invalid {
+        field: "trajectory".into(),
+        reason,
+    })?;
+    if traj.is_empty() {
+        return Err(SceneError::Invalid {
+            field: "trajectory".into(),
+            reason: "has no poses".into(),
+        });
+    }
+    let mut t = traj.clone();
+    t.actions.clear();
+    if t.timestamps[0] < -1e-9 {
+        return Err(SceneError::Invalid {
+            field: "trajectory.timestamps".into(),
+            reason: "must start at or after 0".into(),
+        });
+    }
+    // The plan starts from the ego's actual state at t, as NAVSIM prepends it.
+    if t.timestamps[0] > 1e-9 {
+        t.timestamps.insert(0, 0.0);
+        t.poses.insert(0, Pose2::default());
+        t.speeds.insert(0, ego_speed);
+    } else {
+        t.poses[0] = Pose2::default();
+        t.speeds[0] = ego_speed;
+    }
+    let r = t.resample(dt);
+    let mut poses = r.poses;
+    let mut speeds = r.speeds;
+    poses.resize(n, *poses.last().unwrap_or(&Pose2::default()));
+    speeds.resize(n, *speeds.last().unwrap_or(&0.0));
+    poses.truncate(n);
+    speeds.truncate(n);
+    let states = (0..n)
+        .map(|i| {
+            let j = if i + 1 < n { i } else { i.saturating_sub(1) };
+            let (a, b) = (j, (j + 1).min(n - 1));
+            let ax = (speeds[b] - speeds[a]) / dt;
+            let yaw_rate = tisa_core::se2::wrap_angle(poses[b].heading - poses[a].heading) / dt;
+            PlanState {
+                pose: poses[i],
+                speed: speeds[i],
+                accel_x: ax,
+                accel_y: speeds[i] * yaw_rate,
+            }
+        })
+        .collect();
+    Ok(states)
 }
 
 /// NAVSIM's `ego_is_comfortable` on the plan states.
