@@ -814,6 +814,8 @@ pub fn generate_with(seed: u64, cfg: &GenConfig) -> Scene {
 /// tags need.
 struct Recording {
     sim: Simulation,
+    /// The simulation as it stood after step `T0`, when asked for.
+    at_t: Option<Simulation>,
     records: Vec<Vec<TrackState>>,
     ego_controls: Vec<(f64, f64, f64)>,
     crossing_seen: bool,
@@ -836,14 +838,16 @@ impl Recording {
     }
 }
 
-/// Runs `sim` for `steps` steps, recording the start and every step.
-fn record_run(mut sim: Simulation, steps: usize) -> Recording {
+/// Runs `sim` for `steps` steps, recording the start and every step; with `keep_t`, a copy of
+/// the simulation after step `T0` too (cloning does not touch the run, so the scene is the same).
+fn record_run(mut sim: Simulation, steps: usize, keep_t: bool) -> Recording {
     let mut rec = Recording {
         records: vec![Vec::with_capacity(steps + 1); sim.vehicles.len()],
         ego_controls: Vec::with_capacity(steps + 1),
         crossing_seen: false,
         nudged: false,
         sim: Simulation::new(vec![]),
+        at_t: None,
     };
     let record = |sim: &Simulation, rec: &mut Recording| {
         for (r, v) in rec.records.iter_mut().zip(&sim.vehicles) {
@@ -868,6 +872,9 @@ fn record_run(mut sim: Simulation, steps: usize) -> Recording {
     for _ in 0..steps {
         sim.step();
         record(&sim, &mut rec);
+        if keep_t && sim.steps == T0 {
+            rec.at_t = Some(sim.clone());
+        }
     }
     rec.sim = sim;
     rec
@@ -876,6 +883,57 @@ fn record_run(mut sim: Simulation, steps: usize) -> Recording {
 /// A generated scene and what its simulation did (steps counted from the simulation's start;
 /// t is step `T0`).
 pub(crate) fn generate_traced(seed: u64, cfg: &GenConfig) -> (Scene, Vec<Event>) {
+    let (scene, events, _) = generate_run(seed, cfg, false);
+    (scene, events)
+}
+
+/// The world as the generator has it at t: the simulation after step `T0`, with every road
+/// user's behaviour, scripts and perception, what each did up to then, and what the driving
+/// command needs. Closed-loop episodes start from it (`crate::closed_loop`).
+#[derive(Clone)]
+pub struct WorldAtT {
+    /// The scene `generate_with` makes from the same seed and configuration.
+    pub scene: Scene,
+    /// The simulation after step `T0` (`sim.steps == T0`); the ego, the expert, is `vehicles[0]`.
+    pub sim: Simulation,
+    /// Each vehicle's states at steps 0 ..= `T0`, in `sim.vehicles` order: the ego's at its
+    /// rear axle, the others' at their box centres (as scenes store them).
+    pub past: Vec<Vec<TrackState>>,
+    /// The turn the ego's route takes; [`command_at`] gives the command of any moment.
+    pub route_command: Command,
+}
+
+/// Re-simulates the scene of `seed` up to t and hands over its simulation there.
+pub fn world_at_t(seed: u64, cfg: &GenConfig) -> WorldAtT {
+    match generate_run(seed, cfg, true) {
+        (scene, _, Some((sim, past, route_command))) => WorldAtT {
+            scene,
+            sim,
+            past,
+            route_command,
+        },
+        // `record_run` with `keep_t` always passes step T0 (it runs T0 + FUTURE_STEPS steps).
+        (_, _, None) => unreachable!("a generated run passes step T0"),
+    }
+}
+
+/// NAVSIM's driving command as the world defines it: the route's turn while the ego (its rear
+/// axle at arc length `s` of its route path) has not passed the first junction (or merge)
+/// span of the path and is within 60 m of it; straight otherwise.
+pub fn command_at(route_command: Command, spans: &[(f64, f64, u32)], s: f64) -> Command {
+    match route_command {
+        Command::Straight | Command::Unknown => Command::Straight,
+        turn => match spans.first() {
+            Some(&(start, end, _)) if s < end && start - s < 60.0 => turn,
+            _ => Command::Straight,
+        },
+    }
+}
+
+/// The simulation of t and the vehicles' states up to it, with the route's command.
+type AtT = (Simulation, Vec<Vec<TrackState>>, Command);
+
+fn generate_run(seed: u64, cfg: &GenConfig, keep_t: bool) -> (Scene, Vec<Event>, Option<AtT>) {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let sc = &cfg.scenarios;
     let layout = layout_of(cfg, &mut rng);
@@ -966,7 +1024,7 @@ pub(crate) fn generate_traced(seed: u64, cfg: &GenConfig) -> (Scene, Vec<Event>)
     };
     if want_stopped_lead {
         // Where the ego is at t decides the gap: a dry run to t finds it.
-        let dry = record_run(simulation(vehicles.clone()), T0);
+        let dry = record_run(simulation(vehicles.clone()), T0, false);
         if let Some((car, unseen)) = stopped_lead(&routes, &dry.sim.vehicles[0], &mut rng, &mut next_id) {
             if fits(
                 &vehicles[1..],
@@ -981,7 +1039,7 @@ pub(crate) fn generate_traced(seed: u64, cfg: &GenConfig) -> (Scene, Vec<Event>)
             }
         }
     }
-    let mut run = record_run(simulation(vehicles.clone()), total);
+    let mut run = record_run(simulation(vehicles.clone()), total, keep_t);
     if let Some((id, SceneTag::StoppedLead)) = reaction {
         if run.ego_hits(id) {
             // Seen too late after all (traffic before t moved the ego): the scene goes on
@@ -989,28 +1047,24 @@ pub(crate) fn generate_traced(seed: u64, cfg: &GenConfig) -> (Scene, Vec<Event>)
             vehicles.retain(|v| v.id != id);
             vehicles[0].unseen = None;
             reaction = None;
-            run = record_run(simulation(vehicles), total);
+            run = record_run(simulation(vehicles), total, keep_t);
         }
     }
     let Recording {
         sim,
+        at_t,
         records,
         ego_controls,
         crossing_seen,
         nudged,
     } = run;
+    let at_t = at_t.map(|s| (s, records.iter().map(|r| r[..=T0].to_vec()).collect(), spec.command));
     let ego_track = &records[0];
     let (a, w, s_t0) = ego_controls[T0];
     let now = ego_track[T0];
     let speed = now.speed();
     let e = &sim.vehicles[0];
-    let command = match spec.command {
-        Command::Straight | Command::Unknown => Command::Straight,
-        turn => match e.junction_spans.first() {
-            Some(&(start, end, _)) if s_t0 < end && start - s_t0 < 60.0 => turn,
-            _ => Command::Straight,
-        },
-    };
+    let command = command_at(spec.command, &e.junction_spans, s_t0);
     let ego_scene = Ego {
         pose: now.pose,
         velocity: [speed, 0.0],
@@ -1086,7 +1140,7 @@ pub(crate) fn generate_traced(seed: u64, cfg: &GenConfig) -> (Scene, Vec<Event>)
         tags,
     };
     scene.quantize();
-    (scene, sim.events)
+    (scene, sim.events, at_t)
 }
 
 #[cfg(test)]

@@ -243,6 +243,9 @@ pub struct Vehicle {
     /// A road user it ignores until a step.
     pub unseen: Option<Unseen>,
     pub brake: Option<BrakeScript>,
+    /// Driven from outside the simulation (the closed-loop ego): the next step applies this
+    /// action instead of one the vehicle decides. The others see it as any vehicle on its path.
+    pub control: Option<Action>,
 }
 
 /// The acceleration that stops a vehicle at speed `v` before a line `gap` m ahead of its
@@ -333,6 +336,7 @@ impl Vehicle {
             walker: None,
             unseen: None,
             brake: None,
+            control: None,
         }
     }
 
@@ -646,6 +650,7 @@ struct Neighbour {
     v: f64,
 }
 
+#[derive(Clone)]
 pub struct Simulation {
     pub vehicles: Vec<Vehicle>,
     conflicts: Vec<Vec<Conflict>>,
@@ -1352,6 +1357,11 @@ impl Simulation {
             return d;
         }
         if !me.drives() {
+            return d;
+        }
+        if let Some(c) = me.control {
+            d.accel = c.accel;
+            d.yaw_rate = c.yaw_rate;
             return d;
         }
         let leader = self.leader_of(i);
