@@ -166,7 +166,7 @@ pub struct Braking {
 
 impl Braking {
     /// Distance travelled from the brake onset at time `t` (negative before it), and speed.
-    fn from_onset(&self, t: f64) -> (f64, f64) {
+    fn since_onset(&self, t: f64) -> (f64, f64) {
         let dt = t - self.t_brake;
         if dt <= 0.0 {
             return (self.v0 * dt, self.v0);
@@ -181,7 +181,7 @@ impl Braking {
 
     /// Arc length and speed at time `t`.
     pub fn at(&self, t: f64) -> (f64, f64) {
-        let (d, v) = self.from_onset(t);
-        (self.s_now - self.from_onset(0.0).0 + d, v)
+        let (d, v) = self.since_onset(t);
+        (self.s_now - self.since_onset(0.0).0 + d, v)
     }
 }
