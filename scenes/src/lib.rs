@@ -6,6 +6,7 @@
 
 pub mod baselines;
 pub mod camera;
+pub mod closed_loop;
 pub mod codec;
 pub mod curate;
 pub mod error;

@@ -1,0 +1,330 @@
+//! What a closed-loop run writes and reads back: one report per episode, a run's summary
+//! (means, what ended the episodes, scores per scenario tag, speed), and the table that puts
+//! several runs side by side.
+
+use super::episode::Timing;
+use super::metrics::EpisodeMetrics;
+use super::record::{AgentMode, Episode, EpisodeEnd};
+use crate::scene::{Layout, SceneTag};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::fmt::Write;
+
+/// One episode's outcome.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeReport {
+    /// The scene's index in its dataset, and its id (the generator seed).
+    pub index: usize,
+    pub id: u64,
+    pub layout: Layout,
+    pub tags: Vec<SceneTag>,
+    pub planner: String,
+    pub agents: AgentMode,
+    pub end: EpisodeEnd,
+    /// Simulated seconds.
+    pub seconds: f64,
+    pub metrics: EpisodeMetrics,
+    /// The expert's own drive in its log, scored the same way.
+    pub expert: EpisodeMetrics,
+    /// The PDM score of the planner's plan for the stored scene (open loop), where computed.
+    pub open_loop_pdms: Option<f64>,
+    pub timing: Timing,
+    /// The ego's executed rear-axle path: x, y, heading, speed per tick.
+    pub path: Vec<[f64; 4]>,
+}
+
+impl EpisodeReport {
+    pub fn path_of(episode: &Episode) -> Vec<[f64; 4]> {
+        episode
+            .ego
+            .iter()
+            .map(|s| [s.pose.x, s.pose.y, s.pose.heading, s.speed()])
+            .collect()
+    }
+}
+
+/// Mean and count.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Mean {
+    pub n: usize,
+    pub mean: f64,
+}
+
+fn mean(values: impl Iterator<Item = f64>) -> Mean {
+    let (n, sum) = values.fold((0usize, 0.0), |(n, s), v| (n + 1, s + v));
+    Mean {
+        n,
+        mean: if n > 0 { sum / n as f64 } else { 0.0 },
+    }
+}
+
+/// Pearson's correlation of paired values (None under 3 pairs or without spread).
+pub fn pearson(pairs: &[(f64, f64)]) -> Option<f64> {
+    let n = pairs.len() as f64;
+    if pairs.len() < 3 {
+        return None;
+    }
+    let (mx, my) = (
+        pairs.iter().map(|p| p.0).sum::<f64>() / n,
+        pairs.iter().map(|p| p.1).sum::<f64>() / n,
+    );
+    let (mut sxy, mut sxx, mut syy) = (0.0, 0.0, 0.0);
+    for (x, y) in pairs {
+        sxy += (x - mx) * (y - my);
+        sxx += (x - mx) * (x - mx);
+        syy += (y - my) * (y - my);
+    }
+    (sxx > 0.0 && syy > 0.0).then(|| sxy / (sxx * syy).sqrt())
+}
+
+/// A run (one planner, one agent mode) summed up.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Summary {
+    pub planner: String,
+    pub agents: AgentMode,
+    pub episodes: usize,
+    pub score: f64,
+    pub nc: f64,
+    pub dac: f64,
+    pub ddc: f64,
+    pub making_progress: f64,
+    pub ep: f64,
+    pub ttc: f64,
+    pub speed_limit: f64,
+    pub comfort: f64,
+    /// The expert's score in its log on the same scenes.
+    pub expert_score: f64,
+    /// Mean open-loop PDMS over the episodes that have one, and its correlation with the
+    /// closed-loop score across those episodes.
+    pub open_loop_pdms: Option<f64>,
+    pub pdms_score_correlation: Option<f64>,
+    /// What ended the episodes: for each end, the episodes as `index:id`.
+    pub ends: BTreeMap<String, Vec<String>>,
+    /// The score per scenario tag and per layout.
+    pub by_tag: BTreeMap<String, Mean>,
+    pub by_layout: BTreeMap<String, Mean>,
+    /// Simulated seconds per wall-clock second: the world alone (the expert's log), and the
+    /// episodes with the planner (its world, the planner's calls, the judging).
+    pub world_speed: f64,
+    pub episode_speed: f64,
+    /// Mean wall-clock milliseconds of one planner call.
+    pub planner_call_ms: f64,
+}
+
+impl Summary {
+    /// The summary of reports of one planner in one mode; an error names a report that is not.
+    pub fn of(reports: &[EpisodeReport]) -> Result<Summary, String> {
+        let first = reports.first().ok_or("no episode reports to sum up")?;
+        if let Some(r) = reports
+            .iter()
+            .find(|r| r.planner != first.planner || r.agents != first.agents)
+        {
+            return Err(format!(
+                "episode {} is of {} ({}), the first of {} ({})",
+                r.index,
+                r.planner,
+                r.agents.name(),
+                first.planner,
+                first.agents.name()
+            ));
+        }
+        let m = |f: fn(&EpisodeMetrics) -> f64| mean(reports.iter().map(|r| f(&r.metrics))).mean;
+        let mut ends: BTreeMap<String, Vec<String>> = BTreeMap::new();
+        let mut by_tag: BTreeMap<String, Vec<f64>> = BTreeMap::new();
+        let mut by_layout: BTreeMap<String, Vec<f64>> = BTreeMap::new();
+        for r in reports {
+            ends.entry(r.end.name().to_string())
+                .or_default()
+                .push(format!("{}:{}", r.index, r.id));
+            for t in &r.tags {
+                by_tag.entry(t.name().to_string()).or_default().push(r.metrics.score);
+            }
+            by_layout
+                .entry(r.layout.name().to_string())
+                .or_default()
+                .push(r.metrics.score);
+        }
+        let means = |m: BTreeMap<String, Vec<f64>>| {
+            m.into_iter()
+                .map(|(k, v)| (k, mean(v.into_iter())))
+                .collect::<BTreeMap<_, _>>()
+        };
+        let paired: Vec<(f64, f64)> = reports
+            .iter()
+            .filter_map(|r| r.open_loop_pdms.map(|p| (p, r.metrics.score)))
+            .collect();
+        let t = |f: fn(&Timing) -> f64| reports.iter().map(|r| f(&r.timing)).sum::<f64>();
+        let simulated: f64 = reports.iter().map(|r| r.seconds).sum();
+        let calls = reports.iter().map(|r| r.timing.planner_calls).sum::<usize>();
+        Ok(Summary {
+            planner: first.planner.clone(),
+            agents: first.agents,
+            episodes: reports.len(),
+            score: m(|x| x.score),
+            nc: m(|x| x.nc),
+            dac: m(|x| x.dac),
+            ddc: m(|x| x.ddc),
+            making_progress: m(|x| x.making_progress),
+            ep: m(|x| x.ep),
+            ttc: m(|x| x.ttc),
+            speed_limit: m(|x| x.speed_limit),
+            comfort: m(|x| x.comfort),
+            expert_score: mean(reports.iter().map(|r| r.expert.score)).mean,
+            open_loop_pdms: (!paired.is_empty()).then(|| mean(paired.iter().map(|p| p.0)).mean),
+            pdms_score_correlation: pearson(&paired),
+            ends,
+            by_tag: means(by_tag),
+            by_layout: means(by_layout),
+            world_speed: t(|x| x.log_ticks as f64 * crate::scene::SCENE_DT) / t(|x| x.log_s).max(1e-12),
+            episode_speed: simulated / t(|x| x.world_s + x.planner_s).max(1e-12),
+            planner_call_ms: 1e3 * t(|x| x.planner_s) / calls.max(1) as f64,
+        })
+    }
+
+    /// The run as text: its means, what ended its episodes, its score per tag and its speed.
+    pub fn text(&self) -> String {
+        let mut s = String::new();
+        let _ = writeln!(
+            s,
+            "{} ({}), {} episodes: score {:.3} (the expert in its log {:.3})",
+            self.planner,
+            self.agents.name(),
+            self.episodes,
+            self.score,
+            self.expert_score
+        );
+        let _ = writeln!(
+            s,
+            "NC {:.3}  DAC {:.3}  DDC {:.3}  MP {:.3}  EP {:.3}  TTC {:.3}  SL {:.3}  C {:.3}",
+            self.nc, self.dac, self.ddc, self.making_progress, self.ep, self.ttc, self.speed_limit, self.comfort
+        );
+        if let Some(p) = self.open_loop_pdms {
+            let r = self
+                .pdms_score_correlation
+                .map_or("n/a".to_string(), |r| format!("{r:.3}"));
+            let _ = writeln!(s, "open-loop PDMS {p:.3}; Pearson r with the closed-loop score {r}");
+        }
+        for (end, ids) in &self.ends {
+            let shown: Vec<&str> = ids.iter().take(40).map(String::as_str).collect();
+            let more = if ids.len() > shown.len() { " …" } else { "" };
+            let _ = writeln!(s, "  {end}: {} ({}{more})", ids.len(), shown.join(" "));
+        }
+        let tags: Vec<String> = self
+            .by_layout
+            .iter()
+            .chain(&self.by_tag)
+            .map(|(k, m)| format!("{k} {:.3} (n={})", m.mean, m.n))
+            .collect();
+        let _ = writeln!(s, "by layout and tag: {}", tags.join(", "));
+        let _ = writeln!(
+            s,
+            "simulated s per wall s: world alone {:.1}, episodes with the planner {:.1} ({:.1} ms per planner call)",
+            self.world_speed, self.episode_speed, self.planner_call_ms
+        );
+        s
+    }
+}
+
+/// The share of episodes with `end` (a name of `EpisodeEnd`).
+fn share(s: &Summary, end: &str) -> f64 {
+    s.ends.get(end).map_or(0, |v| v.len()) as f64 / s.episodes.max(1) as f64
+}
+
+/// Runs side by side, as markdown: the score table (one row per planner, non-reactive and
+/// reactive columns), what ended the episodes, the score per scenario tag, and the
+/// correlation between open-loop PDMS and the closed-loop score.
+pub fn comparison(summaries: &[Summary], unavailable: &[(&str, &str)]) -> String {
+    let mut planners: Vec<&str> = vec![];
+    for s in summaries {
+        if !planners.contains(&s.planner.as_str()) {
+            planners.push(&s.planner);
+        }
+    }
+    let find = |p: &str, a: AgentMode| summaries.iter().find(|s| s.planner == p && s.agents == a);
+    let both = |p: &str| [find(p, AgentMode::NonReactive), find(p, AgentMode::Reactive)];
+    let cell = |s: Option<&Summary>, f: &dyn Fn(&Summary) -> String| s.map_or("–".to_string(), f);
+    let pct = |x: f64| format!("{:.0} %", 100.0 * x);
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "| planner | open-loop PDMS | CLS-NR | CLS-R | at-fault collision NR / R | off road NR / R | stalled NR / R | EP NR / R | episodes |"
+    );
+    let _ = writeln!(out, "| --- | --- | --- | --- | --- | --- | --- | --- | --- |");
+    for p in &planners {
+        let [nr, r] = both(p);
+        let any = nr.or(r);
+        let pair = |f: &dyn Fn(&Summary) -> String| format!("{} / {}", cell(nr, f), cell(r, f));
+        let _ = writeln!(
+            out,
+            "| {p} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            cell(any, &|s| s.open_loop_pdms.map_or("–".into(), |v| format!("{v:.3}"))),
+            cell(nr, &|s| format!("{:.3}", s.score)),
+            cell(r, &|s| format!("{:.3}", s.score)),
+            pair(&|s| pct(share(s, "collision"))),
+            pair(&|s| pct(share(s, "off_road"))),
+            pair(&|s| pct(share(s, "stalled"))),
+            pair(&|s| format!("{:.3}", s.ep)),
+            pair(&|s| s.episodes.to_string()),
+        );
+    }
+    if let Some(s) = summaries.first() {
+        let _ = writeln!(
+            out,
+            "| expert (its own log) | – | {:.3} | {:.3} | | | | | {} |",
+            s.expert_score, s.expert_score, s.episodes
+        );
+    }
+    for (p, why) in unavailable {
+        let _ = writeln!(out, "| {p} | {why} | | | | | | | |");
+    }
+    let _ = writeln!(out, "\nScore per scenario tag and layout (NR / R; n = episodes):\n");
+    let mut keys: Vec<String> = vec![];
+    for s in summaries {
+        for k in s.by_layout.keys().chain(s.by_tag.keys()) {
+            if !keys.contains(k) {
+                keys.push(k.clone());
+            }
+        }
+    }
+    let _ = writeln!(out, "| scenario | n | {} |", planners.join(" | "));
+    let _ = writeln!(out, "| --- | --- |{}", " --- |".repeat(planners.len()));
+    for k in &keys {
+        let get = |s: &Summary| s.by_layout.get(k).or_else(|| s.by_tag.get(k)).copied();
+        let n = summaries.iter().filter_map(get).map(|m| m.n).max().unwrap_or(0);
+        let cols: Vec<String> = planners
+            .iter()
+            .map(|p| {
+                let [nr, r] = both(p);
+                let f = |s: Option<&Summary>| s.and_then(get).map_or("–".into(), |m| format!("{:.2}", m.mean));
+                format!("{} / {}", f(nr), f(r))
+            })
+            .collect();
+        let _ = writeln!(out, "| {k} | {n} | {} |", cols.join(" | "));
+    }
+    let _ = writeln!(out, "\nOpen-loop PDMS against the closed-loop score:\n");
+    for a in [AgentMode::NonReactive, AgentMode::Reactive] {
+        let rows: Vec<&Summary> = summaries
+            .iter()
+            .filter(|s| s.agents == a && s.open_loop_pdms.is_some())
+            .collect();
+        let across: Vec<(f64, f64)> = rows
+            .iter()
+            .filter_map(|s| s.open_loop_pdms.map(|p| (p, s.score)))
+            .collect();
+        let within: Vec<String> = rows
+            .iter()
+            .map(|s| {
+                let r = s.pdms_score_correlation.map_or("n/a".into(), |r| format!("{r:.2}"));
+                format!("{} r = {r}", s.planner)
+            })
+            .collect();
+        let r = pearson(&across).map_or("n/a (under 3 planners)".into(), |r| format!("{r:.2}"));
+        let _ = writeln!(
+            out,
+            "- {}: across planners (means) Pearson r = {r}; across episodes, per planner: {}",
+            a.name(),
+            within.join(", ")
+        );
+    }
+    out
+}
