@@ -1,0 +1,6 @@
+//! `tisa-closed-loop`: the planners that drive the closed loop of `tisa_scenes::closed_loop`
+//! from outside the world — the model over HTTP against a running `tisa-server` (and, once the
+//! shared runtime crate lands, the model in process through it) — and the `closed-loop` CLI
+//! that runs episodes over a dataset and compares the runs.
+
+pub mod http_planner;
