@@ -130,7 +130,10 @@ pub fn curate(
                 Verdict::ConstantVelocitySolves => report.dropped_constant_velocity_solves += 1,
                 Verdict::ExpertFails => report.dropped_expert_fails += 1,
                 Verdict::Kept => {
-                    if writer.as_ref().is_none_or(|_| report.kept.is_multiple_of(SCENES_PER_SHARD)) {
+                    if writer
+                        .as_ref()
+                        .is_none_or(|_| report.kept.is_multiple_of(SCENES_PER_SHARD))
+                    {
                         if let Some(w) = writer.take() {
                             report.files.push(w.finish()?);
                         }

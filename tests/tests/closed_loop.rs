@@ -33,6 +33,10 @@ fn the_model_over_http_drives_an_episode_the_same_way_twice() {
         assert_eq!(a.episode, b.episode, "{}", planner.name());
         // The model planned every 0.5 s: 8 poses of 0.5 s after t, each plan.
         assert!(!a.episode.plans.is_empty());
-        assert!(a.episode.plans.iter().all(|p| p.poses.len() == 9), "{:?}", a.episode.plans[0]);
+        assert!(
+            a.episode.plans.iter().all(|p| p.poses.len() == 9),
+            "{:?}",
+            a.episode.plans[0]
+        );
     }
 }

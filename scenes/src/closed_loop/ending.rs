@@ -34,13 +34,13 @@ impl Default for EndRules {
 }
 
 /// The first end of `episode` from `from_tick` on, if any: `expert_arc` is the expert's arc
-/// length along the route per tick of its log (none when judging the expert itself), and
-/// `route_length` the length of the route's centreline.
+/// length along the route per tick of its log, and `route_length` the length of the route's
+/// centreline.
 pub fn first_end(
     episode: &Episode,
     base: &Scene,
     route_length: f64,
-    expert_arc: Option<&[f64]>,
+    expert_arc: &[f64],
     rules: &EndRules,
     from_tick: usize,
 ) -> Result<Option<EpisodeEnd>, SceneError> {
@@ -64,21 +64,18 @@ pub fn first_end(
     }
     let arc = &episode.ego_arc;
     let window = (rules.stall_window / SCENE_DT).round() as usize;
-    if let Some(expert) = expert_arc {
-        let stalled = (from_tick.max(window)..=last).find(|&k| {
-            let ego_moved = arc[k] - arc[k - window];
-            let expert_moved = match (expert.get(k), expert.get(k - window)) {
-                (Some(b), Some(a)) => b - a,
-                _ => 0.0,
-            };
-            ego_moved < rules.stall_ego && expert_moved >= rules.stall_expert
-        });
-        if let Some(tick) = stalled {
-            ends.push(EpisodeEnd::Stalled { tick });
-        }
+    let stalled = (from_tick.max(window)..=last).find(|&k| {
+        let ego_moved = arc[k] - arc[k - window];
+        let expert_moved = match (expert_arc.get(k), expert_arc.get(k - window)) {
+            (Some(b), Some(a)) => b - a,
+            _ => 0.0,
+        };
+        ego_moved < rules.stall_ego && expert_moved >= rules.stall_expert
+    });
+    if let Some(tick) = stalled {
+        ends.push(EpisodeEnd::Stalled { tick });
     }
-    let half = 0.5 * base.ego.vehicle.length();
-    if let Some(tick) = (from_tick..=last).find(|&k| arc[k] + half >= route_length - rules.route_end_margin) {
+    if let Some(tick) = route_end(episode, base, route_length, rules, from_tick) {
         ends.push(EpisodeEnd::RouteEnd { tick });
     }
     // The earliest; at the same tick, in the order above (a collision over the rest).
@@ -87,4 +84,17 @@ pub fn first_end(
         .enumerate()
         .min_by_key(|(i, e)| (e.tick(), *i))
         .map(|(_, e)| e))
+}
+
+/// The first tick from `from_tick` on where the ego's front bumper is within the margin of
+/// the end of its route, if any.
+pub fn route_end(
+    episode: &Episode,
+    base: &Scene,
+    route_length: f64,
+    rules: &EndRules,
+    from_tick: usize,
+) -> Option<usize> {
+    let half = 0.5 * base.ego.vehicle.length();
+    (from_tick..=episode.last_tick()).find(|&k| episode.ego_arc[k] + half >= route_length - rules.route_end_margin)
 }

@@ -6,7 +6,7 @@
 //! of the simulation, as in the generator): the non-reactive road users replay it, and the
 //! expert's progress in it is what the planner's is measured against.
 
-use super::ending::{first_end, EndRules};
+use super::ending::{first_end, route_end, EndRules};
 use super::error::ClosedLoopError;
 use super::execute::controls;
 use super::observe::observe;
@@ -65,7 +65,7 @@ pub struct Timing {
 #[derive(Debug, Clone)]
 pub struct Run {
     pub episode: Episode,
-    /// The log, up to where the expert's own drive ended (the route's end, mostly).
+    /// The log, up to the route's end where the expert got there.
     pub expert: Episode,
     pub timing: Timing,
 }
@@ -172,13 +172,13 @@ pub fn run(start: &EpisodeStart, planner: &mut dyn Planner, cfg: &EpisodeConfig)
     let clock = Instant::now();
     let log = simulate_log(start, ticks);
     let log_s = clock.elapsed().as_secs_f64();
+    // The expert's reference drive stops only where the map does: its own collisions and
+    // excursions are scored, not cut off (they would shorten the progress it is measured by).
     let mut expert = log.clone();
     expert.agents = cfg.agents;
-    if let Some(end) = first_end(&expert, &start.scene, route_length, None, &cfg.end, 0)? {
-        if let Some(tick) = end.tick() {
-            expert.truncate(tick);
-        }
-        expert.end = end;
+    if let Some(tick) = route_end(&expert, &start.scene, route_length, &cfg.end, 0) {
+        expert.truncate(tick);
+        expert.end = EpisodeEnd::RouteEnd { tick };
     }
 
     let clock = Instant::now();
@@ -231,7 +231,7 @@ pub fn run(start: &EpisodeStart, planner: &mut dyn Planner, cfg: &EpisodeConfig)
                 &episode,
                 &start.scene,
                 route_length,
-                Some(&log.ego_arc),
+                &log.ego_arc,
                 &cfg.end,
                 checked_from,
             )?;

@@ -209,13 +209,14 @@ impl Summary {
             let more = if ids.len() > shown.len() { " …" } else { "" };
             let _ = writeln!(s, "  {end}: {} ({}{more})", ids.len(), shown.join(" "));
         }
-        let tags: Vec<String> = self
-            .by_layout
-            .iter()
-            .chain(&self.by_tag)
-            .map(|(k, m)| format!("{k} {:.3} (n={})", m.mean, m.n))
-            .collect();
-        let _ = writeln!(s, "by layout and tag: {}", tags.join(", "));
+        let list = |m: &BTreeMap<String, Mean>| {
+            m.iter()
+                .map(|(k, m)| format!("{k} {:.3} (n={})", m.mean, m.n))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        let _ = writeln!(s, "by layout: {}", list(&self.by_layout));
+        let _ = writeln!(s, "by tag: {}", list(&self.by_tag));
         let _ = writeln!(
             s,
             "simulated s per wall s: world alone {:.1}, episodes with the planner {:.1} ({:.1} ms per planner call)",
@@ -278,18 +279,26 @@ pub fn comparison(summaries: &[Summary], unavailable: &[(&str, &str)]) -> String
         let _ = writeln!(out, "| {p} | {why} | | | | | | | |");
     }
     let _ = writeln!(out, "\nScore per scenario tag and layout (NR / R; n = episodes):\n");
-    let mut keys: Vec<String> = vec![];
+    // (layout?, name) of every row, layouts first.
+    let mut keys: Vec<(bool, String)> = vec![];
     for s in summaries {
-        for k in s.by_layout.keys().chain(s.by_tag.keys()) {
-            if !keys.contains(k) {
-                keys.push(k.clone());
+        let rows = s
+            .by_layout
+            .keys()
+            .map(|k| (true, k))
+            .chain(s.by_tag.keys().map(|k| (false, k)));
+        for (layout, k) in rows {
+            if !keys.iter().any(|(l, n)| *l == layout && n == k) {
+                keys.push((layout, k.clone()));
             }
         }
     }
+    keys.sort();
+    keys.reverse();
     let _ = writeln!(out, "| scenario | n | {} |", planners.join(" | "));
     let _ = writeln!(out, "| --- | --- |{}", " --- |".repeat(planners.len()));
-    for k in &keys {
-        let get = |s: &Summary| s.by_layout.get(k).or_else(|| s.by_tag.get(k)).copied();
+    for (layout, k) in &keys {
+        let get = |s: &Summary| if *layout { s.by_layout.get(k) } else { s.by_tag.get(k) }.copied();
         let n = summaries.iter().filter_map(get).map(|m| m.n).max().unwrap_or(0);
         let cols: Vec<String> = planners
             .iter()
@@ -299,7 +308,8 @@ pub fn comparison(summaries: &[Summary], unavailable: &[(&str, &str)]) -> String
                 format!("{} / {}", f(nr), f(r))
             })
             .collect();
-        let _ = writeln!(out, "| {k} | {n} | {} |", cols.join(" | "));
+        let what = if *layout { "layout" } else { "tag" };
+        let _ = writeln!(out, "| {what} {k} | {n} | {} |", cols.join(" | "));
     }
     let _ = writeln!(out, "\nOpen-loop PDMS against the closed-loop score:\n");
     for a in [AgentMode::NonReactive, AgentMode::Reactive] {
