@@ -9,7 +9,7 @@ use tisa_core::{Pose2, Trajectory};
 use tisa_scenes::closed_loop::{PlanCall, PlanError, Planner};
 use tisa_scenes::Scene;
 use tisa_server::client;
-use tisa_server::response::PlanReply;
+use tisa_server::response::{PlanReply, TrajectoryReply};
 
 /// How the server chooses the plan.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -81,6 +81,14 @@ impl HttpPlanner {
         })
     }
 
+    /// The same server, asked with `sampling`.
+    pub fn with_sampling(&self, sampling: Sampling) -> HttpPlanner {
+        HttpPlanner {
+            sampling,
+            ..self.clone()
+        }
+    }
+
     /// The served model's id and runtime, as `/healthz` gave them.
     pub fn model(&self) -> (&str, &str) {
         (&self.model_id, &self.runtime)
@@ -104,27 +112,37 @@ impl HttpPlanner {
         }
         Ok(body)
     }
+
+    /// The server's whole reply for `scene` at `call`: the plan, and every candidate when
+    /// sampled.
+    pub fn reply(&self, scene: &Scene, call: PlanCall) -> Result<PlanReply, String> {
+        let body = self.request(scene, call)?;
+        let r = client::post_json(self.addr, "/v1/plan", body.to_string().as_bytes())
+            .map_err(|e| format!("POST /v1/plan: {e}"))?;
+        if r.status != 200 {
+            return Err(format!("POST /v1/plan answered {}: {}", r.status, r.text()));
+        }
+        serde_json::from_slice(&r.body).map_err(|e| format!("the plan reply: {e}"))
+    }
 }
 
-/// The reply's plan as a trajectory in the frame of t: the ego's state at t, speed `ego_speed`
-/// (the model's initial state: the forward speed, not below 0), then the T states after each
-/// step, and the actions between them.
-pub fn trajectory(reply: &PlanReply, ego_speed: f64) -> Result<Trajectory, String> {
-    let p = &reply.plan;
-    let n = p.poses.len();
-    if n == 0 || p.speeds.len() != n || p.actions.len() != n {
+/// A trajectory of a reply in the frame of t: the ego's state at t, speed `ego_speed` (the
+/// model's initial state: the forward speed, not below 0), then the T states after each step of
+/// `dt`, and the actions between them.
+pub fn trajectory(reply: &TrajectoryReply, dt: f64, ego_speed: f64) -> Result<Trajectory, String> {
+    let n = reply.poses.len();
+    if n == 0 || reply.speeds.len() != n || reply.actions.len() != n {
         return Err(format!(
             "the reply has {n} poses, {} speeds and {} actions: equal and at least one needed",
-            p.speeds.len(),
-            p.actions.len()
+            reply.speeds.len(),
+            reply.actions.len()
         ));
     }
-    let dt = reply.horizon.dt;
     let mut t = Trajectory {
         timestamps: vec![0.0],
         poses: vec![Pose2::default()],
         speeds: vec![ego_speed.max(0.0)],
-        actions: p
+        actions: reply
             .actions
             .iter()
             .map(|a| Action {
@@ -133,7 +151,7 @@ pub fn trajectory(reply: &PlanReply, ego_speed: f64) -> Result<Trajectory, Strin
             })
             .collect(),
     };
-    for (k, (pose, v)) in p.poses.iter().zip(&p.speeds).enumerate() {
+    for (k, (pose, v)) in reply.poses.iter().zip(&reply.speeds).enumerate() {
         t.timestamps.push((k + 1) as f64 * dt);
         t.poses.push(Pose2::new(pose[0], pose[1], pose[2]));
         t.speeds.push(*v);
@@ -153,14 +171,8 @@ impl Planner for HttpPlanner {
     }
 
     fn plan(&mut self, scene: &Scene, call: PlanCall) -> Result<Trajectory, PlanError> {
-        let body = self.request(scene, call)?;
-        let r = client::post_json(self.addr, "/v1/plan", body.to_string().as_bytes())
-            .map_err(|e| format!("POST /v1/plan: {e}"))?;
-        if r.status != 200 {
-            return Err(format!("POST /v1/plan answered {}: {}", r.status, r.text()).into());
-        }
-        let reply: PlanReply = serde_json::from_slice(&r.body).map_err(|e| format!("the plan reply: {e}"))?;
-        Ok(trajectory(&reply, scene.ego.velocity[0])?)
+        let reply = self.reply(scene, call)?;
+        Ok(trajectory(&reply.plan, reply.horizon.dt, scene.ego.velocity[0])?)
     }
 }
 

@@ -1,6 +1,8 @@
 //! `tisa-closed-loop`: the planners that drive the closed loop of `tisa_scenes::closed_loop`
-//! from outside the world — the model over HTTP against a running `tisa-server` (and, once the
-//! shared runtime crate lands, the model in process through it) — and the `closed-loop` CLI
-//! that runs episodes over a dataset and compares the runs.
+//! from outside the world — the model over HTTP against a running `tisa-server`, greedy,
+//! sampled or choosing among its candidates (and, once the shared runtime crate lands, the
+//! model in process through it) — and the `closed-loop` CLI that runs episodes over a dataset
+//! and compares the runs.
 
 pub mod http_planner;
+pub mod selecting_planner;

@@ -8,6 +8,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use tisa_closed_loop::http_planner::{HttpPlanner, Sampling};
+use tisa_closed_loop::selecting_planner::SelectingPlanner;
 use tisa_scenes::closed_loop::animation::{write_gif, AnimationConfig};
 use tisa_scenes::closed_loop::baseline_planners::{ConstantVelocityPlanner, IdmLaneFollower, PdmClosedPlanner};
 use tisa_scenes::closed_loop::metrics::metrics;
@@ -75,13 +76,18 @@ struct Simulate {
     #[arg(long, default_value = "http://127.0.0.1:8080")]
     url: String,
     /// Sampled plans (`--planner model`): this many samples at `--temperature` over
-    /// `--top-k`; the server answers the most likely. Greedy without them.
+    /// `--top-k`; the server answers the most likely (or `--select` chooses). Greedy without
+    /// them.
     #[arg(long)]
     samples: Option<usize>,
     #[arg(long)]
     temperature: Option<f64>,
     #[arg(long)]
     top_k: Option<usize>,
+    /// With `--samples`: drive the best of the greedy plan and the samples, scored at t with
+    /// the PDM scorer against the present (the road users at constant velocity).
+    #[arg(long, requires = "samples")]
+    select: bool,
     /// The seed of the sampled plans.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -124,6 +130,7 @@ struct RunConfig {
 enum Chosen {
     Baseline(PlannerKind),
     Model(HttpPlanner),
+    Selecting(SelectingPlanner),
 }
 
 impl Chosen {
@@ -133,7 +140,18 @@ impl Chosen {
             Chosen::Baseline(PlannerKind::ConstantVelocity) => Box::new(ConstantVelocityPlanner),
             Chosen::Baseline(_) => Box::new(IdmLaneFollower),
             Chosen::Model(p) => Box::new(p.clone()),
+            Chosen::Selecting(p) => Box::new(p.clone()),
         }
+    }
+
+    /// The served model's id and runtime, for the model.
+    fn model(&self) -> Option<(String, String)> {
+        let served = match self {
+            Chosen::Model(p) => p,
+            Chosen::Selecting(p) => p.server(),
+            Chosen::Baseline(_) => return None,
+        };
+        Some((served.model().0.to_string(), served.model().1.to_string()))
     }
 }
 
@@ -145,18 +163,22 @@ fn choose(a: &Simulate) -> Result<Chosen> {
         }
         return Ok(Chosen::Baseline(a.planner));
     }
+    let (samples, temperature) = (a.samples.unwrap_or(1), a.temperature.unwrap_or(1.0));
     let sampling = if sampled {
         Sampling::Sampled {
-            samples: a.samples.unwrap_or(1),
-            temperature: a.temperature.unwrap_or(1.0),
+            samples,
+            temperature,
             top_k: a.top_k,
         }
     } else {
         Sampling::Greedy
     };
-    Ok(Chosen::Model(
-        HttpPlanner::connect(&a.url, sampling, a.seed).map_err(anyhow::Error::msg)?,
-    ))
+    let server = HttpPlanner::connect(&a.url, sampling, a.seed).map_err(anyhow::Error::msg)?;
+    Ok(if a.select {
+        Chosen::Selecting(SelectingPlanner::new(&server, samples, temperature, a.top_k))
+    } else {
+        Chosen::Model(server)
+    })
 }
 
 fn write_json(path: &Path, value: &impl Serialize) -> Result<()> {
@@ -265,10 +287,7 @@ fn simulate(a: Simulate) -> Result<()> {
     };
     let config = RunConfig {
         planner: chosen.planner().name(),
-        model: match &chosen {
-            Chosen::Model(p) => Some((p.model().0.to_string(), p.model().1.to_string())),
-            Chosen::Baseline(_) => None,
-        },
+        model: chosen.model(),
         data: a.data.canonicalize().unwrap_or_else(|_| a.data.clone()),
         world: data.world(),
         episode: cfg,

@@ -293,8 +293,7 @@ pub fn comparison(summaries: &[Summary], unavailable: &[(&str, &str)]) -> String
             }
         }
     }
-    keys.sort();
-    keys.reverse();
+    keys.sort_by(|a, b| b.0.cmp(&a.0).then_with(|| a.1.cmp(&b.1)));
     let _ = writeln!(out, "| scenario | n | {} |", planners.join(" | "));
     let _ = writeln!(out, "| --- | --- |{}", " --- |".repeat(planners.len()));
     for (layout, k) in &keys {
@@ -337,4 +336,128 @@ pub fn comparison(summaries: &[Summary], unavailable: &[(&str, &str)]) -> String
         );
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::AgentClass;
+
+    fn metrics(score: f64) -> EpisodeMetrics {
+        EpisodeMetrics {
+            nc: if score > 0.0 { 1.0 } else { 0.0 },
+            dac: 1.0,
+            ddc: 1.0,
+            wrong_way: 0.0,
+            making_progress: 1.0,
+            progress: 50.0,
+            expert_progress: 60.0,
+            ep: 0.8,
+            ttc: 1.0,
+            speed_limit: 1.0,
+            max_overspeed: 0.0,
+            comfort: 1.0,
+            comfort_broken: vec![],
+            score,
+            collision_time: None,
+            ttc_time: None,
+            off_road_time: None,
+        }
+    }
+
+    fn report(index: usize, planner: &str, agents: AgentMode, score: f64, end: EpisodeEnd) -> EpisodeReport {
+        EpisodeReport {
+            index,
+            id: 100 + index as u64,
+            layout: if index.is_multiple_of(2) {
+                Layout::Straight
+            } else {
+                Layout::Merge
+            },
+            tags: vec![SceneTag::Cyclist],
+            planner: planner.into(),
+            agents,
+            end,
+            seconds: 15.0,
+            metrics: metrics(score),
+            expert: metrics(0.9),
+            open_loop_pdms: Some(score),
+            timing: Timing {
+                log_s: 0.1,
+                log_ticks: 150,
+                world_s: 0.5,
+                planner_s: 1.0,
+                planner_calls: 30,
+            },
+            path: vec![],
+        }
+    }
+
+    fn run(planner: &str, agents: AgentMode, scores: [f64; 3]) -> Vec<EpisodeReport> {
+        let crash = EpisodeEnd::Collision {
+            tick: 40,
+            id: 7,
+            class: AgentClass::Vehicle,
+        };
+        vec![
+            report(0, planner, agents, scores[0], EpisodeEnd::Completed),
+            report(1, planner, agents, scores[1], EpisodeEnd::Completed),
+            report(2, planner, agents, scores[2], crash),
+        ]
+    }
+
+    #[test]
+    fn a_summary_means_the_scores_and_lists_what_ended_each_episode() {
+        let s = Summary::of(&run("a", AgentMode::Reactive, [1.0, 0.5, 0.0])).unwrap();
+        assert_eq!((s.episodes, s.score, s.nc), (3, 0.5, 2.0 / 3.0));
+        assert_eq!(s.ends["completed"], vec!["0:100", "1:101"]);
+        assert_eq!(s.ends["collision"], vec!["2:102"]);
+        assert_eq!(s.by_layout["straight"], Mean { n: 2, mean: 0.5 });
+        assert_eq!(s.by_layout["merge"], Mean { n: 1, mean: 0.5 });
+        assert_eq!(s.by_tag["cyclist"], Mean { n: 3, mean: 0.5 });
+        assert!((s.pdms_score_correlation.unwrap() - 1.0).abs() < 1e-12);
+        // 45 simulated s over 4.5 s of world and planner; 0.3 s of log for 45 s.
+        assert!((s.episode_speed - 10.0).abs() < 1e-9 && (s.world_speed - 150.0).abs() < 1e-9);
+        assert!((s.planner_call_ms - 1e3 / 30.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_summary_refuses_reports_of_another_planner_or_mode() {
+        let mut reports = run("a", AgentMode::Reactive, [1.0, 0.5, 0.0]);
+        reports[1].agents = AgentMode::NonReactive;
+        assert!(Summary::of(&reports).unwrap_err().contains("episode 1"));
+        assert!(Summary::of(&[]).is_err());
+    }
+
+    #[test]
+    fn pearson_is_one_on_a_rising_line_and_undefined_without_spread() {
+        assert!((pearson(&[(0.0, 1.0), (1.0, 3.0), (2.0, 5.0)]).unwrap() - 1.0).abs() < 1e-12);
+        assert!((pearson(&[(0.0, 5.0), (1.0, 3.0), (2.0, 1.0)]).unwrap() + 1.0).abs() < 1e-12);
+        assert_eq!(pearson(&[(0.0, 1.0), (1.0, 1.0), (2.0, 1.0)]), None);
+        assert_eq!(pearson(&[(0.0, 1.0), (1.0, 2.0)]), None);
+    }
+
+    #[test]
+    fn the_comparison_gives_each_planner_one_row_of_both_modes_and_layouts_before_tags() {
+        let summaries = [
+            Summary::of(&run("a", AgentMode::NonReactive, [1.0, 0.5, 0.0])).unwrap(),
+            Summary::of(&run("a", AgentMode::Reactive, [1.0, 1.0, 0.0])).unwrap(),
+            Summary::of(&run("b", AgentMode::Reactive, [0.0, 0.0, 0.3])).unwrap(),
+        ];
+        let table = comparison(&summaries, &[("c", "not served")]);
+        let row = |p: &str| table.lines().find(|l| l.starts_with(&format!("| {p} |"))).unwrap();
+        assert_eq!(
+            row("a"),
+            "| a | 0.500 | 0.500 | 0.667 | 33 % / 33 % | 0 % / 0 % | 0 % / 0 % | 0.800 / 0.800 | 3 / 3 |"
+        );
+        assert!(row("b").starts_with("| b | 0.100 | – | 0.100 |"), "{}", row("b"));
+        assert!(row("c").contains("not served"));
+        let at = |s: &str| table.find(s).unwrap();
+        assert!(at("| layout merge |") < at("| layout straight |"));
+        assert!(at("| layout straight |") < at("| tag cyclist |"));
+        assert!(
+            table.contains("| layout straight | 2 | 0.50 / 0.50 | – / 0.15 |"),
+            "{table}"
+        );
+    }
 }
