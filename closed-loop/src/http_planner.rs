@@ -5,11 +5,11 @@
 use serde_json::{json, Value};
 use std::net::{SocketAddr, ToSocketAddrs};
 use tisa_core::kinematics::Action;
-use tisa_core::{Pose2, Trajectory};
+use tisa_core::Trajectory;
 use tisa_scenes::closed_loop::{PlanCall, PlanError, Planner};
 use tisa_scenes::Scene;
-use tisa_server::client;
-use tisa_server::response::{PlanReply, TrajectoryReply};
+use tisa_server::http::client;
+use tisa_server::http::response::{PlanReply, TrajectoryReply};
 
 /// How the server chooses the plan.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -126,9 +126,10 @@ impl HttpPlanner {
     }
 }
 
-/// A trajectory of a reply in the frame of t: the ego's state at t, speed `ego_speed` (the
-/// model's initial state: the forward speed, not below 0), then the T states after each step of
-/// `dt`, and the actions between them.
+/// A trajectory of a reply in the frame of t, with the actions the simulator executes: the
+/// ego's state at t, speed `ego_speed` (the model's initial state: the forward speed, not below
+/// 0), then the T states after each step of `dt` (`TrajectoryReply::trajectory`, the plan as the
+/// PDM scorer reads it), and the actions between them.
 pub fn trajectory(reply: &TrajectoryReply, dt: f64, ego_speed: f64) -> Result<Trajectory, String> {
     let n = reply.poses.len();
     if n == 0 || reply.speeds.len() != n || reply.actions.len() != n {
@@ -138,24 +139,15 @@ pub fn trajectory(reply: &TrajectoryReply, dt: f64, ego_speed: f64) -> Result<Tr
             reply.actions.len()
         ));
     }
-    let mut t = Trajectory {
-        timestamps: vec![0.0],
-        poses: vec![Pose2::default()],
-        speeds: vec![ego_speed.max(0.0)],
-        actions: reply
-            .actions
-            .iter()
-            .map(|a| Action {
-                accel: a[0],
-                yaw_rate: a[1],
-            })
-            .collect(),
-    };
-    for (k, (pose, v)) in reply.poses.iter().zip(&reply.speeds).enumerate() {
-        t.timestamps.push((k + 1) as f64 * dt);
-        t.poses.push(Pose2::new(pose[0], pose[1], pose[2]));
-        t.speeds.push(*v);
-    }
+    let mut t = reply.trajectory(dt, ego_speed);
+    t.actions = reply
+        .actions
+        .iter()
+        .map(|a| Action {
+            accel: a[0],
+            yaw_rate: a[1],
+        })
+        .collect();
     t.validate()?;
     Ok(t)
 }

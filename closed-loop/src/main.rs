@@ -14,7 +14,7 @@ use tisa_scenes::closed_loop::baseline_planners::{ConstantVelocityPlanner, IdmLa
 use tisa_scenes::closed_loop::metrics::metrics;
 use tisa_scenes::closed_loop::report::{comparison, EpisodeReport, Summary};
 use tisa_scenes::closed_loop::{run, AgentMode, EpisodeConfig, EpisodeStart, PlanCall, Planner};
-use tisa_scenes::pdm_closed::present_only;
+use tisa_scenes::forecast::present_only;
 use tisa_scenes::{Dataset, PdmScorer};
 
 #[derive(Parser)]

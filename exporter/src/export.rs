@@ -5,12 +5,13 @@ use crate::error::ExportError;
 use crate::graphs::{build_graphs, GraphSet};
 use crate::manifest::{build_manifest, manifest_json, model_id, MANIFEST_FILE, PRODUCER};
 use crate::onnx::{ModelMeta, Opset, DEFAULT_OPSET};
-use crate::parity::{self, ParityOptions};
-use crate::runtime::{BurnModel, Engine};
+use crate::parity::{self, ParityOptions, ServedRuntimes};
 use crate::weights::from_burn::{batch_norm_eps, weights_of};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 use tisa_core::manifest::{config_hash, sha256_hex, Manifest};
+use tisa_runtime::GraphBytes;
+use tisa_trainer::infer::BurnRuntime;
 use tisa_trainer::TisaPlanner;
 
 /// How to export.
@@ -165,11 +166,14 @@ pub fn export_model(model: &TisaPlanner, out_dir: &Path, opts: &ExportOptions) -
         read(graphs.step.file)?,
         read(graphs.decoder_full.file)?,
     );
-    let mut engines = vec![
-        Engine::Burn(BurnModel::new(model)),
-        Engine::tract(&enc, &step, &full)?,
-        Engine::ort(&enc, &step, &full)?,
-    ];
+    // The runtimes as the server builds them, over the bytes just written.
+    let bytes = GraphBytes {
+        config: &cfg,
+        encoder: &enc,
+        step: &step,
+        decoder_full: &full,
+    };
+    let served = ServedRuntimes::load(&bytes)?;
     let scenes = if opts.scene_cases > 0 {
         progress.say(&format!("parity: rendering {} test scenes", opts.scene_cases));
         crate::scenes::scene_batches(&cfg, opts.scene_cases, opts.parity.seed, opts.parity.batch)?
@@ -180,7 +184,7 @@ pub fn export_model(model: &TisaPlanner, out_dir: &Path, opts: &ExportOptions) -
         "parity: {} random cases, {} random greedy plans, {} scenes, in burn, tract and onnxruntime",
         opts.parity.random_cases, opts.parity.plan_cases, opts.scene_cases
     ));
-    let run = parity::check(&mut engines, &cfg, &opts.parity, &scenes)?;
+    let run = parity::check(&BurnRuntime::new(model), &served.checked(), &cfg, &opts.parity, &scenes)?;
     for r in &run.parity.records {
         progress.say(&format!(
             "  {:<22} {:<12} {:<7} {:>4} cases  max |Δ| {:.2e}  max |ref| {:.2e}  rel {:.2e}",

@@ -3,7 +3,7 @@
 //! (the server's `best` candidate), every plan scored by the project's PDM scorer.
 
 use crate::error::Result;
-use crate::served_model::{scene_request, trajectory, ServedModel};
+use crate::served_model::{scene_request, ServedModel};
 use tisa_scenes::baselines::{self, Planner};
 use tisa_scenes::{PdmResult, PdmScorer, PdmSummary, Scene};
 
@@ -58,10 +58,10 @@ pub fn evaluate(
         if let Some(m) = model {
             let v0 = scene.ego.velocity[0];
             let greedy = m.plan(&scene_request(scene, 1, 0))?;
-            results.push(prepared.score(&trajectory(&greedy.plan, greedy.horizon.dt, v0))?);
+            results.push(prepared.score(&greedy.plan.trajectory(greedy.horizon.dt, v0))?);
             if sampling.samples > 1 {
                 let sampled = m.plan(&scene_request(scene, sampling.samples, sampling.seed))?;
-                results.push(prepared.score(&trajectory(&sampled.plan, sampled.horizon.dt, v0))?);
+                results.push(prepared.score(&sampled.plan.trajectory(sampled.horizon.dt, v0))?);
             }
         }
         out.push(SceneScores { id: scene.id, results });

@@ -10,6 +10,7 @@ use crate::error::{ImportError, Result};
 use crate::table::Table;
 use std::path::Path;
 use tisa_core::{LidarPoint, StatusVector};
+use tisa_server::http::json_fields::encode_points;
 
 /// The ring whose returns estimate the ground height (m from the ego origin).
 const GROUND_RING: (f32, f32) = (2.5, 6.0);
@@ -84,11 +85,27 @@ pub fn read_sweep(path: &Path) -> Result<Sweep> {
 /// A ready `POST /v1/plan` body with the `sensors` input (points N × 4 f32, base64) and the
 /// ego status.
 pub fn sensors_request(points: &[LidarPoint], status: &StatusVector) -> serde_json::Value {
-    let flat: Vec<f32> = points.iter().flat_map(|p| [p.x, p.y, p.z, p.intensity]).collect();
     serde_json::json!({
-        "sensors": {"lidar": {"shape": [points.len(), 4], "points": tisa_server::json_fields::encode_f32(&flat)}},
+        "sensors": {"lidar": encode_points(points)},
         "ego": {"velocity": status.velocity, "acceleration": status.acceleration, "command": status.command.name()},
     })
+}
+
+/// `body` (a `sensors` request of the sweep at t) with the `past_lidar` a model with the
+/// past-sweep channel requires. The samples carry one sweep per log, so the earlier sweep's
+/// obstacle returns are rendered by the sensor model from the recorded boxes `age` seconds
+/// before t (`tisa_scenes::lidar::render_past_obstacles`): the real sweep at t, a synthetic
+/// past. A model without the channel gets `body` unchanged.
+pub fn with_past_sweep(
+    mut body: serde_json::Value,
+    scene: &tisa_scenes::Scene,
+    cfg: &tisa_scenes::example::ExampleConfig,
+) -> serde_json::Value {
+    if let Some(age) = cfg.bev.past_sweep {
+        let past = tisa_scenes::lidar::render_past_obstacles(scene, &cfg.lidar, age);
+        body["sensors"]["past_lidar"] = encode_points(&past);
+    }
+    body
 }
 
 #[cfg(test)]

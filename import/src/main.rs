@@ -6,10 +6,10 @@ use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 use tisa_import::evaluate::{evaluate, Sampling};
-use tisa_import::served_model::{scene_request, trajectory, ServedModel};
+use tisa_import::served_model::{scene_request, ServedModel};
 use tisa_import::{ImportReport, SceneOptions};
+use tisa_runtime::RuntimeKind;
 use tisa_scenes::{Dataset, Scene};
-use tisa_server::runtime::RuntimeKind;
 
 #[derive(Parser)]
 #[command(
@@ -206,7 +206,7 @@ fn main() -> Result<()> {
                 data.display(),
                 model
                     .as_ref()
-                    .map(|m| format!("{} on {}", served.model.display(), m.app.runtime.kind().name()))
+                    .map(|m| format!("{} on {}", served.model.display(), m.app.runtime_name()))
                     .unwrap_or("baselines only".into()),
                 start.elapsed().as_secs_f64()
             );
@@ -264,7 +264,7 @@ fn lidar(data: &Path, served: &ServedArgs, out: &Path) -> Result<()> {
         );
     }
     let model = ServedModel::start(&served.model, served.runtime)?;
-    let cfg = tisa_server::scene::example_config(&model.app.model);
+    let cfg = tisa_server::inputs::scene::example_config(&model.app.model);
     for request_path in requests {
         let name = request_path
             .to_string_lossy()
@@ -276,10 +276,11 @@ fn lidar(data: &Path, served: &ServedArgs, out: &Path) -> Result<()> {
             &std::fs::read(&request_path).with_context(|| format!("reading {}", request_path.display()))?,
         )
         .with_context(|| format!("{} is not JSON", request_path.display()))?;
+        let body = tisa_import::lidar_sweep::with_past_sweep(body, &scene, &cfg);
         let real_points =
-            tisa_server::request::parse(body.to_string().as_bytes(), &model.app.shapes, &Default::default())
+            tisa_server::http::request::parse(body.to_string().as_bytes(), &model.app.shapes, &Default::default())
                 .map_err(|e| anyhow::anyhow!("{}: {}: {}", request_path.display(), e.field, e.message))?;
-        let tisa_server::request::Input::Sensors { points, .. } = real_points.input else {
+        let tisa_server::inputs::Input::Sensors { points, .. } = real_points.input else {
             bail!("{} holds no `sensors` input", request_path.display());
         };
         let synthetic = tisa_scenes::lidar::render(&scene, &cfg.lidar);
@@ -326,11 +327,11 @@ fn lidar(data: &Path, served: &ServedArgs, out: &Path) -> Result<()> {
         for (what, plan) in [
             (
                 "the plan from the real sweep",
-                trajectory(&from_real.plan, from_real.horizon.dt, v0),
+                from_real.plan.trajectory(from_real.horizon.dt, v0),
             ),
             (
                 "the plan from the sensor model",
-                trajectory(&from_model.plan, from_model.horizon.dt, v0),
+                from_model.plan.trajectory(from_model.horizon.dt, v0),
             ),
             (
                 "the human's recorded future",

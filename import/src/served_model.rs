@@ -1,5 +1,5 @@
 //! A model served by `tisa-server` inside this process on an ephemeral loopback port, planned
-//! with over HTTP by the blocking client of `tisa_server::client`: the whole request path
+//! with over HTTP by the blocking client of `tisa_server::http::client`: the whole request path
 //! (JSON, validation, scene rendering, the runtime) exactly as a remote caller meets it.
 
 use crate::error::{ImportError, Result};
@@ -8,21 +8,17 @@ use std::net::SocketAddr;
 use std::path::Path;
 use std::sync::Arc;
 use std::time::Duration;
-use tisa_core::kinematics::EgoState;
-use tisa_core::{Pose2, Trajectory};
+use tisa_runtime::{ModelFiles, RuntimeKind, RuntimeOptions};
 use tisa_scenes::Scene;
-use tisa_server::app::App;
 use tisa_server::config::ServerConfig;
-use tisa_server::model::ModelFiles;
-use tisa_server::response::{PlanReply, TrajectoryReply};
-use tisa_server::runtime::{self, RuntimeKind, RuntimeOptions};
-use tisa_server::serve::RunningServer;
+use tisa_server::http::local::LocalServer;
+use tisa_server::http::response::PlanReply;
+use tisa_server::http::App;
 
 pub struct ServedModel {
     pub addr: SocketAddr,
     pub app: Arc<App>,
-    server: Option<RunningServer>,
-    rt: tokio::runtime::Runtime,
+    _server: LocalServer,
 }
 
 impl ServedModel {
@@ -41,21 +37,13 @@ impl ServedModel {
             prepared: config.workers,
             ..Default::default()
         };
-        let runtime = runtime::load(&model, &opts).map_err(|e| fail(kind.name(), &e))?;
+        let runtime = tisa_runtime::load(&model.graphs(), &opts).map_err(|e| fail(kind.name(), &e))?;
         let app = App::new(model, runtime, config.clone());
-        let rt = tokio::runtime::Builder::new_multi_thread()
-            .worker_threads(2)
-            .enable_all()
-            .build()
-            .map_err(|e| fail("tokio runtime for", &e))?;
-        let server = rt
-            .block_on(RunningServer::start(app.clone(), config.addr))
-            .map_err(|e| fail("binding 127.0.0.1 for", &e))?;
+        let server = LocalServer::start(app.clone(), config.addr).map_err(|e| fail("serving on 127.0.0.1", &e))?;
         Ok(ServedModel {
             addr: server.addr,
             app,
-            server: Some(server),
-            rt,
+            _server: server,
         })
     }
 
@@ -65,7 +53,7 @@ impl ServedModel {
 
     /// `POST /v1/plan`; a refusal is an error carrying the server's message.
     pub fn plan(&self, body: &Value) -> Result<PlanReply> {
-        let resp = tisa_server::client::request(
+        let resp = tisa_server::http::client::request(
             self.addr,
             "POST",
             "/v1/plan",
@@ -81,33 +69,12 @@ impl ServedModel {
     }
 }
 
-impl Drop for ServedModel {
-    fn drop(&mut self) {
-        if let Some(s) = self.server.take() {
-            let _ = self.rt.block_on(s.shutdown());
-        }
-    }
-}
-
 /// The scene as a caller has it at t: everything but the futures.
 pub fn scene_request(scene: &Scene, samples: usize, seed: u64) -> Value {
-    let mut s = scene.clone();
-    s.ego.future.clear();
-    s.agents.iter_mut().for_each(|a| a.future.clear());
+    let s = tisa_scenes::forecast::present_only(scene);
     if samples > 1 {
         serde_json::json!({"scene": s, "samples": samples, "temperature": 1.0, "seed": seed})
     } else {
         serde_json::json!({"scene": s})
     }
-}
-
-/// A reply's trajectory as the scorer reads it: the state at t, then the T poses at Δt.
-pub fn trajectory(reply: &TrajectoryReply, dt: f64, speed_at_t: f64) -> Trajectory {
-    let mut plan = Trajectory::from_states(&EgoState::initial(speed_at_t), &[], dt, Vec::new());
-    for (k, (p, v)) in reply.poses.iter().zip(&reply.speeds).enumerate() {
-        plan.timestamps.push((k + 1) as f64 * dt);
-        plan.poses.push(Pose2::new(p[0], p[1], p[2]));
-        plan.speeds.push(*v);
-    }
-    plan
 }

@@ -5,7 +5,7 @@ use crate::scene::{Scene, SCENE_DT};
 use tisa_core::{Pose2, Trajectory};
 
 /// Which baseline to plan with.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Planner {
     /// The expert's recorded future (the ground truth).
@@ -23,6 +23,15 @@ pub enum Planner {
 }
 
 impl Planner {
+    pub const ALL: [Planner; 5] = [
+        Planner::Expert,
+        Planner::PdmClosed,
+        Planner::PdmClosedOracle,
+        Planner::ConstantVelocity,
+        Planner::Stop,
+    ];
+    pub const NAMES: [&'static str; 5] = ["expert", "pdm-closed", "pdm-closed-oracle", "constant-velocity", "stop"];
+
     pub fn name(self) -> &'static str {
         match self {
             Planner::Expert => "expert",
@@ -31,6 +40,16 @@ impl Planner {
             Planner::ConstantVelocity => "constant-velocity",
             Planner::Stop => "stop",
         }
+    }
+}
+
+impl std::str::FromStr for Planner {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Planner, String> {
+        Planner::ALL
+            .into_iter()
+            .find(|p| p.name() == s)
+            .ok_or_else(|| format!("unknown planner {s:?} ({})", Planner::NAMES.join(", ")))
     }
 }
 
@@ -92,7 +111,7 @@ pub fn plan(
     scorer: &crate::score::SceneScorer,
     horizon: f64,
 ) -> Result<Trajectory, SceneError> {
-    use crate::pdm_closed::Forecast;
+    use crate::forecast::Forecast;
     let pdm = |forecast: Forecast| match scorer.reference() {
         Some(r) if scorer.reference_forecast() == forecast => Ok(r.clone()),
         _ => crate::pdm_closed::plan(scene, forecast),

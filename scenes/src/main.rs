@@ -24,7 +24,7 @@ enum Cmd {
         #[arg(long)]
         out: PathBuf,
         /// train, val or test: each split draws from its own seed range.
-        #[arg(long, value_enum)]
+        #[arg(long, value_parser = one_of::<Split>(&Split::NAMES))]
         split: Split,
         #[arg(long)]
         count: usize,
@@ -50,7 +50,8 @@ enum Cmd {
     Score {
         #[arg(long)]
         data: PathBuf,
-        #[arg(long, value_enum)]
+        /// expert (the GT), pdm-closed, pdm-closed-oracle, constant-velocity or stop.
+        #[arg(long, value_parser = one_of::<tisa_scenes::baselines::Planner>(&tisa_scenes::baselines::Planner::NAMES))]
         planner: tisa_scenes::baselines::Planner,
         /// Score only the first N scenes.
         #[arg(long)]
@@ -66,7 +67,8 @@ enum Cmd {
     /// Reaction probes on a baseline planner: each family's reaction rate, false stops and how
     /// far the plan moves when the thing is removed.
     Probe {
-        #[arg(long, value_enum)]
+        /// pdm-closed, pdm-closed-oracle, constant-velocity or stop.
+        #[arg(long, value_parser = one_of::<tisa_scenes::baselines::Planner>(&tisa_scenes::baselines::Planner::NAMES))]
         planner: tisa_scenes::baselines::Planner,
         /// The full set (the report's); by default the small one the tests run.
         #[arg(long)]
@@ -87,6 +89,9 @@ enum Cmd {
         max_constant_velocity: f64,
         #[arg(long, default_value_t = 0.8)]
         min_expert: f64,
+        /// Stop once this many scenes are kept (the first ones in the source's order).
+        #[arg(long)]
+        max_kept: Option<usize>,
     },
     /// Draw one scene: BEV map with agents and futures, LiDAR raster, camera image, side by side.
     Show {
@@ -101,6 +106,15 @@ enum Cmd {
         #[arg(long)]
         out: PathBuf,
     },
+}
+
+/// A parser that lists `names` in the help and parses the chosen one with `T`'s `FromStr`.
+fn one_of<T>(names: &'static [&'static str]) -> impl clap::builder::TypedValueParser<Value = T>
+where
+    T: std::str::FromStr<Err = String> + Clone + Send + Sync + 'static,
+{
+    use clap::builder::TypedValueParser;
+    clap::builder::PossibleValuesParser::new(names).try_map(|s| s.parse::<T>())
 }
 
 fn load_scene(data: &Option<PathBuf>, index: usize, seed: Option<u64>) -> Result<tisa_scenes::Scene> {
@@ -213,11 +227,13 @@ fn main() -> Result<()> {
             out,
             max_constant_velocity,
             min_expert,
+            max_kept,
         } => {
             let ds = tisa_scenes::Dataset::open(&data)?;
             let rule = tisa_scenes::curate::CurationRule {
                 max_constant_velocity,
                 min_expert,
+                max_kept,
             };
             let bar = ProgressBar::new(ds.len() as u64);
             let start = std::time::Instant::now();
@@ -295,10 +311,10 @@ enum Reference {
 }
 
 impl Reference {
-    fn forecast(self) -> tisa_scenes::pdm_closed::Forecast {
+    fn forecast(self) -> tisa_scenes::forecast::Forecast {
         match self {
-            Reference::PdmClosed => tisa_scenes::pdm_closed::Forecast::ConstantVelocity,
-            Reference::PdmClosedOracle => tisa_scenes::pdm_closed::Forecast::Oracle,
+            Reference::PdmClosed => tisa_scenes::forecast::Forecast::ConstantVelocity,
+            Reference::PdmClosedOracle => tisa_scenes::forecast::Forecast::Oracle,
         }
     }
 }
@@ -307,7 +323,7 @@ fn score(
     data: &std::path::Path,
     planner: tisa_scenes::baselines::Planner,
     limit: Option<usize>,
-    reference: tisa_scenes::pdm_closed::Forecast,
+    reference: tisa_scenes::forecast::Forecast,
     json: bool,
 ) -> Result<()> {
     use rayon::prelude::*;

@@ -7,11 +7,11 @@
 //! constant velocity from their state at t, for the simulation and for choosing among the
 //! proposals. The oracle variant simulates and scores against their true future tracks.
 
+use crate::forecast::{seen_with, Forecast};
 use crate::geometry::Path;
 use crate::scene::{Scene, SCENE_DT};
 use crate::score::{PdmConfig, SceneScorer};
 use crate::traffic::{Idm, Simulation, Vehicle};
-use serde::{Deserialize, Serialize};
 use tisa_core::{Pose2, Trajectory};
 
 #[derive(Debug, Clone, PartialEq)]
@@ -107,7 +107,7 @@ pub fn proposals(scene: &Scene, scorer: &SceneScorer, cfg: &PdmClosedConfig) -> 
             let (s_start, _) = path.project([0.0, 0.0]);
             let mut me = Vehicle::on_path(
                 0,
-                crate::AgentClass::Vehicle,
+                crate::scene::AgentClass::Vehicle,
                 (vp.length(), vp.width, 1.8),
                 path.clone(),
                 &limits,
@@ -166,35 +166,9 @@ pub fn plan_with(scene: &Scene, scorer: &SceneScorer, cfg: &PdmClosedConfig) -> 
     }
 }
 
-/// What PDM-Closed knows of the other road users' futures.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Forecast {
-    /// Constant velocity from their state at t (NAVSIM's PDM-Closed).
-    #[default]
-    ConstantVelocity,
-    /// Their recorded future tracks (privileged).
-    Oracle,
-}
-
-/// `scene` as a planner sees it at t: every road user's recorded future dropped, so that it is
-/// extrapolated at constant velocity from its state at t (`Agent::state_at`), and nothing else
-/// of the future (the ego's own included).
-pub fn present_only(scene: &Scene) -> Scene {
-    let mut seen = scene.clone();
-    for a in &mut seen.agents {
-        a.future.clear();
-    }
-    seen.ego.future.clear();
-    seen
-}
-
 /// PDM-Closed's plan for `scene` with `forecast` (at 0.1 s, 41 states, in the frame of t).
-pub fn plan(scene: &Scene, forecast: Forecast) -> Result<Trajectory, crate::SceneError> {
-    let seen = match forecast {
-        Forecast::ConstantVelocity => present_only(scene),
-        Forecast::Oracle => scene.clone(),
-    };
+pub fn plan(scene: &Scene, forecast: Forecast) -> Result<Trajectory, crate::error::SceneError> {
+    let seen = seen_with(scene, forecast);
     let scorer = SceneScorer::without_reference(&seen, &PdmConfig::default())?;
     Ok(plan_with(&seen, &scorer, &PdmClosedConfig::default()))
 }

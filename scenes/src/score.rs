@@ -48,7 +48,7 @@ pub struct PdmConfig {
     /// The PDM-Closed that normalises EP: NAVSIM's (constant-velocity forecasts), or the
     /// oracle that sees the agents' true futures (this project's reference before).
     #[serde(default)]
-    pub reference: crate::pdm_closed::Forecast,
+    pub reference: crate::forecast::Forecast,
 }
 
 impl Default for PdmConfig {
@@ -62,7 +62,7 @@ impl Default for PdmConfig {
             collision_stopped_speed: 5e-2,
             horizon: 4.0,
             dt: SCENE_DT,
-            reference: crate::pdm_closed::Forecast::ConstantVelocity,
+            reference: crate::forecast::Forecast::ConstantVelocity,
         }
     }
 }
@@ -267,15 +267,13 @@ fn segment_hits_quad(a: P2, b: P2, q: &[P2; 4]) -> bool {
 }
 
 impl SceneScorer {
-    /// Prepares `scene` and plans PDM-Closed (`cfg.reference`), the EP normaliser; its
-    /// progress counts as the scorer measures it against the true futures.
-    pub fn new(scene: &Scene, cfg: &PdmConfig) -> Result<SceneScorer, SceneError> {
-        let mut s = SceneScorer::without_reference(scene, cfg)?;
-        let plan = crate::pdm_closed::plan(scene, cfg.reference)?;
-        let raw = s.raw(&plan)?;
-        s.reference_progress = Some(raw.progress * raw.multiplier());
-        s.reference = Some(plan);
-        Ok(s)
+    /// The scorer with `plan` as the EP normaliser: PDM-Closed's plan, made outside the scorer
+    /// (`crate::pdm_score`), as NAVSIM passes PDM-Closed's proposals in.
+    pub fn with_reference(mut self, plan: Trajectory) -> Result<SceneScorer, SceneError> {
+        let raw = self.raw(&plan)?;
+        self.reference_progress = Some(raw.progress * raw.multiplier());
+        self.reference = Some(plan);
+        Ok(self)
     }
 
     /// Prepares `scene` without a PDM-Closed reference (EP is then normalised by the plan's
@@ -359,13 +357,13 @@ impl SceneScorer {
         })
     }
 
-    /// PDM-Closed's plan, when prepared with [`SceneScorer::new`].
+    /// The EP normaliser's plan, when given with [`SceneScorer::with_reference`].
     pub fn reference(&self) -> Option<&Trajectory> {
         self.reference.as_ref()
     }
 
     /// Which PDM-Closed the reference is.
-    pub fn reference_forecast(&self) -> crate::pdm_closed::Forecast {
+    pub fn reference_forecast(&self) -> crate::forecast::Forecast {
         self.cfg.reference
     }
 
@@ -696,32 +694,6 @@ pub fn comfort_checks(states: &[PlanState], dt: f64) -> [bool; 6] {
     ]
 }
 
-/// The scorer's entry point: prepares a scene (with PDM-Closed) and scores plans against it.
-#[derive(Debug, Clone, Default)]
-pub struct PdmScorer {
-    pub config: PdmConfig,
-}
-
-impl PdmScorer {
-    pub fn new(config: PdmConfig) -> PdmScorer {
-        PdmScorer { config }
-    }
-
-    /// Prepares a scene for repeated scoring (builds PDM-Closed once).
-    pub fn prepare(&self, scene: &Scene) -> Result<SceneScorer, SceneError> {
-        SceneScorer::new(scene, &self.config)
-    }
-
-    pub fn score(&self, scene: &Scene, traj: &Trajectory) -> Result<PdmResult, SceneError> {
-        self.prepare(scene)?.score(traj)
-    }
-
-    /// Scores many candidates of one scene (DPO's 128, the server's samples).
-    pub fn score_batch(&self, scene: &Scene, trajs: &[Trajectory]) -> Result<Vec<PdmResult>, SceneError> {
-        self.prepare(scene)?.score_batch(trajs)
-    }
-}
-
 /// Means over scenes, as NAVSIM averages: each sub-metric and the PDMS per scene.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct PdmSummary {
@@ -754,6 +726,7 @@ impl PdmSummary {
 mod tests {
     //! The hand-built cases of NAVSIM's rules, each asserting an exact value.
     use super::*;
+    use crate::pdm_score::PdmScorer;
     use crate::scene::{Agent, Ego, Lane, LineType, Map, TrackState};
     use tisa_core::kinematics::{rollout, Action, EgoState};
 
@@ -942,7 +915,8 @@ mod tests {
 
     #[test]
     fn pdm_closed_stops_for_a_pedestrian_crossing_its_lane() {
-        use crate::pdm_closed::{plan, Forecast};
+        use crate::forecast::Forecast;
+        use crate::pdm_closed::plan;
         // Crossing 25 m ahead at 1.2 m/s, in the lane from t = 1 s to 3 s: walking at t, so
         // the constant-velocity forecast sees it coming as well as the oracle.
         let mut s = road(10.0);
@@ -959,7 +933,8 @@ mod tests {
 
     #[test]
     fn only_the_oracle_pdm_closed_knows_that_a_standing_pedestrian_will_walk() {
-        use crate::pdm_closed::{plan, Forecast};
+        use crate::forecast::Forecast;
+        use crate::pdm_closed::plan;
         // Standing at the kerb at t, walking into the lane from t = 1 s (its recorded future).
         let mut s = road(10.0);
         let mut p = vulnerable(1, AgentClass::Pedestrian, 25.0, -3.0, 0.0, 0.0);

@@ -1,11 +1,11 @@
 //! Choosing among a planner's candidates with what a caller has at t: the PDM scorer's
 //! sub-metrics and aggregation (`score.rs`, not a second scorer) against the scene as it is
 //! now — the other road users forecast at constant velocity from their state at t
-//! (`pdm_closed::present_only`), the drivable area, lanes and route — with progress normalised
+//! (`forecast::present_only`), the drivable area, lanes and route — with progress normalised
 //! by the best candidate's, as PDM-Closed scores its own proposals.
 
 use crate::error::SceneError;
-use crate::pdm_closed::present_only;
+use crate::forecast::present_only;
 use crate::scene::Scene;
 use crate::score::{PdmConfig, PdmResult, SceneScorer};
 use tisa_core::Trajectory;

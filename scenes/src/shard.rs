@@ -37,7 +37,7 @@ const HEADER_LEN: u64 = 64;
 /// Scenes per shard file written by `generate`.
 pub const SCENES_PER_SHARD: usize = 1000;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Split {
     Train,
@@ -46,6 +46,9 @@ pub enum Split {
 }
 
 impl Split {
+    pub const ALL: [Split; 3] = [Split::Train, Split::Val, Split::Test];
+    pub const NAMES: [&'static str; 3] = ["train", "val", "test"];
+
     pub fn index(self) -> u8 {
         match self {
             Split::Train => 0,
@@ -55,11 +58,21 @@ impl Split {
     }
 
     pub fn from_index(i: u8) -> Option<Split> {
-        [Split::Train, Split::Val, Split::Test].get(i as usize).copied()
+        Split::ALL.get(i as usize).copied()
     }
 
     pub fn name(self) -> &'static str {
-        ["train", "val", "test"][self.index() as usize]
+        Self::NAMES[self.index() as usize]
+    }
+}
+
+impl std::str::FromStr for Split {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Split, String> {
+        Split::ALL
+            .into_iter()
+            .find(|x| x.name() == s)
+            .ok_or_else(|| format!("unknown split {s:?} (train, val or test)"))
     }
 }
 
@@ -561,7 +574,7 @@ pub fn generate_shards(
     split: Split,
     count: usize,
     seed: u64,
-    cfg: &crate::GenConfig,
+    cfg: &crate::generate::GenConfig,
     progress: &(dyn Fn(u64) + Sync),
 ) -> Result<Generated, SceneError> {
     use rayon::prelude::*;
@@ -588,7 +601,7 @@ pub fn generate_shards(
         let records: Vec<Vec<u8>> = (start..end)
             .into_par_iter()
             .map(|i| {
-                let scene = crate::generate_with(scene_seed(split, seed, i as u64), cfg);
+                let scene = crate::generate::generate_with(scene_seed(split, seed, i as u64), cfg);
                 let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
                 progress(n);
                 codec::encode(&scene)
@@ -610,9 +623,16 @@ mod tests {
     use crate::GenConfig;
 
     fn make(dir: &Path, count: usize) -> Vec<PathBuf> {
-        generate_shards(dir, Split::Val, count, 5, &crate::GenConfig::default(), &|_| {})
-            .unwrap()
-            .files
+        generate_shards(
+            dir,
+            Split::Val,
+            count,
+            5,
+            &crate::generate::GenConfig::default(),
+            &|_| {},
+        )
+        .unwrap()
+        .files
     }
 
     #[test]
@@ -667,7 +687,7 @@ mod tests {
                 Split::Val,
                 count,
                 seed,
-                &crate::GenConfig::default(),
+                &crate::generate::GenConfig::default(),
                 &|_| {},
             )
             .unwrap()
@@ -703,15 +723,30 @@ mod tests {
         w.push(&crate::generate(scene_seed(Split::Val, 5, SCENES_PER_SHARD as u64)))
             .unwrap();
         w.finish().unwrap();
-        let msg = generate_shards(dir.path(), Split::Val, 3, 5, &crate::GenConfig::default(), &|_| {})
-            .unwrap_err()
-            .to_string();
+        let msg = generate_shards(
+            dir.path(),
+            Split::Val,
+            3,
+            5,
+            &crate::generate::GenConfig::default(),
+            &|_| {},
+        )
+        .unwrap_err()
+        .to_string();
         assert!(
             msg.contains("val-s00000005-00001") && msg.contains("beyond the 3 asked for"),
             "{msg}"
         );
         // Another seed's shards are no concern of this run.
-        let other = generate_shards(dir.path(), Split::Val, 3, 6, &crate::GenConfig::default(), &|_| {}).unwrap();
+        let other = generate_shards(
+            dir.path(),
+            Split::Val,
+            3,
+            6,
+            &crate::generate::GenConfig::default(),
+            &|_| {},
+        )
+        .unwrap();
         assert_eq!(other.files.len(), 1);
     }
 
@@ -763,9 +798,9 @@ mod tests {
             let s = r.get(i).unwrap();
             s.validate().unwrap();
             assert!(s.tags.is_empty());
-            assert_ne!(s.layout, crate::Layout::Merge);
+            assert_ne!(s.layout, crate::scene::Layout::Merge);
             assert_eq!(s.ego.future.len(), crate::scene::FUTURE_STEPS);
-            assert!(s.agents.iter().all(|a| a.class == crate::AgentClass::Vehicle));
+            assert!(s.agents.iter().all(|a| a.class == crate::scene::AgentClass::Vehicle));
             // Decoding loses nothing: re-encoded as version 2 it is the same record.
             assert_eq!(codec::encode_version(&s, 2).unwrap(), r.record(i).unwrap());
         }
@@ -774,7 +809,7 @@ mod tests {
         std::fs::copy(fixture(), dir.path().join("a.tshard")).unwrap();
         let mut w = ShardWriter::create(&dir.path().join("b.tshard"), Split::Test, 0, 4).unwrap();
         let mut fresh = crate::generate(scene_seed(Split::Test, 0, 4));
-        fresh.tags = vec![crate::SceneTag::CutIn];
+        fresh.tags = vec![crate::scene::SceneTag::CutIn];
         w.push(&fresh).unwrap();
         w.finish().unwrap();
         let ds = Dataset::open(dir.path()).unwrap();
@@ -790,11 +825,11 @@ mod tests {
         let path = dir.path().join("old.tshard");
         let mut w = ShardWriter::create_version(&path, Split::Val, 1, 0, 2).unwrap();
         let mut s = crate::generate(11);
-        s.layout = crate::Layout::Straight;
+        s.layout = crate::scene::Layout::Straight;
         s.tags.clear();
         w.push(&s).unwrap();
         let mut tagged = s.clone();
-        tagged.tags = vec![crate::SceneTag::Nudge];
+        tagged.tags = vec![crate::scene::SceneTag::Nudge];
         assert!(w.push(&tagged).is_err(), "a version-2 shard cannot hold tags");
         w.finish().unwrap();
         let r = ShardReader::open(&path).unwrap();

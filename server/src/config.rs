@@ -1,9 +1,9 @@
 //! The server's settings: address, workers, limits, batching.
 
-use crate::request::RequestLimits;
-use crate::runtime::RuntimeKind;
+use crate::http::request::RequestLimits;
 use std::net::SocketAddr;
 use std::time::Duration;
+use tisa_runtime::RuntimeKind;
 
 #[derive(Debug, Clone)]
 pub struct ServerConfig {

@@ -1,13 +1,10 @@
 //! Request bodies for a scene of the world, in each of the three input kinds.
 
 use serde_json::{json, Value};
-use tisa_core::kinematics::EgoState;
-use tisa_core::{Pose2, Trajectory};
+use tisa_runtime::ModelFiles;
 use tisa_scenes::Scene;
-use tisa_server::json_fields::encode_f32;
-use tisa_server::model::ModelFiles;
-use tisa_server::response::PlanReply;
-use tisa_server::scene::example_config;
+use tisa_server::http::json_fields::{encode_f32, encode_points};
+use tisa_server::inputs::scene::example_config;
 
 /// The ego part of a request, from the scene's status.
 pub fn ego(scene: &Scene) -> Value {
@@ -17,20 +14,20 @@ pub fn ego(scene: &Scene) -> Value {
 
 /// The scene as a serving-time caller has it: no futures.
 pub fn scene_request(scene: &Scene) -> Value {
-    let mut s = scene.clone();
-    s.ego.future.clear();
-    for a in &mut s.agents {
-        a.future.clear();
-    }
-    json!({ "scene": s })
+    json!({ "scene": tisa_scenes::forecast::present_only(scene) })
 }
 
-/// The scene's LiDAR sweep (the training sensor model) as N×4 points.
+/// The scene's LiDAR sweep (the training sensor model) as N×4 points, and for a model with the
+/// past-sweep channel the earlier sweep's obstacle returns in the ego frame at t.
 pub fn sensors_request(scene: &Scene, model: &ModelFiles) -> Value {
     let cfg = example_config(model);
     let points = tisa_scenes::lidar::render(scene, &cfg.lidar);
-    let flat: Vec<f32> = points.iter().flat_map(|p| [p.x, p.y, p.z, p.intensity]).collect();
-    json!({"sensors": {"lidar": {"shape": [points.len(), 4], "points": encode_f32(&flat)}}, "ego": ego(scene)})
+    let mut sensors = json!({"lidar": encode_points(&points)});
+    if let Some(age) = cfg.bev.past_sweep {
+        let past = tisa_scenes::lidar::render_past_obstacles(scene, &cfg.lidar, age);
+        sensors["past_lidar"] = encode_points(&past);
+    }
+    json!({"sensors": sensors, "ego": ego(scene)})
 }
 
 /// The scene's BEV raster as a ready `features` tensor.
@@ -44,17 +41,4 @@ pub fn features_request(scene: &Scene, model: &ModelFiles) -> Value {
 pub fn with(mut body: Value, key: &str, value: Value) -> Value {
     body[key] = value;
     body
-}
-
-/// The reply's plan as the PDM scorer and the probes read it: the ego at t (speed
-/// `initial_speed`), then the T poses at Δt, in the frame of t.
-pub fn trajectory(reply: &PlanReply, initial_speed: f64) -> Trajectory {
-    let dt = reply.horizon.dt;
-    let mut plan = Trajectory::from_states(&EgoState::initial(initial_speed), &[], dt, Vec::new());
-    for (k, (p, v)) in reply.plan.poses.iter().zip(&reply.plan.speeds).enumerate() {
-        plan.timestamps.push((k + 1) as f64 * dt);
-        plan.poses.push(Pose2::new(p[0], p[1], p[2]));
-        plan.speeds.push(*v);
-    }
-    plan
 }

@@ -1,18 +1,18 @@
 //! The model driving the closed loop over real HTTP: `models/default` served by tisa-server
 //! (tract) drives the same episode twice, greedy, sampled and choosing among its candidates,
 //! and the episodes are identical; the selecting model drives the best of its candidates.
-//! (The in-process planner through the shared runtime crate is not there yet: when it is, the
-//! same episode through it must equal these.)
+//! (The in-process planner through `tisa-runtime` is not there yet: when it is, the same
+//! episode through it must equal these.)
 
 use std::path::PathBuf;
 use tisa_closed_loop::http_planner::{HttpPlanner, Sampling};
 use tisa_closed_loop::selecting_planner::SelectingPlanner;
 use tisa_e2e::harness::{test_config, TestServer};
+use tisa_runtime::RuntimeKind;
 use tisa_scenes::closed_loop::observe::observe;
 use tisa_scenes::closed_loop::{run, AgentMode, EpisodeConfig, EpisodeStart, PlanCall, Planner};
 use tisa_scenes::select::score_candidates;
 use tisa_scenes::GenConfig;
-use tisa_server::runtime::RuntimeKind;
 
 fn model() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models/default")

@@ -5,10 +5,9 @@
 use serde_json::Value;
 use std::path::PathBuf;
 use tisa_e2e::harness::{test_config, TestServer};
-use tisa_e2e::requests::trajectory;
+use tisa_runtime::RuntimeKind;
 use tisa_scenes::{PdmScorer, Scene};
-use tisa_server::response::PlanReply;
-use tisa_server::runtime::RuntimeKind;
+use tisa_server::http::response::PlanReply;
 
 fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
@@ -28,7 +27,7 @@ fn default_model_plans_the_example_scene_on_the_road_without_collision() {
     let reply: PlanReply = serde_json::from_slice(&response.body).expect("a plan reply");
     assert_eq!(reply.plan.poses.len(), reply.horizon.steps);
 
-    let plan = trajectory(&reply, scene.ego.velocity[0]);
+    let plan = reply.plan.trajectory(reply.horizon.dt, scene.ego.velocity[0]);
     let score = PdmScorer::default().score(&scene, &plan).expect("the plan scores");
     assert_eq!(
         score.nc, 1.0,

@@ -2,16 +2,16 @@
 //! ego history, GT future in yellow) with the model's plan drawn over it in cyan, and optionally
 //! the sampled candidates beneath it, coloured from red (PDMS 0) to green (PDMS 1).
 
-use crate::infer::Plan;
 use image::{Rgb, RgbImage};
 use tisa_core::{BevConfig, Trajectory};
+use tisa_runtime::Candidate;
 use tisa_scenes::picture::bev_picture;
 use tisa_scenes::Scene;
 
 pub const PLAN_COLOUR: [u8; 3] = [0, 230, 255];
 
 /// The scene picture, `size` pixels square over ±`range` m, with `plan` (steps of `dt`) on it.
-pub fn plan_picture(scene: &Scene, plan: &Plan, dt: f64, size: usize, range: f64) -> RgbImage {
+pub fn plan_picture(scene: &Scene, plan: &Candidate, dt: f64, size: usize, range: f64) -> RgbImage {
     candidates_picture(scene, &[], plan, dt, size, range)
 }
 
@@ -63,8 +63,8 @@ fn draw_trajectory(img: &mut RgbImage, grid: &BevConfig, t: &Trajectory, colour:
 /// `plan_picture` with `candidates` (plan, PDMS) drawn thin beneath the thick `plan`.
 pub fn candidates_picture(
     scene: &Scene,
-    candidates: &[(Plan, f64)],
-    plan: &Plan,
+    candidates: &[(Candidate, f64)],
+    plan: &Candidate,
     dt: f64,
     size: usize,
     range: f64,
@@ -75,10 +75,11 @@ pub fn candidates_picture(
         resolution: 2.0 * range / size as f64,
         ..BevConfig::default()
     };
-    let mut draw =
-        |p: &Plan, colour: [u8; 3], radius: i64| draw_trajectory(&mut img, &grid, &p.trajectory(dt), colour, radius);
+    let mut draw = |p: &Candidate, colour: [u8; 3], radius: i64| {
+        draw_trajectory(&mut img, &grid, &p.trajectory(dt), colour, radius)
+    };
     // Worst first, so that the good candidates are on top.
-    let mut order: Vec<&(Plan, f64)> = candidates.iter().collect();
+    let mut order: Vec<&(Candidate, f64)> = candidates.iter().collect();
     order.sort_by(|a, b| a.1.total_cmp(&b.1));
     for (p, pdms) in order {
         draw(p, score_colour(*pdms), 0);

@@ -3,18 +3,16 @@
 //! the model was trained.
 
 use crate::eval::EvalError;
-use crate::infer::{plan_greedy, SceneInputs};
+use crate::infer::plan_greedy;
 use crate::model::TisaPlanner;
-use crate::scenes_source::example_config;
-use burn::tensor::{Tensor, TensorData};
 use tisa_core::Trajectory;
+use tisa_runtime::{EncoderInput, Tensor};
 use tisa_scenes::probe::{evaluate, ProbeCase, ProbeReport};
-use tisa_scenes::Scene;
+use tisa_scenes::{ExampleConfig, Scene};
 
 /// The model's inputs for `scenes` (sensors as the model was trained with, the status).
-fn inputs(model: &TisaPlanner, scenes: &[&Scene]) -> SceneInputs {
-    let cfg = example_config(model.config());
-    let device = model.device();
+fn inputs(model: &TisaPlanner, scenes: &[&Scene]) -> Result<EncoderInput, EvalError> {
+    let cfg = ExampleConfig::for_model(model.config());
     let b = scenes.len();
     let mut bev = vec![];
     let mut camera = vec![];
@@ -27,14 +25,15 @@ fn inputs(model: &TisaPlanner, scenes: &[&Scene]) -> SceneInputs {
         status.extend(tisa_scenes::example::status(scene).to_array());
     }
     let (c, size) = (cfg.bev.channels(), cfg.bev.size);
-    SceneInputs {
-        bev: Tensor::from_data(TensorData::new(bev, [b, c, size, size]), &device),
-        status: Tensor::from_data(TensorData::new(status, [b, 8]), &device),
+    Ok(EncoderInput {
+        lidar_bev: Tensor::new(vec![b, c, size, size], bev).map_err(EvalError::Input)?,
+        status: Tensor::new(vec![b, tisa_core::STATUS_DIM], status).map_err(EvalError::Input)?,
         camera: cfg
             .camera
             .as_ref()
-            .map(|cam| Tensor::from_data(TensorData::new(camera, [b, 3, cam.height, cam.width]), &device)),
-    }
+            .map(|cam| Tensor::new(vec![b, 3, cam.height, cam.width], camera).map_err(EvalError::Input))
+            .transpose()?,
+    })
 }
 
 /// Greedy plans of `scenes`, `batch` at a time, as trajectories from t = 0.
@@ -43,7 +42,7 @@ pub fn plan_scenes(model: &TisaPlanner, scenes: &[&Scene], batch: usize) -> Resu
     let mut out = Vec::with_capacity(scenes.len());
     for chunk in scenes.chunks(batch.max(1)) {
         let speeds: Vec<f64> = chunk.iter().map(|s| tisa_scenes::example::status(s).speed()).collect();
-        let plans = plan_greedy(model, inputs(model, chunk), &speeds)?;
+        let plans = plan_greedy(model, &inputs(model, chunk)?, &speeds)?;
         out.extend(plans.iter().map(|p| p.trajectory(dt)));
     }
     Ok(out)

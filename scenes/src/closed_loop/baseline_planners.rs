@@ -4,7 +4,8 @@
 
 use super::planner::{PlanCall, PlanError, Planner};
 use crate::baselines::constant_velocity;
-use crate::pdm_closed::{self, Forecast, PdmClosedConfig};
+use crate::forecast::{present_only, Forecast};
+use crate::pdm_closed::{self, PdmClosedConfig};
 use crate::scene::Scene;
 use crate::score::{PdmConfig, SceneScorer};
 use tisa_core::Trajectory;
@@ -51,7 +52,7 @@ impl Planner for IdmLaneFollower {
     }
 
     fn plan(&mut self, scene: &Scene, _: PlanCall) -> Result<Trajectory, PlanError> {
-        let seen = pdm_closed::present_only(scene);
+        let seen = present_only(scene);
         let scorer = SceneScorer::without_reference(&seen, &PdmConfig::default())?;
         let cfg = PdmClosedConfig {
             speed_fractions: vec![1.0],
