@@ -1,6 +1,7 @@
 //! The model driving over HTTP: each call posts the scene of the present to a running
 //! `tisa-server` (`POST /v1/plan` with the `scene` input), so that what drives is the serving
-//! path itself — scene rendering, the runtime, the plan loop — greedy or sampled.
+//! path itself — scene rendering, the runtime, the plan loop, and the server's scored
+//! selection among its candidates — greedy, sampled or scored.
 
 use serde_json::{json, Value};
 use std::net::{SocketAddr, ToSocketAddrs};
@@ -17,11 +18,14 @@ pub enum Sampling {
     /// The most likely action at each step.
     Greedy,
     /// `samples` trajectories drawn at `temperature` over the `top_k` most likely actions
-    /// (all without it); the server answers the most likely of them.
+    /// (all without it); the server answers the most likely of them, or with `scored` the one
+    /// of the best PDM score against the scene at t (`"select": "score"`: the greedy plan and
+    /// `samples` − 1 samples).
     Sampled {
         samples: usize,
         temperature: f64,
         top_k: Option<usize>,
+        scored: bool,
     },
 }
 
@@ -101,8 +105,12 @@ impl HttpPlanner {
             samples,
             temperature,
             top_k,
+            scored,
         } = self.sampling
         {
+            if scored {
+                body["select"] = json!("score");
+            }
             body["samples"] = json!(samples);
             body["temperature"] = json!(temperature);
             if let Some(k) = top_k {
@@ -157,8 +165,17 @@ impl Planner for HttpPlanner {
         match self.sampling {
             Sampling::Greedy => "model-greedy".into(),
             Sampling::Sampled {
-                samples, temperature, ..
+                samples,
+                temperature,
+                scored: false,
+                ..
             } => format!("model-sampled-{samples}x-t{temperature}"),
+            Sampling::Sampled {
+                samples,
+                temperature,
+                scored: true,
+                ..
+            } => format!("model-scored-{samples}x-t{temperature}"),
         }
     }
 
@@ -207,6 +224,7 @@ mod tests {
             samples: 4,
             temperature: 1.0,
             top_k: Some(16),
+            scored: false,
         });
         let (a, b) = (
             sampled.request(&scene, call(0)).unwrap(),

@@ -8,7 +8,6 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use tisa_closed_loop::http_planner::{HttpPlanner, Sampling};
-use tisa_closed_loop::selecting_planner::SelectingPlanner;
 use tisa_scenes::closed_loop::animation::{write_gif, AnimationConfig};
 use tisa_scenes::closed_loop::baseline_planners::{ConstantVelocityPlanner, IdmLaneFollower, PdmClosedPlanner};
 use tisa_scenes::closed_loop::metrics::metrics;
@@ -84,8 +83,8 @@ struct Simulate {
     temperature: Option<f64>,
     #[arg(long)]
     top_k: Option<usize>,
-    /// With `--samples`: drive the best of the greedy plan and the samples, scored at t with
-    /// the PDM scorer against the present (the road users at constant velocity).
+    /// With `--samples`: the server scores the greedy plan and the samples at t with the PDM
+    /// scorer against the present (`"select": "score"`) and the best is driven.
     #[arg(long, requires = "samples")]
     select: bool,
     /// The seed of the sampled plans.
@@ -130,7 +129,6 @@ struct RunConfig {
 enum Chosen {
     Baseline(PlannerKind),
     Model(HttpPlanner),
-    Selecting(SelectingPlanner),
 }
 
 impl Chosen {
@@ -140,7 +138,6 @@ impl Chosen {
             Chosen::Baseline(PlannerKind::ConstantVelocity) => Box::new(ConstantVelocityPlanner),
             Chosen::Baseline(_) => Box::new(IdmLaneFollower),
             Chosen::Model(p) => Box::new(p.clone()),
-            Chosen::Selecting(p) => Box::new(p.clone()),
         }
     }
 
@@ -148,7 +145,6 @@ impl Chosen {
     fn model(&self) -> Option<(String, String)> {
         let served = match self {
             Chosen::Model(p) => p,
-            Chosen::Selecting(p) => p.server(),
             Chosen::Baseline(_) => return None,
         };
         Some((served.model().0.to_string(), served.model().1.to_string()))
@@ -169,16 +165,13 @@ fn choose(a: &Simulate) -> Result<Chosen> {
             samples,
             temperature,
             top_k: a.top_k,
+            scored: a.select,
         }
     } else {
         Sampling::Greedy
     };
     let server = HttpPlanner::connect(&a.url, sampling, a.seed).map_err(anyhow::Error::msg)?;
-    Ok(if a.select {
-        Chosen::Selecting(SelectingPlanner::new(&server, samples, temperature, a.top_k))
-    } else {
-        Chosen::Model(server)
-    })
+    Ok(Chosen::Model(server))
 }
 
 fn write_json(path: &Path, value: &impl Serialize) -> Result<()> {

@@ -1,17 +1,16 @@
 //! The model driving the closed loop over real HTTP: `models/default` served by tisa-server
-//! (tract) drives the same episode twice, greedy, sampled and choosing among its candidates,
-//! and the episodes are identical; the selecting model drives the best of its candidates.
+//! (tract) drives the same episode twice, greedy, sampled and with the server's scored
+//! selection, and the episodes are identical; the scored model drives the candidate the server
+//! scored best.
 //! (The in-process planner through `tisa-runtime` is not there yet: when it is, the same
 //! episode through it must equal these.)
 
 use std::path::PathBuf;
-use tisa_closed_loop::http_planner::{HttpPlanner, Sampling};
-use tisa_closed_loop::selecting_planner::SelectingPlanner;
+use tisa_closed_loop::http_planner::{trajectory, HttpPlanner, Sampling};
 use tisa_e2e::harness::{test_config, TestServer};
 use tisa_runtime::RuntimeKind;
 use tisa_scenes::closed_loop::observe::observe;
 use tisa_scenes::closed_loop::{run, AgentMode, EpisodeConfig, EpisodeStart, PlanCall, Planner};
-use tisa_scenes::select::score_candidates;
 use tisa_scenes::GenConfig;
 
 fn model() -> PathBuf {
@@ -32,12 +31,19 @@ fn the_model_over_http_drives_an_episode_the_same_way_twice() {
         samples: 4,
         temperature: 1.0,
         top_k: None,
+        scored: false,
+    };
+    let scored = Sampling::Sampled {
+        samples: 4,
+        temperature: 1.0,
+        top_k: None,
+        scored: true,
     };
     let greedy = HttpPlanner::connect(&url, Sampling::Greedy, 7).expect("the test server answers /healthz");
     let planners: Vec<Box<dyn Planner>> = vec![
         Box::new(greedy.clone()),
         Box::new(greedy.with_sampling(sampled)),
-        Box::new(SelectingPlanner::new(&greedy, 4, 1.0, None)),
+        Box::new(greedy.with_sampling(scored)),
     ];
     for mut planner in planners {
         let a = run(&start, planner.as_mut(), &cfg).unwrap_or_else(|e| panic!("{}: {e}", planner.name()));
@@ -54,11 +60,16 @@ fn the_model_over_http_drives_an_episode_the_same_way_twice() {
 }
 
 #[test]
-fn the_selecting_model_drives_its_best_scored_candidate_and_never_one_below_the_greedy_plan() {
+fn the_scored_model_drives_the_candidate_the_server_scored_best() {
     let server = TestServer::start(&model(), RuntimeKind::Tract, test_config());
     let greedy = HttpPlanner::connect(&format!("http://{}", server.addr), Sampling::Greedy, 3)
         .expect("the test server answers /healthz");
-    let mut selecting = SelectingPlanner::new(&greedy, 6, 1.5, None);
+    let mut scored = greedy.with_sampling(Sampling::Sampled {
+        samples: 7,
+        temperature: 1.5,
+        top_k: None,
+        scored: true,
+    });
     for seed in [3, 11] {
         let start = EpisodeStart::generated(seed, &GenConfig::default());
         let scene = observe(&start, &start.sim, &start.past, 0);
@@ -67,16 +78,17 @@ fn the_selecting_model_drives_its_best_scored_candidate_and_never_one_below_the_
             index: 0,
             tick: 0,
         };
-        let candidates = selecting.candidates(&scene, call).expect("the server plans");
+        let reply = scored.reply(&scene, call).expect("the server plans");
+        let candidates = reply.candidates.as_ref().expect("candidates");
         assert_eq!(candidates.len(), 7, "the greedy plan and 6 samples");
-        let scores = score_candidates(&scene, &candidates).expect("the candidates score");
-        let driven = selecting.plan(&scene, call).expect("the selecting planner plans");
-        let at = candidates
-            .iter()
-            .position(|c| *c == driven)
-            .expect("a candidate is driven");
+        let greedy_plan = greedy.reply(&scene, call).expect("the greedy plan");
+        assert_eq!(candidates[0].action_indices, greedy_plan.plan.action_indices);
+        let scores = reply.selection.scores.as_ref().expect("scores");
         let best = scores.iter().map(|s| s.pdms).fold(f64::NEG_INFINITY, f64::max);
-        assert_eq!(scores[at].pdms, best, "seed {seed}: {scores:?}");
-        assert!(scores[at].pdms >= scores[0].pdms);
+        assert_eq!(scores[reply.best].pdms, best, "seed {seed}: {scores:?}");
+        let driven = scored.plan(&scene, call).expect("the scored planner plans");
+        let dt = reply.horizon.dt;
+        let chosen = trajectory(&candidates[reply.best], dt, scene.ego.velocity[0]).expect("a trajectory");
+        assert_eq!(driven, chosen, "seed {seed}");
     }
 }
