@@ -3,6 +3,7 @@
 //! path itself — scene rendering, the runtime, the plan loop, and the server's scored
 //! selection among its candidates — greedy, sampled or scored.
 
+use crate::model_sampling::{call_seed, Sampling};
 use serde_json::{json, Value};
 use std::net::{SocketAddr, ToSocketAddrs};
 use tisa_core::kinematics::Action;
@@ -11,23 +12,6 @@ use tisa_scenes::closed_loop::{PlanCall, PlanError, Planner};
 use tisa_scenes::Scene;
 use tisa_server::http::client;
 use tisa_server::http::response::{PlanReply, TrajectoryReply};
-
-/// How the server chooses the plan.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Sampling {
-    /// The most likely action at each step.
-    Greedy,
-    /// `samples` trajectories drawn at `temperature` over the `top_k` most likely actions
-    /// (all without it); the server answers the most likely of them, or with `scored` the one
-    /// of the best PDM score against the scene at t (`"select": "score"`: the greedy plan and
-    /// `samples` − 1 samples).
-    Sampled {
-        samples: usize,
-        temperature: f64,
-        top_k: Option<usize>,
-        scored: bool,
-    },
-}
 
 /// A planner that asks a loopback `tisa-server`.
 #[derive(Debug, Clone)]
@@ -54,15 +38,6 @@ pub fn parse_url(url: &str) -> Result<SocketAddr, String> {
         .map_err(|e| format!("{url}: {e}"))?
         .find(|a| a.ip().is_loopback())
         .ok_or_else(|| format!("{url} is not a loopback address: the client talks to local servers only"))
-}
-
-/// SplitMix64: the seed of each call from the run's seed, the episode and the call's index,
-/// so that a sampled episode replays exactly and calls draw independently.
-fn mix(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
 }
 
 impl HttpPlanner {
@@ -116,7 +91,7 @@ impl HttpPlanner {
             if let Some(k) = top_k {
                 body["top_k"] = json!(k);
             }
-            body["seed"] = json!(mix(self.seed ^ mix(call.episode ^ mix(call.index as u64))));
+            body["seed"] = json!(call_seed(self.seed, call));
         }
         Ok(body)
     }
@@ -162,21 +137,7 @@ pub fn trajectory(reply: &TrajectoryReply, dt: f64, ego_speed: f64) -> Result<Tr
 
 impl Planner for HttpPlanner {
     fn name(&self) -> String {
-        match self.sampling {
-            Sampling::Greedy => "model-greedy".into(),
-            Sampling::Sampled {
-                samples,
-                temperature,
-                scored: false,
-                ..
-            } => format!("model-sampled-{samples}x-t{temperature}"),
-            Sampling::Sampled {
-                samples,
-                temperature,
-                scored: true,
-                ..
-            } => format!("model-scored-{samples}x-t{temperature}"),
-        }
+        self.sampling.name()
     }
 
     fn plan(&mut self, scene: &Scene, call: PlanCall) -> Result<Trajectory, PlanError> {

@@ -7,7 +7,11 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
-use tisa_closed_loop::http_planner::{HttpPlanner, Sampling};
+use std::sync::Arc;
+use tisa_closed_loop::http_planner::HttpPlanner;
+use tisa_closed_loop::model_sampling::Sampling;
+use tisa_closed_loop::runtime_planner::RuntimePlanner;
+use tisa_runtime::{ModelFiles, RuntimeKind, RuntimeOptions};
 use tisa_scenes::closed_loop::animation::{write_gif, AnimationConfig};
 use tisa_scenes::closed_loop::baseline_planners::{ConstantVelocityPlanner, IdmLaneFollower, PdmClosedPlanner};
 use tisa_scenes::closed_loop::metrics::metrics;
@@ -56,6 +60,8 @@ enum PlannerKind {
     Idm,
     /// The model served by tisa-server at `--url`.
     Model,
+    /// The model of `--model` in process, through `--runtime` (the server's path without HTTP).
+    ModelInProcess,
 }
 
 #[derive(clap::Args)]
@@ -74,6 +80,15 @@ struct Simulate {
     /// The server of `--planner model`.
     #[arg(long, default_value = "http://127.0.0.1:8080")]
     url: String,
+    /// The model directory of `--planner model-in-process`.
+    #[arg(long, default_value = "models/default")]
+    model: PathBuf,
+    /// The runtime of `--planner model-in-process`: tract or ort.
+    #[arg(long, default_value = "tract")]
+    runtime: RuntimeKind,
+    /// The ONNX Runtime shared library (`--runtime ort`); else ORT_DYLIB_PATH, else the .venv.
+    #[arg(long)]
+    ort_lib: Option<PathBuf>,
     /// Sampled plans (`--planner model`): this many samples at `--temperature` over
     /// `--top-k`; the server answers the most likely (or `--select` chooses). Greedy without
     /// them.
@@ -129,6 +144,7 @@ struct RunConfig {
 enum Chosen {
     Baseline(PlannerKind),
     Model(HttpPlanner),
+    InProcess(RuntimePlanner),
 }
 
 impl Chosen {
@@ -138,6 +154,7 @@ impl Chosen {
             Chosen::Baseline(PlannerKind::ConstantVelocity) => Box::new(ConstantVelocityPlanner),
             Chosen::Baseline(_) => Box::new(IdmLaneFollower),
             Chosen::Model(p) => Box::new(p.clone()),
+            Chosen::InProcess(p) => Box::new(p.clone()),
         }
     }
 
@@ -145,6 +162,10 @@ impl Chosen {
     fn model(&self) -> Option<(String, String)> {
         let served = match self {
             Chosen::Model(p) => p,
+            Chosen::InProcess(p) => {
+                let (id, runtime) = p.model();
+                return Some((id.to_string(), runtime.to_string()));
+            }
             Chosen::Baseline(_) => return None,
         };
         Some((served.model().0.to_string(), served.model().1.to_string()))
@@ -153,9 +174,9 @@ impl Chosen {
 
 fn choose(a: &Simulate) -> Result<Chosen> {
     let sampled = a.samples.is_some() || a.temperature.is_some() || a.top_k.is_some();
-    if a.planner != PlannerKind::Model {
+    if !matches!(a.planner, PlannerKind::Model | PlannerKind::ModelInProcess) {
         if sampled {
-            bail!("--samples, --temperature and --top-k are for --planner model");
+            bail!("--samples, --temperature and --top-k are for --planner model and model-in-process");
         }
         return Ok(Chosen::Baseline(a.planner));
     }
@@ -170,6 +191,18 @@ fn choose(a: &Simulate) -> Result<Chosen> {
     } else {
         Sampling::Greedy
     };
+    if a.planner == PlannerKind::ModelInProcess {
+        let model = ModelFiles::load(&a.model).with_context(|| format!("loading {}", a.model.display()))?;
+        let options = RuntimeOptions {
+            kind: a.runtime,
+            prepared: a.threads.unwrap_or(1).max(1),
+            ort_lib: a.ort_lib.clone(),
+            ..RuntimeOptions::default()
+        };
+        let runtime = tisa_runtime::load(&model.graphs(), &options).context("loading the runtime")?;
+        let planner = RuntimePlanner::new(Arc::new(model), Arc::from(runtime), sampling, a.seed);
+        return Ok(Chosen::InProcess(planner));
+    }
     let server = HttpPlanner::connect(&a.url, sampling, a.seed).map_err(anyhow::Error::msg)?;
     Ok(Chosen::Model(server))
 }

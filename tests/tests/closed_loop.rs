@@ -1,12 +1,13 @@
 //! The model driving the closed loop over real HTTP: `models/default` served by tisa-server
 //! (tract) drives the same episode twice, greedy, sampled and with the server's scored
 //! selection, and the episodes are identical; the scored model drives the candidate the server
-//! scored best.
-//! (The in-process planner through `tisa-runtime` is not there yet: when it is, the same
-//! episode through it must equal these.)
+//! scored best; and the model in process through `tisa-runtime` drives, in tract and in ORT,
+//! exactly the episode it drives over HTTP.
 
 use std::path::PathBuf;
-use tisa_closed_loop::http_planner::{trajectory, HttpPlanner, Sampling};
+use tisa_closed_loop::http_planner::{trajectory, HttpPlanner};
+use tisa_closed_loop::model_sampling::Sampling;
+use tisa_closed_loop::runtime_planner::RuntimePlanner;
 use tisa_e2e::harness::{test_config, TestServer};
 use tisa_runtime::RuntimeKind;
 use tisa_scenes::closed_loop::observe::observe;
@@ -90,5 +91,44 @@ fn the_scored_model_drives_the_candidate_the_server_scored_best() {
         let dt = reply.horizon.dt;
         let chosen = trajectory(&candidates[reply.best], dt, scene.ego.velocity[0]).expect("a trajectory");
         assert_eq!(driven, chosen, "seed {seed}");
+    }
+}
+
+#[test]
+fn the_model_in_process_drives_the_episode_it_drives_over_http_in_tract_and_ort() {
+    let files = std::sync::Arc::new(tisa_runtime::ModelFiles::load(&model()).expect("the shipped model"));
+    let cfg = EpisodeConfig {
+        duration: 2.0,
+        agents: AgentMode::Reactive,
+        ..EpisodeConfig::default()
+    };
+    let start = EpisodeStart::generated(3, &GenConfig::default());
+    let scored = Sampling::Sampled {
+        samples: 6,
+        temperature: 1.5,
+        top_k: None,
+        scored: true,
+    };
+    for kind in [RuntimeKind::Tract, RuntimeKind::Ort] {
+        let server = TestServer::start(&model(), kind, test_config());
+        let options = tisa_runtime::RuntimeOptions {
+            kind,
+            ..tisa_runtime::RuntimeOptions::default()
+        };
+        let runtime = tisa_runtime::load(&files.graphs(), &options).expect("the runtime loads");
+        let runtime: std::sync::Arc<dyn tisa_runtime::Runtime> = std::sync::Arc::from(runtime);
+        for sampling in [Sampling::Greedy, scored] {
+            let mut http = HttpPlanner::connect(&format!("http://{}", server.addr), sampling, 7)
+                .expect("the test server answers /healthz");
+            let mut local = RuntimePlanner::new(files.clone(), runtime.clone(), sampling, 7);
+            let over_http = run(&start, &mut http, &cfg).expect("the episode over HTTP");
+            let mut in_process = run(&start, &mut local, &cfg).expect("the episode in process").episode;
+            assert_eq!(
+                in_process.planner,
+                format!("{}-in-process-{}", http.name(), runtime.name())
+            );
+            in_process.planner = over_http.episode.planner.clone();
+            assert_eq!(in_process, over_http.episode, "{} in {kind:?}", http.name());
+        }
     }
 }
