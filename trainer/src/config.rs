@@ -42,6 +42,17 @@ pub struct TrainConfig {
     /// Absent in configs written before it.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub status_dropout: f64,
+    /// With `status_dropout`: also zero the decoder's teacher-forced state inputs (position,
+    /// speed and heading at every step) of a dropped example, so that its ego motion reaches the
+    /// model through nothing but the sensors (the past sweep shows it). Without it the decoder's
+    /// first state carries the true speed, and dropping the status hides nothing. Absent in
+    /// configs written before it.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub status_dropout_states: bool,
+}
+
+fn is_false(v: &bool) -> bool {
+    !*v
 }
 
 fn is_zero(v: &f64) -> bool {
@@ -81,6 +92,9 @@ impl TrainConfig {
         }
         if !(0.0..=1.0).contains(&self.status_dropout) {
             return Err("status_dropout must be in [0, 1]".into());
+        }
+        if self.status_dropout_states && self.status_dropout == 0.0 {
+            return Err("status_dropout_states drops nothing without status_dropout > 0".into());
         }
         Ok(())
     }

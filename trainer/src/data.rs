@@ -89,6 +89,7 @@ pub struct BatchStream {
     position: DataPosition,
     order: Vec<usize>,
     status_dropout: f64,
+    status_dropout_states: bool,
 }
 
 impl BatchStream {
@@ -111,6 +112,7 @@ impl BatchStream {
             position: start,
             order,
             status_dropout: 0.0,
+            status_dropout_states: false,
         })
     }
 
@@ -119,6 +121,12 @@ impl BatchStream {
     /// drops the same ones).
     pub fn with_status_dropout(mut self, p: f64) -> Self {
         self.status_dropout = p;
+        self
+    }
+
+    /// With the status dropout, also zeroes every decoder state input of a dropped example.
+    pub fn with_status_dropout_states(mut self, on: bool) -> Self {
+        self.status_dropout_states = on;
         self
     }
 
@@ -166,6 +174,10 @@ impl BatchStream {
         let mut batch = HostBatch::from_examples(&refs, &self.config)?;
         for (row, _) in dropped.iter().enumerate().filter(|(_, d)| **d) {
             batch.status[row * 8 + 4..row * 8 + 8].fill(0.0);
+            if self.status_dropout_states {
+                let per_row = batch.states.len() / dropped.len();
+                batch.states[row * per_row..(row + 1) * per_row].fill(0.0);
+            }
         }
         Ok(LoadedBatch {
             batch,
@@ -272,5 +284,24 @@ mod tests {
         }
         assert_eq!(first.batch.states, plain.batch.states);
         assert_eq!(stream(first.next).next_batch().unwrap().batch, second.batch);
+
+        // With the states dropped too, the same rows lose every decoder input, the others none.
+        let with_states = BatchStream::new(source.clone(), cfg.clone(), 20, 9, DataPosition::default())
+            .unwrap()
+            .with_status_dropout(0.5)
+            .with_status_dropout_states(true)
+            .next_batch()
+            .unwrap();
+        assert_eq!(with_states.batch.status, first.batch.status);
+        let per_row = plain.batch.states.len() / 20;
+        for (row, status) in rows(&first.batch).iter().enumerate() {
+            let got = &with_states.batch.states[row * per_row..(row + 1) * per_row];
+            let dropped = status[4..].iter().all(|v| *v == 0.0);
+            if dropped {
+                assert!(got.iter().all(|v| *v == 0.0), "row {row} kept a state input");
+            } else {
+                assert_eq!(got, &plain.batch.states[row * per_row..(row + 1) * per_row]);
+            }
+        }
     }
 }
