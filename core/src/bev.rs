@@ -10,6 +10,11 @@
 //! motion). Counts are capped at `max_points_per_pixel` and divided by it.
 
 use serde::{Deserialize, Serialize};
+use std::ops::RangeInclusive;
+
+/// Every value of the raster: capped counts divided by the cap, and the mean of intensities
+/// that the sensor model and the importers give in [0, 1].
+pub const VALUE_RANGE: RangeInclusive<f32> = 0.0..=1.0;
 
 /// One LiDAR return in the ego frame; `z` is height above the ground plane at the ego.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]

@@ -5,6 +5,7 @@ use serde::{Deserialize, Serialize};
 
 /// A planar pose: position (x, y) in metres and heading in radians, counter-clockwise from +x.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
 pub struct Pose2 {
     pub x: f64,
     pub y: f64,

@@ -6,6 +6,7 @@ use serde::{Deserialize, Serialize};
 
 /// Vehicle geometry relative to the rear axle (NAVSIM's Pacifica parameters by default).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct VehicleParams {
     pub wheelbase: f64,
     pub width: f64,

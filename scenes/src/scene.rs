@@ -2,7 +2,8 @@
 //!
 //! World frame throughout (metres, radians). This JSON is also the server's structured `scene`
 //! input, so every field a caller may not have is optional (`serde(default)`): a minimal scene
-//! is an ego state, some agents and a map, all in the ego frame (ego pose = identity).
+//! is an ego state, some agents and a map, all in the ego frame (ego pose = identity). Every
+//! struct refuses fields it does not know: a misspelled key is an error, not a default.
 
 use crate::error::SceneError;
 use serde::{Deserialize, Serialize};
@@ -92,6 +93,7 @@ impl AgentClass {
 
 /// A box state: centre pose and world-frame velocity.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
 pub struct TrackState {
     pub pose: Pose2,
     #[serde(default)]
@@ -106,6 +108,7 @@ impl TrackState {
 
 /// Another road user: an oriented box (centre pose) with its tracks.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Agent {
     pub id: u32,
     #[serde(default)]
@@ -192,6 +195,7 @@ impl LineType {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Lane {
     pub id: u32,
     /// Centreline in the direction of travel, world frame.
@@ -216,6 +220,7 @@ fn default_speed_limit() -> f64 {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
 pub struct Map {
     #[serde(default)]
     pub lanes: Vec<Lane>,
@@ -313,6 +318,7 @@ impl SceneTag {
 
 /// The ego at t, with its past and (in generated scenes) its expert future.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
 pub struct Ego {
     /// Rear-axle pose in the world frame.
     #[serde(default)]
@@ -336,6 +342,7 @@ pub struct Ego {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
 pub struct Scene {
     /// The generator seed (0 for scenes that came from elsewhere).
     #[serde(default)]
@@ -555,6 +562,23 @@ mod tests {
             SceneTag::from_bits(SceneTag::to_bits(&SceneTag::ALL)).unwrap(),
             SceneTag::ALL.to_vec()
         );
+    }
+
+    #[test]
+    fn misspelled_keys_are_refused_at_every_level() {
+        for json in [
+            r#"{"ego": {"velocty": [20, 0]}}"#,
+            r#"{"ego": {}, "agent": []}"#,
+            r#"{"ego": {"pose": {"x": 0, "y": 0, "heading": 0, "z": 1}}}"#,
+            r#"{"ego": {"vehicle": {"wheelbase": 3, "width": 2, "front_length": 4, "rear_length": 1, "mass": 2000}}}"#,
+            r#"{"ego": {"history": [{"pose": {"x": 0, "y": 0, "heading": 0}, "speed": 3}]}}"#,
+            r#"{"ego": {}, "agents": [{"id": 1, "length": 4, "width": 2, "state": {"pose": {"x": 0, "y": 0, "heading": 0}}, "colour": "red"}]}"#,
+            r#"{"ego": {}, "map": {"lanes": [], "kerbs": []}}"#,
+            r#"{"ego": {}, "map": {"lanes": [{"id": 1, "centerline": [[0, 0], [1, 0]], "width": 3, "centreline": []}]}}"#,
+        ] {
+            let e = serde_json::from_str::<Scene>(json).expect_err(json).to_string();
+            assert!(e.contains("unknown field"), "{json}: {e}");
+        }
     }
 
     #[test]
