@@ -1,6 +1,6 @@
 //! The server's settings: address, workers, limits, batching.
 
-use crate::http::request::RequestLimits;
+use crate::limits::RequestLimits;
 use std::net::SocketAddr;
 use std::time::Duration;
 use tisa_runtime::RuntimeKind;
@@ -14,6 +14,9 @@ pub struct ServerConfig {
     pub max_in_flight: usize,
     /// A plan request that takes longer is answered 504 and its computation stopped.
     pub request_timeout: Duration,
+    /// Larger bodies are answered 413 before they are read (by their Content-Length) or as soon
+    /// as they pass it; by default what the largest legitimate request needs
+    /// ([`RequestLimits::body_bytes`]).
     pub max_body_bytes: usize,
     /// The `Retry-After` of a 503, seconds.
     pub retry_after_s: u64,
@@ -68,14 +71,15 @@ impl Default for BatchConfig {
 impl Default for ServerConfig {
     fn default() -> Self {
         let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2);
+        let limits = RequestLimits::default();
         ServerConfig {
             addr: SocketAddr::from(([127, 0, 0, 1], 8080)),
             workers: cores.clamp(1, 16),
             max_in_flight: 64,
             request_timeout: Duration::from_secs(30),
-            max_body_bytes: 64 << 20,
+            max_body_bytes: limits.body_bytes(),
             retry_after_s: 1,
-            limits: RequestLimits::default(),
+            limits,
             batching: BatchConfig::default(),
         }
     }

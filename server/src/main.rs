@@ -34,9 +34,10 @@ struct Cli {
     /// Per-request timeout, milliseconds (answered 504).
     #[arg(long, default_value_t = 30_000)]
     timeout_ms: u64,
-    /// Largest request body, bytes.
-    #[arg(long, default_value_t = 64 << 20)]
-    max_body_bytes: usize,
+    /// Largest request body, bytes (default: what the largest legitimate request needs, two
+    /// LiDAR sweeps of the most points and a camera image).
+    #[arg(long)]
+    max_body_bytes: Option<usize>,
     /// Largest `samples` of a request.
     #[arg(long, default_value_t = 256)]
     max_samples: usize,
@@ -69,7 +70,7 @@ fn main() -> anyhow::Result<()> {
         workers: cli.workers.map(|w| w.max(1)).unwrap_or(defaults.workers),
         max_in_flight: cli.max_in_flight.max(1),
         request_timeout: Duration::from_millis(cli.timeout_ms.max(1)),
-        max_body_bytes: cli.max_body_bytes,
+        max_body_bytes: cli.max_body_bytes.unwrap_or(defaults.max_body_bytes),
         ..defaults
     };
     config.limits.max_samples = cli.max_samples.max(1);

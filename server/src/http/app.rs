@@ -5,7 +5,7 @@ use super::error::ApiError;
 use super::request;
 use super::response::{PlanReply, ReplyContext, SamplingReply, SelectionReply, TimingReply};
 use crate::config::ServerConfig;
-use crate::inputs::scene::{parse_scene, render_scene};
+use crate::inputs::scene::render_scene_until;
 use crate::inputs::{encoder_input, Input};
 use crate::metrics::{BatchingInfo, Metrics, Stage};
 use crate::planning::requests::{Planned, SceneRequest};
@@ -13,7 +13,7 @@ use crate::planning::selection::{ScoreSelect, SelectRule, Selection};
 use crate::planning::Planning;
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
-use axum::extract::{DefaultBodyLimit, Request, State};
+use axum::extract::{DefaultBodyLimit, FromRequest, Request, State};
 use axum::http::{header, HeaderMap, StatusCode};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
@@ -25,7 +25,7 @@ use std::time::Instant;
 use tisa_core::status::StatusVector;
 use tisa_runtime::{EncoderInput, InputShapes, ModelFiles, PlanError, Planner, Runtime};
 use tisa_scenes::forecast::SeenForecast;
-use tokio::sync::Semaphore;
+use tokio::sync::{OwnedSemaphorePermit, Semaphore};
 
 /// Everything a request needs, shared by all of them.
 pub struct App {
@@ -84,6 +84,7 @@ pub fn router(app: Arc<App>) -> Router {
         .fallback(not_found)
         .method_not_allowed_fallback(method_not_allowed)
         .layer(DefaultBodyLimit::max(app.config.max_body_bytes))
+        .layer(middleware::from_fn(super::head_limits::refuse_large_heads))
         .layer(middleware::from_fn_with_state(app.clone(), track))
         .with_state(app)
 }
@@ -153,9 +154,9 @@ fn ms(since: Instant) -> f64 {
     since.elapsed().as_secs_f64() * 1e3
 }
 
-async fn plan(State(app): State<Arc<App>>, headers: HeaderMap, body: Result<Bytes, BytesRejection>) -> Response {
+async fn plan(State(app): State<Arc<App>>, req: Request) -> Response {
     let start = Instant::now();
-    let result = plan_request(&app, &headers, body, start).await;
+    let result = plan_request(&app, req, start).await;
     app.metrics.observe(Stage::Request, start.elapsed().as_secs_f64());
     match result {
         Ok(reply) => Json(reply).into_response(),
@@ -187,16 +188,40 @@ fn check_content_type(headers: &HeaderMap) -> Result<(), ApiError> {
     }
 }
 
+fn too_large(limit: usize) -> ApiError {
+    ApiError::new(
+        StatusCode::PAYLOAD_TOO_LARGE,
+        "body",
+        format!("larger than the limit of {limit} bytes"),
+    )
+}
+
 fn body_error(e: BytesRejection, limit: usize) -> ApiError {
     if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
-        ApiError::new(
-            StatusCode::PAYLOAD_TOO_LARGE,
-            "body",
-            format!("larger than the limit of {limit} bytes"),
-        )
+        too_large(limit)
     } else {
         ApiError::bad_request("body", e.body_text())
     }
+}
+
+/// A body whose Content-Length is over the limit is refused before a byte of it is read.
+fn check_content_length(headers: &HeaderMap, limit: usize) -> Result<(), ApiError> {
+    let length = headers
+        .get(header::CONTENT_LENGTH)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.parse::<u64>().ok());
+    match length {
+        Some(n) if n > limit as u64 => Err(too_large(limit)),
+        _ => Ok(()),
+    }
+}
+
+fn timed_out(timeout: std::time::Duration) -> ApiError {
+    ApiError::new(
+        StatusCode::GATEWAY_TIMEOUT,
+        "request",
+        format!("took longer than {} ms", timeout.as_millis()),
+    )
 }
 
 fn join_error(e: tokio::task::JoinError) -> ApiError {
@@ -210,15 +235,13 @@ fn plan_error(e: PlanError) -> ApiError {
     }
 }
 
-async fn plan_request(
-    app: &Arc<App>,
-    headers: &HeaderMap,
-    body: Result<Bytes, BytesRejection>,
-    start: Instant,
-) -> Result<PlanReply, ApiError> {
-    check_content_type(headers)?;
-    let body = body.map_err(|e| body_error(e, app.config.max_body_bytes))?;
-    let _admitted = app.admission.clone().try_acquire_owned().map_err(|_| {
+/// Admits the request (its place among `max_in_flight` is taken before its body is read, so
+/// that bodies in memory are bounded too), reads the body and plans it by the deadline.
+async fn plan_request(app: &Arc<App>, req: Request, start: Instant) -> Result<PlanReply, ApiError> {
+    check_content_type(req.headers())?;
+    let limit = app.config.max_body_bytes;
+    check_content_length(req.headers(), limit)?;
+    let admitted = app.admission.clone().try_acquire_owned().map_err(|_| {
         ApiError::overloaded(
             format!("{} plan requests in flight, the limit", app.config.max_in_flight),
             app.config.retry_after_s,
@@ -227,56 +250,99 @@ async fn plan_request(
     let cancel = Arc::new(AtomicBool::new(false));
     let _cancel_on_drop = CancelOnDrop(cancel.clone());
     let timeout = app.config.request_timeout;
-    let work = compute(app.clone(), body, cancel, start);
-    tokio::time::timeout(timeout, work).await.map_err(|_| {
-        ApiError::new(
-            StatusCode::GATEWAY_TIMEOUT,
-            "request",
-            format!("took longer than {} ms", timeout.as_millis()),
-        )
-    })?
+    let deadline = tokio::time::Instant::from_std(start) + timeout;
+    let body = tokio::time::timeout_at(deadline, Bytes::from_request(req, &()))
+        .await
+        .map_err(|_| timed_out(timeout))?
+        .map_err(|e| body_error(e, limit))?;
+    // The work runs on a task of its own that holds the admission permit: past the deadline the
+    // answer is 504 at once, while the work stops at its next look at `cancel` (between parsing,
+    // rendering and each decoder step) and only then gives its place back.
+    let work = tokio::spawn(compute(app.clone(), body, cancel, start, admitted));
+    match tokio::time::timeout_at(deadline, work).await {
+        Err(_) => Err(timed_out(timeout)),
+        Ok(joined) => joined.map_err(join_error)?,
+    }
 }
 
-/// The encoder inputs, the ego status and the selection of a parsed request. A scene that is
-/// both the input and the one scored is parsed once.
+/// What a parsed request asks besides its input.
+struct Asked {
+    kind: &'static str,
+    samples: usize,
+    sampling: tisa_core::sampling::Sampling,
+    seed: u64,
+    select: SelectRule,
+}
+
+/// The encoder inputs, the ego status and the selection of a parsed request (`None` once
+/// `cancelled`). A scene that is both the input and the one scored is rendered and scored
+/// without a copy.
 fn prepare(
-    req: &request::PlanRequest,
+    req: request::PlanRequest,
     model: &ModelFiles,
     shapes: &InputShapes,
     dt: f64,
-) -> Result<(EncoderInput, StatusVector, Selection), ApiError> {
-    let scene = match (req.select, req.scoring_scene()) {
-        (SelectRule::Likelihood, _) => {
-            let (input, status) = encoder_input(&req.input, req.ego, model, shapes)?;
-            return Ok((input, status, Selection::Likelihood));
+    cancelled: &dyn Fn() -> bool,
+) -> Result<Option<(EncoderInput, StatusVector, Selection, Asked)>, ApiError> {
+    let asked = Asked {
+        kind: req.input.kind(),
+        samples: req.samples,
+        sampling: req.sampling,
+        seed: req.seed,
+        select: req.select,
+    };
+    let (rendered, scored) = match (req.input, req.select, req.scene_beside) {
+        (Input::Scene(scene), select, _) => {
+            let Some(rendered) = render_scene_until(&scene, model, cancelled) else {
+                return Ok(None);
+            };
+            (rendered, (select == SelectRule::Score).then_some(scene))
         }
-        (SelectRule::Score, Some(v)) => parse_scene(v)?,
+        (other, select, beside) => (
+            encoder_input(&other, req.ego, model, shapes)?,
+            beside.filter(|_| select == SelectRule::Score),
+        ),
+    };
+    let selection = match (asked.select, scored) {
+        (SelectRule::Likelihood, _) => Selection::Likelihood,
+        (SelectRule::Score, Some(scene)) => {
+            Selection::Score(Arc::new(ScoreSelect::new(*scene, SeenForecast::Cautious, dt)))
+        }
         (SelectRule::Score, None) => return Err(ApiError::invalid("select", "score needs a scene")),
     };
-    let (input, status) = match &req.input {
-        Input::Scene(_) => render_scene(&scene, model),
-        other => encoder_input(other, req.ego, model, shapes)?,
-    };
-    Ok((
-        input,
-        status,
-        Selection::Score(Arc::new(ScoreSelect::new(scene, SeenForecast::Cautious, dt))),
-    ))
+    let (input, status) = rendered;
+    Ok(Some((input, status, selection, asked)))
 }
 
-async fn compute(app: Arc<App>, body: Bytes, cancel: Arc<AtomicBool>, start: Instant) -> Result<PlanReply, ApiError> {
+async fn compute(
+    app: Arc<App>,
+    body: Bytes,
+    cancel: Arc<AtomicBool>,
+    start: Instant,
+    _admitted: OwnedSemaphorePermit,
+) -> Result<PlanReply, ApiError> {
     let a = app.clone();
-    let (req, input, status, selection, decode_ms, features_ms) = tokio::task::spawn_blocking(move || {
+    let c = cancel.clone();
+    let gave_up = || ApiError::new(StatusCode::GATEWAY_TIMEOUT, "request", "given up at the deadline");
+    let prepared = tokio::task::spawn_blocking(move || {
+        let cancelled = || c.load(Ordering::Relaxed);
         let t = Instant::now();
         let req = request::parse(&body, &a.shapes, &a.config.limits)?;
+        drop(body);
         let decode_ms = ms(t);
+        if cancelled() {
+            return Ok(None);
+        }
         let t = Instant::now();
         let dt = a.planning.planner.horizon.dt;
-        let (input, status, selection) = prepare(&req, &a.model, &a.shapes, dt)?;
-        Ok::<_, ApiError>((req, input, status, selection, decode_ms, ms(t)))
+        let prepared = prepare(req, &a.model, &a.shapes, dt, &cancelled)?;
+        Ok::<_, ApiError>(prepared.map(|p| (p, decode_ms, ms(t))))
     })
     .await
     .map_err(join_error)??;
+    let Some(((input, status, selection, asked), decode_ms, features_ms)) = prepared else {
+        return Err(gave_up());
+    };
     app.metrics.observe(Stage::Decode, decode_ms / 1e3);
     app.metrics.observe(Stage::Features, features_ms / 1e3);
 
@@ -284,10 +350,10 @@ async fn compute(app: Arc<App>, body: Bytes, cancel: Arc<AtomicBool>, start: Ins
         input,
         spec: tisa_runtime::PlanSpec {
             initial_speed: status.speed(),
-            samples: req.samples,
-            sampling: req.sampling,
-            seed: req.seed,
-            greedy_first: req.select == SelectRule::Score,
+            samples: asked.samples,
+            sampling: asked.sampling,
+            seed: asked.seed,
+            greedy_first: asked.select == SelectRule::Score,
         },
         select: selection.select(),
     };
@@ -316,9 +382,9 @@ async fn compute(app: Arc<App>, body: Bytes, cancel: Arc<AtomicBool>, start: Ins
         ReplyContext {
             model_id: app.model.model_id(),
             runtime: app.runtime_name(),
-            input: req.input.kind(),
+            input: asked.kind,
             horizon: app.planning.planner.horizon,
-            sampling: SamplingReply::new(req.sampling, req.seed, req.samples),
+            sampling: SamplingReply::new(asked.sampling, asked.seed, asked.samples),
             selection: SelectionReply::new(selection.rule(), scored.as_ref()),
             timing,
             batch_window_ms: app.planning.batching().map(|_| planned.window_ms),

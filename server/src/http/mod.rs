@@ -1,11 +1,13 @@
 //! The HTTP layer: routes and handlers with their limits (`app`), the request and its parsing
-//! (`request`, `json_fields`), the reply (`response`), errors, the OpenAPI document, serving
-//! with graceful shutdown (`serve`, and `local` from a runtime of its own), and a small loopback
-//! client for tests and the load generator.
+//! (`request`, `json_fields`), the limits of a request's head (`head_limits`), the reply
+//! (`response`), errors, the OpenAPI document, serving with graceful shutdown (`serve`, and
+//! `local` from a runtime of its own), and a small loopback client for tests and the load
+//! generator.
 
 pub mod app;
 pub mod client;
 pub mod error;
+pub mod head_limits;
 pub mod json_fields;
 pub mod local;
 pub mod openapi;

@@ -11,7 +11,7 @@ pub fn document() -> Value {
         "type": "object", "required": ["shape", "data"],
         "properties": {
             "shape": {"type": "array", "items": {"type": "integer", "minimum": 1}, "description": "[C, H, W] or [1, C, H, W], as the model's manifest gives"},
-            "data": {"type": "string", "format": "byte", "description": "base64 of little-endian f32, row-major"},
+            "data": {"type": "string", "format": "byte", "description": "base64 of little-endian f32, row-major; every value in [0, 1], the range of the BEV raster (and of a camera image's RGB ÷ 255)"},
             "dtype": {"type": "string", "enum": ["f32", "float32"]}
         }
     });
@@ -32,9 +32,11 @@ pub fn document() -> Value {
             "responses": {
                 "200": {"description": "The plan", "content": {"application/json": {"schema": {"$ref": "#/components/schemas/PlanReply"}}}},
                 "400": error_response("Not JSON"),
-                "413": error_response("Body over the size limit"),
+                "413": error_response("Body over the size limit (refused by its Content-Length before it is read)"),
+                "414": error_response("URI over 8 KiB"),
                 "415": error_response("Content-Type is not application/json"),
-                "422": error_response("A field is missing, of the wrong type, shape or range"),
+                "422": error_response("A field is missing, unknown, of the wrong type, shape or range, or over a limit of server/src/limits.rs (named in the message)"),
+                "431": error_response("More than 64 headers, or over 16 KiB of them"),
                 "500": error_response("The model failed"),
                 "503": error_response("Too many requests in flight; see Retry-After"),
                 "504": error_response("The plan took longer than the request timeout")
@@ -67,14 +69,14 @@ pub fn document() -> Value {
                     "features": {"type": "object", "properties": {"lidar_bev": {"$ref": "#/components/schemas/Tensor"}, "camera": {"$ref": "#/components/schemas/Tensor"}}},
                     "sensors": {"type": "object", "properties": {
                         "lidar": {"type": "object", "required": ["shape", "points"], "properties": {
-                            "shape": {"type": "array", "items": {"type": "integer"}, "description": "[N, 3] (x, y, z) or [N, 4] (+ intensity)"},
-                            "points": {"type": "string", "format": "byte", "description": "base64 little-endian f32, ego frame"}}},
+                            "shape": {"type": "array", "items": {"type": "integer"}, "description": "[N, 3] (x, y, z) or [N, 4] (+ intensity), N ≤ 500,000"},
+                            "points": {"type": "string", "format": "byte", "description": "base64 little-endian f32, ego frame; |x|, |y|, |z| ≤ 100 km, intensity in [0, 1]"}}},
                         "past_lidar": {"type": "object", "required": ["shape", "points"], "description": "Models whose BEV has a past-sweep channel (manifest config.bev.past_sweep): the sweep that many seconds before t, its points moved into the ego frame at t; refused by other models", "properties": {
                             "shape": {"type": "array", "items": {"type": "integer"}, "description": "[N, 3] (x, y, z) or [N, 4] (+ intensity)"},
                             "points": {"type": "string", "format": "byte", "description": "base64 little-endian f32, ego frame at t"}}},
                         "camera": {"type": "string", "format": "byte", "description": "PNG or JPEG, base64 (models with a camera)"}
                     }},
-                    "scene": {"type": "object", "description": "A tisa-scenes Scene (ego, agents, lanes, drivable polygons), rendered with the training sensor model"},
+                    "scene": {"type": "object", "description": "A tisa-scenes Scene (ego, agents, lanes, drivable polygons; docs/scene-format.md), rendered with the training sensor model. Unknown fields are refused at every depth. Limits: |velocity| ≤ 70 m/s, |acceleration| ≤ 30 m/s², |x|, |y| ≤ 100 km, |heading| ≤ 1000 rad, object sizes in (0, 50] m, lane widths in (0, 20] m, at most 256 agents, 1024 lanes, 1024 polygons, 50,000 map vertices, 100 states per history or future"},
                     "ego": {"$ref": "#/components/schemas/Ego"},
                     "samples": {"type": "integer", "minimum": 1, "default": 1, "description": "Trajectories sampled in one batch"},
                     "temperature": {"type": "number", "minimum": 0, "description": "0: greedy; default 1 when sampling"},

@@ -1,42 +1,25 @@
-//! The `POST /v1/plan` request: parsed and validated field by field against the model's shapes
-//! and the server's limits. Nothing here panics on input; every refusal names its field.
+//! The `POST /v1/plan` request: the body deserialised straight into typed structs (serde; an
+//! unknown field is refused at every level, the scene's included, and every error carries the
+//! full path of its field, such as `scene.agents[3].state.pose.heading`), then checked against
+//! the model's shapes and the server's limits (`crate::limits`). The binary fields (tensors,
+//! sweeps) are borrowed from the body and decoded once. Nothing here panics on input; every
+//! refusal names its field.
 
 use super::error::ApiError;
-use super::json_fields::{base64_bytes, base64_f32, number, numbers, object, only_keys, shape, string, uint, Obj};
+use super::json_fields::{base64_bytes, base64_f32};
+use crate::inputs::scene::check_scene;
 use crate::inputs::Input;
+pub use crate::limits::RequestLimits;
 use crate::planning::selection::SelectRule;
-use serde_json::Value;
-use tisa_core::bev::LidarPoint;
+use serde::de::IgnoredAny;
+use serde::{Deserialize, Deserializer};
+use std::borrow::Cow;
+use tisa_core::bev::{LidarPoint, VALUE_RANGE};
 use tisa_core::sampling::Sampling;
 use tisa_core::status::{Command, StatusVector};
 use tisa_core::JOINT_ACTIONS;
 use tisa_runtime::{InputShapes, Tensor};
-
-/// Bounds on what one request may ask for.
-#[derive(Debug, Clone, PartialEq)]
-pub struct RequestLimits {
-    pub max_samples: usize,
-    pub max_points: usize,
-    pub max_image_bytes: usize,
-    pub max_temperature: f64,
-    /// |velocity| bound, m/s.
-    pub max_speed: f64,
-    /// |acceleration| bound, m/s².
-    pub max_accel: f64,
-}
-
-impl Default for RequestLimits {
-    fn default() -> Self {
-        RequestLimits {
-            max_samples: 256,
-            max_points: 2_000_000,
-            max_image_bytes: 16 << 20,
-            max_temperature: 100.0,
-            max_speed: 70.0,
-            max_accel: 30.0,
-        }
-    }
-}
+use tisa_scenes::Scene;
 
 #[derive(Debug, Clone)]
 pub struct PlanRequest {
@@ -49,55 +32,156 @@ pub struct PlanRequest {
     pub select: SelectRule,
     /// A scene given beside `features` or `sensors`, for `"select": "score"` only (with `scene`
     /// as the input, that scene is the one scored).
-    pub scene_beside: Option<Box<Value>>,
+    pub scene_beside: Option<Box<Scene>>,
 }
 
 impl PlanRequest {
     /// The scene the candidates are scored against, when there is one.
-    pub fn scoring_scene(&self) -> Option<&Value> {
+    pub fn scoring_scene(&self) -> Option<&Scene> {
         match &self.input {
-            Input::Scene(v) => Some(v),
+            Input::Scene(s) => Some(s),
             _ => self.scene_beside.as_deref(),
         }
     }
 }
 
-const TOP: &[&str] = &[
-    "features",
-    "sensors",
-    "scene",
-    "ego",
-    "samples",
-    "temperature",
-    "top_k",
-    "seed",
-    "select",
-];
-const INPUTS: [&str; 3] = ["features", "sensors", "scene"];
+/// The body as it arrives. A field given as `null` is refused (`present`), not taken as absent.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Body<'a> {
+    #[serde(borrow, default)]
+    features: Option<FeaturesBody<'a>>,
+    #[serde(borrow, default)]
+    sensors: Option<SensorsBody<'a>>,
+    #[serde(default, deserialize_with = "present")]
+    scene: Option<Box<Scene>>,
+    #[serde(default, deserialize_with = "present")]
+    ego: Option<EgoBody>,
+    #[serde(default, deserialize_with = "present")]
+    samples: Option<u64>,
+    #[serde(default, deserialize_with = "present")]
+    temperature: Option<f64>,
+    #[serde(default, deserialize_with = "present")]
+    top_k: Option<u64>,
+    #[serde(default, deserialize_with = "present")]
+    seed: Option<u64>,
+    #[serde(default, deserialize_with = "present")]
+    select: Option<SelectRule>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct EgoBody {
+    velocity: [f64; 2],
+    #[serde(default)]
+    acceleration: [f64; 2],
+    #[serde(default, deserialize_with = "present")]
+    command: Option<Command>,
+}
+
+/// `{"shape": [..], "data": base64, "dtype"?: "f32"}`.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TensorBody<'a> {
+    shape: Vec<u64>,
+    #[serde(borrow)]
+    data: Cow<'a, str>,
+    #[serde(default)]
+    dtype: Option<String>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FeaturesBody<'a> {
+    #[serde(borrow)]
+    lidar_bev: TensorBody<'a>,
+    #[serde(borrow, default)]
+    camera: Option<TensorBody<'a>>,
+    /// Refused with a pointer to `ego`; read without keeping it.
+    #[serde(default)]
+    status: Option<IgnoredAny>,
+}
+
+/// One sweep: `{shape: [N, 3|4], points: base64 f32}`.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PointsBody<'a> {
+    shape: Vec<u64>,
+    #[serde(borrow)]
+    points: Cow<'a, str>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SensorsBody<'a> {
+    #[serde(borrow)]
+    lidar: PointsBody<'a>,
+    #[serde(borrow, default)]
+    past_lidar: Option<PointsBody<'a>>,
+    #[serde(borrow, default)]
+    camera: Option<Cow<'a, str>>,
+}
+
+/// A field that, when given, must hold a value: `null` is a type error rather than absent.
+fn present<'de, D: Deserializer<'de>, T: Deserialize<'de>>(d: D) -> Result<Option<T>, D::Error> {
+    T::deserialize(d).map(Some)
+}
+
+/// The body deserialised, or the error with its field's path: 400 for what is not JSON (a
+/// first pass that only reads it, without keeping anything), 422 for JSON that is not a request
+/// (not an object, a wrong type, a missing or unknown field, named by its path).
+fn deserialize(body: &[u8]) -> Result<Body<'_>, ApiError> {
+    serde_json::from_slice::<IgnoredAny>(body)
+        .map_err(|e| ApiError::bad_request("body", format!("is not valid JSON: {e}")))?;
+    // serde's derive would take an array as a struct's fields in order.
+    if body.iter().find(|b| !b.is_ascii_whitespace()) != Some(&b'{') {
+        return Err(ApiError::invalid("body", "must be a JSON object"));
+    }
+    let mut de = serde_json::Deserializer::from_slice(body);
+    serde_path_to_error::deserialize(&mut de).map_err(|e| {
+        let path = e.path().to_string();
+        let message = e.into_inner().to_string();
+        // serde_json ends its messages with the position; the path says more.
+        let message = match message.rfind(" at line ") {
+            Some(i) => message[..i].to_string(),
+            None => message,
+        };
+        ApiError::invalid(field_of(&path, &message), message)
+    })
+}
+
+/// The path of the field an error is about: the path where it arose (an unknown field's path
+/// ends with its key), and for a missing field, its key under the object that lacks it.
+fn field_of(path: &str, message: &str) -> String {
+    let parent = if path == "." { "" } else { path };
+    let missing = message
+        .strip_prefix("missing field `")
+        .and_then(|rest| rest.split('`').next());
+    match (parent, missing) {
+        ("", Some(key)) => key.to_string(),
+        (parent, Some(key)) => format!("{parent}.{key}"),
+        ("", None) => "body".to_string(),
+        (parent, None) => parent.to_string(),
+    }
+}
 
 /// Parses the body of `POST /v1/plan`.
 pub fn parse(body: &[u8], shapes: &InputShapes, limits: &RequestLimits) -> Result<PlanRequest, ApiError> {
-    let v: Value =
-        serde_json::from_slice(body).map_err(|e| ApiError::bad_request("body", format!("is not valid JSON: {e}")))?;
-    let o = object(&v, "body")?;
-    only_keys(o, TOP, "")?;
-    let select = match o.get("select") {
-        Some(v) => {
-            let name = string(v, "select")?;
-            SelectRule::parse(name)
-                .ok_or_else(|| ApiError::invalid("select", format!("must be likelihood or score, got {name:?}")))?
-        }
-        None => SelectRule::Likelihood,
-    };
-    let given: Vec<&str> = INPUTS.iter().copied().filter(|k| o.contains_key(*k)).collect();
-    let (input, scene_beside) = match given.as_slice() {
+    let b = deserialize(body)?;
+    let select = b.select.unwrap_or_default();
+    let given: Vec<&str> = [
+        ("features", b.features.is_some()),
+        ("sensors", b.sensors.is_some()),
+        ("scene", b.scene.is_some()),
+    ]
+    .into_iter()
+    .filter_map(|(k, present)| present.then_some(k))
+    .collect();
+    match given.as_slice() {
         [] => return Err(ApiError::invalid("input", "give one of features, sensors or scene")),
-        [one] => (parse_input(o, one, shapes, limits)?, None),
+        [_] => {}
         // A scene beside the sensor input is what a scored selection scores against.
-        [first, "scene"] if select == SelectRule::Score => (
-            parse_input(o, first, shapes, limits)?,
-            Some(Box::new(o["scene"].clone())),
-        ),
+        [_, "scene"] if select == SelectRule::Score => {}
         [_, second, ..] => {
             return Err(ApiError::invalid(
                 *second,
@@ -108,14 +192,23 @@ pub fn parse(body: &[u8], shapes: &InputShapes, limits: &RequestLimits) -> Resul
                 ),
             ))
         }
-    };
-    if select == SelectRule::Score && !given.contains(&"scene") {
+    }
+    if select == SelectRule::Score && b.scene.is_none() {
         return Err(ApiError::invalid(
             "select",
             "score needs the scene to score against: give scene, alone or beside features or sensors",
         ));
     }
-    let ego = match (o.get("ego"), &input) {
+    if let Some(scene) = &b.scene {
+        check_scene(scene, limits)?;
+    }
+    let (input, scene_beside) = match (b.features, b.sensors, b.scene) {
+        (Some(f), _, scene) => (parse_features(f, shapes)?, scene),
+        (None, Some(s), scene) => (parse_sensors(s, shapes, limits)?, scene),
+        (None, None, Some(scene)) => (Input::Scene(scene), None),
+        (None, None, None) => return Err(ApiError::invalid("input", "give one of features, sensors or scene")),
+    };
+    let ego = match (b.ego, &input) {
         (Some(_), Input::Scene(_)) => {
             return Err(ApiError::invalid(
                 "ego",
@@ -131,40 +224,39 @@ pub fn parse(body: &[u8], shapes: &InputShapes, limits: &RequestLimits) -> Resul
             ))
         }
     };
-    let samples = match o.get("samples") {
-        Some(s) => uint(s, "samples", 1, limits.max_samples as u64)? as usize,
+    let samples = match b.samples {
+        Some(s) => in_range(s, "samples", 1, limits.max_samples as u64)? as usize,
         None => 1,
     };
-    let temperature = o
-        .get("temperature")
-        .map(|t| number(t, "temperature", 0.0, limits.max_temperature))
+    let temperature = match b.temperature {
+        Some(t) if !(0.0..=limits.max_temperature).contains(&t) => {
+            return Err(ApiError::invalid(
+                "temperature",
+                format!("must be in [0, {}], got {t}", limits.max_temperature),
+            ))
+        }
+        t => t,
+    };
+    let top_k = b
+        .top_k
+        .map(|k| in_range(k, "top_k", 0, JOINT_ACTIONS as u64))
         .transpose()?;
-    let top_k = o
-        .get("top_k")
-        .map(|k| uint(k, "top_k", 0, JOINT_ACTIONS as u64))
-        .transpose()?;
-    let seed = o
-        .get("seed")
-        .map(|s| uint(s, "seed", 0, u64::MAX))
-        .transpose()?
-        .unwrap_or(0);
     Ok(PlanRequest {
         input,
         ego,
         samples,
         sampling: sampling_mode(samples, temperature, top_k),
-        seed,
+        seed: b.seed.unwrap_or(0),
         select,
         scene_beside,
     })
 }
 
-fn parse_input(o: &Obj, key: &str, shapes: &InputShapes, limits: &RequestLimits) -> Result<Input, ApiError> {
-    match key {
-        "features" => parse_features(&o[key], shapes),
-        "sensors" => parse_sensors(&o[key], shapes, limits),
-        _ => Ok(Input::Scene(Box::new(o[key].clone()))),
+fn in_range(n: u64, field: &str, min: u64, max: u64) -> Result<u64, ApiError> {
+    if n < min || n > max {
+        return Err(ApiError::invalid(field, format!("must be in {min}..={max}, got {n}")));
     }
+    Ok(n)
 }
 
 /// Greedy when the temperature is 0, or when a single sample asks for neither temperature nor
@@ -180,46 +272,37 @@ pub fn sampling_mode(samples: usize, temperature: Option<f64>, top_k: Option<u64
     }
 }
 
-fn parse_ego(v: &Value, limits: &RequestLimits) -> Result<StatusVector, ApiError> {
-    let o = object(v, "ego")?;
-    only_keys(o, &["velocity", "acceleration", "command"], "ego")?;
-    let need = |k: &str| {
-        o.get(k)
-            .ok_or_else(|| ApiError::invalid(format!("ego.{k}"), "required"))
-    };
-    let velocity = numbers::<2>(need("velocity")?, "ego.velocity", limits.max_speed)?;
-    let acceleration = match o.get("acceleration") {
-        Some(a) => numbers::<2>(a, "ego.acceleration", limits.max_accel)?,
-        None => [0.0, 0.0],
-    };
-    let command = match o.get("command") {
-        Some(c) => parse_command(c)?,
-        None => Command::Unknown,
-    };
+fn parse_ego(e: EgoBody, limits: &RequestLimits) -> Result<StatusVector, ApiError> {
+    limits.velocity("ego.velocity", e.velocity)?;
+    limits.acceleration("ego.acceleration", e.acceleration)?;
     Ok(StatusVector {
-        command,
-        velocity,
-        acceleration,
+        command: e.command.unwrap_or(Command::Unknown),
+        velocity: e.velocity,
+        acceleration: e.acceleration,
     })
 }
 
-fn parse_command(v: &Value) -> Result<Command, ApiError> {
-    let s = string(v, "ego.command")?;
-    Command::ALL.into_iter().find(|c| c.name() == s).ok_or_else(|| {
-        ApiError::invalid(
-            "ego.command",
-            format!("must be left, straight, right or unknown, got {s:?}"),
-        )
-    })
+/// A shape: 1 to 8 positive dimensions.
+fn check_shape(shape: &[u64], field: &str) -> Result<Vec<usize>, ApiError> {
+    if shape.is_empty() || shape.len() > 8 || shape.iter().any(|&d| d == 0 || d > 1 << 24) {
+        return Err(ApiError::invalid(
+            field,
+            format!("must be 1 to 8 integers in 1..={}, got {shape:?}", 1 << 24),
+        ));
+    }
+    Ok(shape.iter().map(|&d| d as usize).collect())
 }
 
-/// `{"shape": [..], "data": base64, "dtype"?: "f32"}` matching `want` ([C, H, W], with or without a
-/// leading batch of 1). Returns a [1, C, H, W] tensor.
-fn parse_tensor(v: &Value, field: &str, want: &[usize]) -> Result<Tensor, ApiError> {
-    let o = object(v, field)?;
-    only_keys(o, &["shape", "data", "dtype"], field)?;
-    if let Some(d) = o.get("dtype") {
-        let d = string(d, &format!("{field}.dtype"))?;
+/// A tensor matching `want` ([C, H, W], with or without a leading batch of 1), every value in
+/// `range`, as a [1, C, H, W] tensor.
+fn parse_tensor(
+    t: TensorBody<'_>,
+    field: &str,
+    want: &[usize],
+    range: &std::ops::RangeInclusive<f32>,
+    what: &str,
+) -> Result<Tensor, ApiError> {
+    if let Some(d) = &t.dtype {
         if d != "f32" && d != "float32" {
             return Err(ApiError::invalid(
                 format!("{field}.dtype"),
@@ -228,12 +311,7 @@ fn parse_tensor(v: &Value, field: &str, want: &[usize]) -> Result<Tensor, ApiErr
         }
     }
     let shape_field = format!("{field}.shape");
-    let s = shape(
-        o.get("shape")
-            .ok_or_else(|| ApiError::invalid(&shape_field, "required"))?,
-        &shape_field,
-        1 << 16,
-    )?;
+    let s = check_shape(&t.shape, &shape_field)?;
     let core = if s.len() == want.len() + 1 && s[0] == 1 {
         &s[1..]
     } else {
@@ -245,58 +323,61 @@ fn parse_tensor(v: &Value, field: &str, want: &[usize]) -> Result<Tensor, ApiErr
             format!("must be {want:?} (or [1, …]) for this model, got {s:?}"),
         ));
     }
-    let count = want.iter().product();
     let data_field = format!("{field}.data");
-    let data = base64_f32(
-        o.get("data")
-            .ok_or_else(|| ApiError::invalid(&data_field, "required"))?,
-        &data_field,
-        count,
-    )?;
+    let data = base64_f32(&t.data, &data_field, want.iter().product())?;
+    if let Some(i) = data.iter().position(|x| !range.contains(x)) {
+        return Err(ApiError::invalid(
+            data_field,
+            format!(
+                "value {i} is {}, outside [{}, {}], the range of {what}",
+                data[i],
+                range.start(),
+                range.end()
+            ),
+        ));
+    }
     let mut full = vec![1];
     full.extend_from_slice(want);
     Tensor::new(full, data).map_err(|m| ApiError::invalid(data_field, m))
 }
 
-fn parse_features(v: &Value, shapes: &InputShapes) -> Result<Input, ApiError> {
-    let o = object(v, "features")?;
-    only_keys(o, &["lidar_bev", "camera", "status"], "features")?;
-    if o.contains_key("status") {
+fn parse_features(f: FeaturesBody<'_>, shapes: &InputShapes) -> Result<Input, ApiError> {
+    if f.status.is_some() {
         return Err(ApiError::invalid(
             "features.status",
             "give the status as `ego` (velocity, acceleration, command)",
         ));
     }
-    let lidar = o
-        .get("lidar_bev")
-        .ok_or_else(|| ApiError::invalid("features.lidar_bev", "required"))?;
-    let lidar_bev = parse_tensor(lidar, "features.lidar_bev", &shapes.lidar_bev)?;
-    let camera = camera_tensor(o, shapes)?;
+    let lidar_bev = parse_tensor(
+        f.lidar_bev,
+        "features.lidar_bev",
+        &shapes.lidar_bev,
+        &VALUE_RANGE,
+        "the BEV raster (point counts divided by the manifest's max_points_per_pixel, mean intensities)",
+    )?;
+    let camera = match (f.camera, &shapes.camera) {
+        (Some(c), Some(want)) => Some(parse_tensor(
+            c,
+            "features.camera",
+            want,
+            &(0.0..=1.0),
+            "the camera image (RGB ÷ 255)",
+        )?),
+        (Some(_), None) => return Err(ApiError::invalid("features.camera", "this model takes no camera")),
+        (None, Some(want)) => {
+            return Err(ApiError::invalid(
+                "features.camera",
+                format!("required by this model: {want:?}"),
+            ))
+        }
+        (None, None) => None,
+    };
     Ok(Input::Features { lidar_bev, camera })
 }
 
-fn camera_tensor(o: &Obj, shapes: &InputShapes) -> Result<Option<Tensor>, ApiError> {
-    match (o.get("camera"), &shapes.camera) {
-        (Some(c), Some(want)) => Ok(Some(parse_tensor(c, "features.camera", want)?)),
-        (Some(_), None) => Err(ApiError::invalid("features.camera", "this model takes no camera")),
-        (None, Some(want)) => Err(ApiError::invalid(
-            "features.camera",
-            format!("required by this model: {want:?}"),
-        )),
-        (None, None) => Ok(None),
-    }
-}
-
-fn parse_sensors(v: &Value, shapes: &InputShapes, limits: &RequestLimits) -> Result<Input, ApiError> {
-    let o = object(v, "sensors")?;
-    only_keys(o, &["lidar", "past_lidar", "camera"], "sensors")?;
-    let points = parse_points(
-        o.get("lidar")
-            .ok_or_else(|| ApiError::invalid("sensors.lidar", "required"))?,
-        "sensors.lidar",
-        limits,
-    )?;
-    let past = match (o.get("past_lidar"), shapes.past_sweep) {
+fn parse_sensors(s: SensorsBody<'_>, shapes: &InputShapes, limits: &RequestLimits) -> Result<Input, ApiError> {
+    let points = parse_points(s.lidar, "sensors.lidar", limits)?;
+    let past = match (s.past_lidar, shapes.past_sweep) {
         (Some(p), Some(_)) => parse_points(p, "sensors.past_lidar", limits)?,
         (Some(_), None) => {
             return Err(ApiError::invalid(
@@ -312,8 +393,8 @@ fn parse_sensors(v: &Value, shapes: &InputShapes, limits: &RequestLimits) -> Res
         }
         (None, None) => Vec::new(),
     };
-    let camera = match (o.get("camera"), &shapes.camera) {
-        (Some(c), Some(_)) => Some(base64_bytes(c, "sensors.camera", limits.max_image_bytes)?),
+    let camera = match (s.camera, &shapes.camera) {
+        (Some(c), Some(_)) => Some(base64_bytes(&c, "sensors.camera", limits.max_image_bytes)?),
         (Some(_), None) => return Err(ApiError::invalid("sensors.camera", "this model takes no camera")),
         (None, Some(_)) => {
             return Err(ApiError::invalid(
@@ -326,27 +407,19 @@ fn parse_sensors(v: &Value, shapes: &InputShapes, limits: &RequestLimits) -> Res
     Ok(Input::Sensors { points, past, camera })
 }
 
-/// One sweep's points `{shape: [N, 3|4], points: base64 f32}` under `field`.
-fn parse_points(v: &Value, field: &str, limits: &RequestLimits) -> Result<Vec<LidarPoint>, ApiError> {
-    let lidar = object(v, field)?;
-    only_keys(lidar, &["points", "shape"], field)?;
+/// One sweep's points under `field`: at most `max_points`, each within the position limit,
+/// intensities in [0, 1] as the sensor model gives them.
+fn parse_points(p: PointsBody<'_>, field: &str, limits: &RequestLimits) -> Result<Vec<LidarPoint>, ApiError> {
     let shape_field = format!("{field}.shape");
-    let s = shape(
-        lidar
-            .get("shape")
-            .ok_or_else(|| ApiError::invalid(&shape_field, "required: [N, 3] or [N, 4]"))?,
-        &shape_field,
-        limits.max_points.max(4) as u64,
-    )?;
-    let (n, dims) = match s.as_slice() {
-        [n, d @ (3 | 4)] if *n <= limits.max_points => (*n, *d),
-        [n, 3 | 4] => {
+    let (n, dims) = match p.shape.as_slice() {
+        &[n, d @ (3 | 4)] if n as usize <= limits.max_points => (n as usize, d as usize),
+        &[n, 3 | 4] => {
             return Err(ApiError::invalid(
                 &shape_field,
-                format!("at most {} points, got {n}", limits.max_points),
+                format!("{n} points is more than the limit max_points = {}", limits.max_points),
             ))
         }
-        _ => {
+        s => {
             return Err(ApiError::invalid(
                 &shape_field,
                 format!("must be [N, 3] or [N, 4] (x, y, z[, intensity]), got {s:?}"),
@@ -354,14 +427,8 @@ fn parse_points(v: &Value, field: &str, limits: &RequestLimits) -> Result<Vec<Li
         }
     };
     let points_field = format!("{field}.points");
-    let raw = base64_f32(
-        lidar
-            .get("points")
-            .ok_or_else(|| ApiError::invalid(&points_field, "required"))?,
-        &points_field,
-        n * dims,
-    )?;
-    Ok(raw
+    let raw = base64_f32(&p.points, &points_field, n * dims)?;
+    let points: Vec<LidarPoint> = raw
         .chunks_exact(dims)
         .map(|p| LidarPoint {
             x: p[0],
@@ -369,14 +436,30 @@ fn parse_points(v: &Value, field: &str, limits: &RequestLimits) -> Result<Vec<Li
             z: p[2],
             intensity: if dims == 4 { p[3] } else { 0.0 },
         })
-        .collect())
+        .collect();
+    for (i, q) in points.iter().enumerate() {
+        let at = || format!("{points_field}[{i}]");
+        for (what, v) in [("|x|", q.x), ("|y|", q.y), ("|z|", q.z)] {
+            limits.coordinate(&at(), what, v as f64).map_err(ApiError::from)?;
+        }
+        if !VALUE_RANGE.contains(&q.intensity) {
+            return Err(ApiError::invalid(
+                at(),
+                format!(
+                    "intensity is {}, outside [0, 1] (the sensor model's range)",
+                    q.intensity
+                ),
+            ));
+        }
+    }
+    Ok(points)
 }
 
 #[cfg(test)]
 mod tests {
     use super::super::json_fields::encode_f32;
     use super::*;
-    use serde_json::json;
+    use serde_json::{json, Value};
 
     fn shapes() -> InputShapes {
         InputShapes {
@@ -396,6 +479,10 @@ mod tests {
 
     fn features() -> Value {
         json!({"lidar_bev": {"shape": [2, 4, 4], "data": encode_f32(&[0.5; 32])}})
+    }
+
+    fn sensors() -> Value {
+        json!({"lidar": {"shape": [1, 3], "points": encode_f32(&[1.0, 2.0, 0.5])}})
     }
 
     fn ego() -> Value {
@@ -480,39 +567,62 @@ mod tests {
 
     #[test]
     fn scene_needs_no_ego() {
-        let r = ok(json!({"scene": {"anything": 1}}));
+        let r = ok(json!({"scene": {"ego": {}}}));
         assert_eq!(r.input.kind(), "scene");
         assert!(r.ego.is_none());
-        assert_eq!(err(json!({"scene": {}, "ego": ego()})).field, "ego");
+        assert_eq!(err(json!({"scene": {"ego": {}}, "ego": ego()})).field, "ego");
     }
 
     #[test]
     fn score_selection_takes_its_scene_alone_or_beside_the_sensor_input() {
         let alone = ok(json!({"scene": {"ego": {}}, "select": "score", "samples": 8}));
         assert_eq!(alone.select, SelectRule::Score);
-        assert_eq!(alone.scoring_scene(), Some(&json!({"ego": {}})));
+        assert_eq!(alone.scoring_scene(), Some(&Scene::default()));
         let beside = ok(json!({"features": features(), "ego": ego(), "scene": {"ego": {}}, "select": "score"}));
         assert_eq!(beside.input.kind(), "features");
         assert!(beside.ego.is_some(), "the features still need their ego");
-        assert_eq!(beside.scoring_scene(), Some(&json!({"ego": {}})));
-        let default = ok(json!({"scene": {}}));
+        assert_eq!(beside.scoring_scene(), Some(&Scene::default()));
+        let default = ok(json!({"scene": {"ego": {}}}));
         assert_eq!(default.select, SelectRule::Likelihood);
-        let named = ok(json!({"scene": {}, "select": "likelihood"}));
+        let named = ok(json!({"scene": {"ego": {}}, "select": "likelihood"}));
         assert_eq!(named.select, SelectRule::Likelihood);
         for (body, field) in [
             (
                 json!({"features": features(), "ego": ego(), "select": "score"}),
                 "select",
             ),
-            (json!({"scene": {}, "select": "best"}), "select"),
-            (json!({"scene": {}, "select": 1}), "select"),
-            (json!({"features": features(), "ego": ego(), "scene": {}}), "scene"),
+            (json!({"scene": {"ego": {}}, "select": "best"}), "select"),
+            (json!({"scene": {"ego": {}}, "select": 1}), "select"),
+            (json!({"scene": {"ego": {}}, "select": null}), "select"),
             (
-                json!({"features": features(), "sensors": {}, "ego": ego(), "scene": {}, "select": "score"}),
+                json!({"features": features(), "ego": ego(), "scene": {"ego": {}}}),
+                "scene",
+            ),
+            (
+                json!({"features": features(), "sensors": sensors(), "ego": ego(), "scene": {"ego": {}}, "select": "score"}),
                 "sensors",
             ),
         ] {
             assert_eq!(err(body.clone()).field, field, "{body}");
+        }
+    }
+
+    #[test]
+    fn the_shipped_examples_parse_for_the_shipped_model() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        let model = tisa_runtime::ModelFiles::load(&root.join("models/default")).expect("models/default");
+        let shapes = InputShapes::of(&model.manifest.config);
+        for name in [
+            "plan_features",
+            "plan_sampled",
+            "plan_scene",
+            "plan_scored",
+            "plan_sensors",
+        ] {
+            let body = std::fs::read(root.join(format!("examples/{name}.json"))).expect("an example");
+            if let Err(e) = parse(&body, &shapes, &RequestLimits::default()) {
+                panic!("examples/{name}.json: {e}");
+            }
         }
     }
 
@@ -543,7 +653,72 @@ mod tests {
             (json!([1, 2]), "body", 422),
             (json!({"features": f, "ego": ego(), "bogus": 1}), "bogus", 422),
             (json!({"ego": ego()}), "input", 422),
-            (json!({"features": f, "sensors": {}, "ego": ego()}), "sensors", 422),
+            (
+                json!({"features": f, "sensors": sensors(), "ego": ego()}),
+                "sensors",
+                422,
+            ),
+            (json!({"features": f, "ego": ego(), "seed": null}), "seed", 422),
+            (
+                json!({"features": f, "ego": {"velocity": [1.0, "x"]}}),
+                "ego.velocity[1]",
+                422,
+            ),
+            (
+                json!({"features": f, "ego": {"velocity": [1e39, 0.0]}}),
+                "ego.velocity",
+                422,
+            ),
+            (
+                json!({"features": f, "ego": {"velocity": [60.0, 60.0]}}),
+                "ego.velocity",
+                422,
+            ),
+            (
+                json!({"features": f, "ego": {"velocity": [1.0, 0.0], "acceleration": [3e38, 0.0]}}),
+                "ego.acceleration",
+                422,
+            ),
+            (
+                json!({"scene": {"ego": {"velocty": [20.0, 0.0]}}}),
+                "scene.ego.velocty",
+                422,
+            ),
+            (
+                json!({"scene": {"ego": {"velocity": [1000.0, 0.0]}}}),
+                "scene.ego.velocity",
+                422,
+            ),
+            (
+                json!({"scene": {"ego": {}, "agents": [{"id": 1, "length": 4, "width": 2, "state": {"pose": {"x": 0, "y": 0, "heading": "north"}}}]}}),
+                "scene.agents[0].state.pose.heading",
+                422,
+            ),
+            (
+                json!({"features": {"lidar_bev": {"shape": [2, 4, 4], "data": encode_f32(&[3e38; 32])}}, "ego": ego()}),
+                "features.lidar_bev.data",
+                422,
+            ),
+            (
+                json!({"features": {"lidar_bev": {"shape": [2, 4, 4], "data": encode_f32(&[-0.5; 32])}}, "ego": ego()}),
+                "features.lidar_bev.data",
+                422,
+            ),
+            (
+                json!({"sensors": {"lidar": {"shape": [1, 4], "points": encode_f32(&[1.0, 0.0, 0.5, 3e38])}}, "ego": ego()}),
+                "sensors.lidar.points[0]",
+                422,
+            ),
+            (
+                json!({"sensors": {"lidar": {"shape": [1, 3], "points": encode_f32(&[1.0, -3e38, 0.5])}}, "ego": ego()}),
+                "sensors.lidar.points[0]",
+                422,
+            ),
+            (
+                json!({"sensors": {"lidar": {"shape": [600_000, 3], "points": ""}}, "ego": ego()}),
+                "sensors.lidar.shape",
+                422,
+            ),
             (json!({"features": f}), "ego", 422),
             (json!({"features": f, "ego": ego(), "samples": 0}), "samples", 422),
             (json!({"features": f, "ego": ego(), "samples": 100000}), "samples", 422),
@@ -581,8 +756,13 @@ mod tests {
                 422,
             ),
             (
-                json!({"features": {"lidar_bev": f["lidar_bev"], "camera": {}}, "ego": ego()}),
+                json!({"features": {"lidar_bev": f["lidar_bev"], "camera": f["lidar_bev"]}, "ego": ego()}),
                 "features.camera",
+                422,
+            ),
+            (
+                json!({"features": {"lidar_bev": f["lidar_bev"], "camera": {}}, "ego": ego()}),
+                "features.camera.shape",
                 422,
             ),
             (
@@ -616,7 +796,9 @@ mod tests {
             let e = err(body.clone());
             assert_eq!((e.field.as_str(), e.status.as_u16()), (field, status), "{body}: {e}");
         }
-        let e = parse(b"{not json", &shapes(), &RequestLimits::default()).unwrap_err();
-        assert_eq!((e.field.as_str(), e.status.as_u16()), ("body", 400));
+        for body in [&b"{not json"[..], b"{\"seed\": 1} trailing", b""] {
+            let e = parse(body, &shapes(), &RequestLimits::default()).unwrap_err();
+            assert_eq!((e.field.as_str(), e.status.as_u16()), ("body", 400), "{e}");
+        }
     }
 }

@@ -9,11 +9,11 @@ pub mod status;
 
 pub use error::InputError;
 
-use serde_json::Value;
 use status::status_tensor;
 use tisa_core::bev::LidarPoint;
 use tisa_core::status::StatusVector;
 use tisa_runtime::{EncoderInput, InputShapes, ModelFiles, Tensor};
+use tisa_scenes::Scene;
 
 /// Where the encoder's inputs come from.
 #[derive(Debug, Clone)]
@@ -27,8 +27,9 @@ pub enum Input {
         past: Vec<LidarPoint>,
         camera: Option<Vec<u8>>,
     },
-    /// A structured scene (tisa-scenes `Scene` JSON), rendered with the training sensor model.
-    Scene(Box<Value>),
+    /// A structured scene (tisa-scenes `Scene`, checked against the limits), rendered with the
+    /// training sensor model.
+    Scene(Box<Scene>),
 }
 
 impl Input {
@@ -86,6 +87,6 @@ pub fn encoder_input(
                 status,
             ))
         }
-        Input::Scene(v) => scene::render(v, model),
+        Input::Scene(s) => Ok(scene::render_scene(s, model)),
     }
 }

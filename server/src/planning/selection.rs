@@ -14,8 +14,9 @@ use tisa_scenes::score::PdmResult;
 use tisa_scenes::select::{best_index, score_candidates_with};
 use tisa_scenes::Scene;
 
-/// How a request's plan is chosen among its candidates.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+/// How a request's plan is chosen among its candidates (`"select"`: `likelihood`, `score`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum SelectRule {
     /// The highest log-probability.
     #[default]
