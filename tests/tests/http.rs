@@ -212,7 +212,12 @@ fn bad_requests_get_their_4xx_naming_the_field_and_the_server_stays_up() {
             "colour",
         ),
         ("no input", json!({"ego": ego}), 422, "input"),
-        ("two inputs", with(good.clone(), "scene", json!({})), 422, "scene"),
+        (
+            "two inputs",
+            with(good.clone(), "scene", json!({"ego": {}})),
+            422,
+            "scene",
+        ),
         ("samples 0", with(good.clone(), "samples", json!(0)), 422, "samples"),
         (
             "samples too many",
@@ -260,7 +265,7 @@ fn bad_requests_get_their_4xx_naming_the_field_and_the_server_stays_up() {
         ("seed negative", with(good.clone(), "seed", json!(-7)), 422, "seed"),
         ("seed null", with(good.clone(), "seed", Value::Null), 422, "seed"),
         ("ego missing", json!({"features": good["features"]}), 422, "ego"),
-        ("ego not an object", with_ego(json!([5, 0])), 422, "ego"),
+        ("ego not an object", with_ego(json!([5, 0])), 422, "ego[0]"),
         (
             "ego velocity missing",
             with_ego(json!({"command": "left"})),
@@ -277,7 +282,7 @@ fn bad_requests_get_their_4xx_naming_the_field_and_the_server_stays_up() {
             "ego velocity not numbers",
             with_ego(json!({"velocity": ["a", 0]})),
             422,
-            "ego.velocity",
+            "ego.velocity[0]",
         ),
         (
             "ego velocity out of range",
@@ -411,7 +416,7 @@ fn bad_requests_get_their_4xx_naming_the_field_and_the_server_stays_up() {
             422,
             "sensors.camera",
         ),
-        ("scene not a scene", json!({"scene": {"ego": 5}}), 422, "scene"),
+        ("scene not a scene", json!({"scene": {"ego": 5}}), 422, "scene.ego"),
         (
             "scene with a bad lane",
             json!({"scene": {"ego": {}, "map": {"lanes": [{"id": 1, "centerline": [[0.0, 0.0]], "width": 3.5}]}}}),
