@@ -77,20 +77,26 @@ fn check_size(scene: &Scene, l: &RequestLimits) -> Result<(), InputError> {
 
 fn check_pose(l: &RequestLimits, field: &str, p: &Pose2) -> Result<(), InputError> {
     l.position(field, p.x, p.y)?;
-    l.heading(&format!("{field}.heading"), p.heading)
+    named(|f| l.heading(f, p.heading), || format!("{field}.heading"))
+}
+
+/// Runs `check` on a value of a long list; the field's name (a `format!` per state or point) is
+/// built only for the value that fails, so valid input costs no allocation per element.
+fn named(check: impl Fn(&str) -> Result<(), InputError>, name: impl FnOnce() -> String) -> Result<(), InputError> {
+    check("").or_else(|_| check(&name()))
 }
 
 fn check_states(l: &RequestLimits, field: &str, states: &[TrackState]) -> Result<(), InputError> {
     for (i, s) in states.iter().enumerate() {
-        check_pose(l, &format!("{field}[{i}].pose"), &s.pose)?;
-        l.velocity(&format!("{field}[{i}].velocity"), s.velocity)?;
+        named(|f| check_pose(l, f, &s.pose), || format!("{field}[{i}].pose"))?;
+        named(|f| l.velocity(f, s.velocity), || format!("{field}[{i}].velocity"))?;
     }
     Ok(())
 }
 
 fn check_points(l: &RequestLimits, field: &str, points: &[[f64; 2]]) -> Result<(), InputError> {
     for (i, p) in points.iter().enumerate() {
-        l.position(&format!("{field}[{i}]"), p[0], p[1])?;
+        named(|f| l.position(f, p[0], p[1]), || format!("{field}[{i}]"))?;
     }
     Ok(())
 }
