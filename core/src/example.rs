@@ -13,8 +13,17 @@ use serde::{Deserialize, Serialize};
 pub const SEG_BACKGROUND: u8 = 0;
 pub const SEG_DRIVABLE: u8 = 1;
 pub const SEG_LANE_MARKING: u8 = 2;
+/// A road user (with [`SEG_CLASSES_WITH_MOTION`]: a road user standing still).
 pub const SEG_AGENT: u8 = 3;
 pub const SEG_CLASSES: usize = 4;
+/// With [`SEG_CLASSES_WITH_MOTION`] classes, a road user moving faster than [`MOVING_SPEED`].
+pub const SEG_AGENT_MOVING: u8 = 4;
+/// A segmentation head with this many classes learns to tell moving road users from standing
+/// ones (which only the past sweep shows), the difference between a lead to follow and a car
+/// to stop behind.
+pub const SEG_CLASSES_WITH_MOTION: usize = 5;
+/// m/s: above it a road user counts as moving.
+pub const MOVING_SPEED: f64 = 0.5;
 
 /// An RGB image, [3, height, width] row-major, values in [0, 1].
 #[derive(Debug, Clone, PartialEq)]

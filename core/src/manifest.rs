@@ -140,6 +140,13 @@ impl ModelConfig {
                 self.backbone.stride()
             ));
         }
+        let seg_kinds = [crate::example::SEG_CLASSES, crate::example::SEG_CLASSES_WITH_MOTION];
+        if self.map_segmentation && !seg_kinds.contains(&self.seg_classes) {
+            return Err(format!(
+                "seg_classes is {}: the segmentation target has {} classes, or {} with moving road users apart",
+                self.seg_classes, seg_kinds[0], seg_kinds[1]
+            ));
+        }
         if self.tisa && self.tisa_slots == 0 {
             return Err("tisa_slots must be positive when TISA is on".into());
         }

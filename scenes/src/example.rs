@@ -6,7 +6,10 @@ use crate::lidar::{self, LidarConfig};
 use crate::raster::{lane_lines, to_ego, EgoGrid};
 use crate::scene::{Scene, SCENE_DT};
 use serde::{Deserialize, Serialize};
-use tisa_core::example::{Example, ObjectBox, SEG_AGENT, SEG_DRIVABLE, SEG_LANE_MARKING};
+use tisa_core::example::{
+    Example, ObjectBox, MOVING_SPEED, SEG_AGENT, SEG_AGENT_MOVING, SEG_CLASSES_WITH_MOTION, SEG_DRIVABLE,
+    SEG_LANE_MARKING,
+};
 use tisa_core::{bev, infer_labels, ActionBins, BevConfig, Horizon, LabelConfig, ModelConfig, Pose2, StatusVector};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -19,6 +22,10 @@ pub struct ExampleConfig {
     pub bins: ActionBins,
     /// Build the map-segmentation target.
     pub seg_target: bool,
+    /// In the segmentation target, mark moving road users apart from standing ones
+    /// (`SEG_AGENT_MOVING`); for a head of `SEG_CLASSES_WITH_MOTION` classes.
+    #[serde(default)]
+    pub seg_moving_agents: bool,
     /// Render the camera image (three front views concatenated).
     pub camera: Option<crate::camera::CameraRenderConfig>,
     /// Render the sensors; false (a model that sees only its status): the BEV is all zeros.
@@ -39,6 +46,7 @@ impl Default for ExampleConfig {
             labels: LabelConfig::default(),
             bins: ActionBins::default(),
             seg_target: true,
+            seg_moving_agents: false,
             camera: None,
             sensors: true,
         }
@@ -59,6 +67,7 @@ impl ExampleConfig {
                 ..LabelConfig::default()
             },
             seg_target: model.map_segmentation,
+            seg_moving_agents: model.map_segmentation && model.seg_classes >= SEG_CLASSES_WITH_MOTION,
             camera: model.camera.as_ref().map(|c| crate::camera::CameraRenderConfig {
                 width: c.width,
                 height: c.height,
@@ -140,8 +149,9 @@ pub fn objects(scene: &Scene, bev: &BevConfig) -> Vec<ObjectBox> {
         .collect()
 }
 
-/// The map-segmentation target on the BEV grid: drivable area, painted lines, agents at t.
-pub fn seg_target(scene: &Scene, bev: &BevConfig) -> Vec<u8> {
+/// The map-segmentation target on the BEV grid: drivable area, painted lines, agents at t
+/// (with `moving_apart`, those moving faster than `MOVING_SPEED` as `SEG_AGENT_MOVING`).
+pub fn seg_target(scene: &Scene, bev: &BevConfig, moving_apart: bool) -> Vec<u8> {
     let ego = &scene.ego.pose;
     let mut g = EgoGrid::new(bev.size, bev.resolution);
     for poly in &scene.map.drivable {
@@ -162,7 +172,9 @@ pub fn seg_target(scene: &Scene, bev: &BevConfig) -> Vec<u8> {
     }
     for a in &scene.agents {
         let c = ego.relative(&a.state.pose);
-        g.fill_polygon(&crate::geometry::box_corners(&c, a.length, a.width), SEG_AGENT);
+        let moving = moving_apart && a.state.velocity[0].hypot(a.state.velocity[1]) > MOVING_SPEED;
+        let class = if moving { SEG_AGENT_MOVING } else { SEG_AGENT };
+        g.fill_polygon(&crate::geometry::box_corners(&c, a.length, a.width), class);
     }
     g.data
 }
@@ -193,7 +205,9 @@ pub fn build_example(scene: &Scene, cfg: &ExampleConfig) -> Result<Example, Scen
         status,
         gt_future: gt,
         labels,
-        seg_target: cfg.seg_target.then(|| seg_target(scene, &cfg.bev)),
+        seg_target: cfg
+            .seg_target
+            .then(|| seg_target(scene, &cfg.bev, cfg.seg_moving_agents)),
         objects: objects(scene, &cfg.bev),
     })
 }
@@ -221,6 +235,28 @@ mod tests {
             assert!(ex.bev.data.iter().any(|&v| v > 0.0));
         }
         assert!(filtered <= 1, "{filtered} of 20 filtered");
+    }
+
+    #[test]
+    fn moving_road_users_get_a_class_of_their_own_when_asked() {
+        let bev = BevConfig::default();
+        let (mut moving, mut standing) = (0, 0);
+        for seed in 0..10 {
+            let scene = crate::generate(seed);
+            let plain = seg_target(&scene, &bev, false);
+            let split = seg_target(&scene, &bev, true);
+            assert!(!plain.contains(&SEG_AGENT_MOVING));
+            for (a, b) in plain.iter().zip(&split) {
+                // Only road-user pixels change class, and only to the moving one.
+                assert!(a == b || (*a == SEG_AGENT && *b == SEG_AGENT_MOVING));
+            }
+            moving += split.iter().filter(|&&c| c == SEG_AGENT_MOVING).count();
+            standing += split.iter().filter(|&&c| c == SEG_AGENT).count();
+        }
+        assert!(
+            moving > 0 && standing > 0,
+            "moving {moving}, standing {standing} pixels"
+        );
     }
 
     #[test]

@@ -8,7 +8,7 @@
 use crate::model::detection::DetTarget;
 use crate::set_loss::{SetLossNorm, SetLossWeights};
 use burn::tensor::{Device, Int, Tensor, TensorData};
-use tisa_core::example::Example;
+use tisa_core::example::{Example, SEG_AGENT};
 use tisa_core::kinematics::EgoState;
 use tisa_core::ModelConfig;
 
@@ -81,9 +81,23 @@ pub fn teacher_states(example: &Example, steps: usize) -> Vec<EgoState> {
     states
 }
 
-/// Majority class of each `stride`×`stride` block of a [size × size] map (ties go to the larger
-/// class index, so thin lane markings and agents survive against background and drivable area).
-pub fn downsample_seg(seg: &[u8], size: usize, stride: usize, classes: usize) -> Vec<i64> {
+/// How a backbone cell's segmentation class is drawn from the raster's pixels under it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SegPooling {
+    /// The cell's most common class (ties to the larger class index).
+    #[default]
+    Majority,
+    /// An agent cell wherever an agent covers any of the cell's pixels, else the most common
+    /// class. At the `small` preset's stride (16 pixels, 8 m) a car covers a seventh of a cell
+    /// and never wins the majority, so under `Majority` no agent reaches the target and the
+    /// head supervises nothing but the road.
+    AgentsFirst,
+}
+
+/// Each `stride`×`stride` block of a [size × size] map reduced to one class by `pooling`
+/// (majority ties go to the larger class index).
+pub fn downsample_seg(seg: &[u8], size: usize, stride: usize, classes: usize, pooling: SegPooling) -> Vec<i64> {
     let grid = size / stride;
     let mut out = Vec::with_capacity(grid * grid);
     let mut counts = vec![0usize; classes.max(1)];
@@ -98,9 +112,16 @@ pub fn downsample_seg(seg: &[u8], size: usize, stride: usize, classes: usize) ->
                     }
                 }
             }
-            let mut best = 0;
-            for (k, &n) in counts.iter().enumerate() {
-                if n >= counts[best] {
+            // The classes from SEG_AGENT up are road users (standing, and moving with the
+            // head that tells them apart); under agents-first they outvote the map.
+            let agents = (SEG_AGENT as usize).min(counts.len());
+            let candidates = match pooling {
+                SegPooling::AgentsFirst if counts[agents..].iter().any(|&n| n > 0) => agents..counts.len(),
+                _ => 0..counts.len(),
+            };
+            let mut best = candidates.start;
+            for k in candidates {
+                if counts[k] >= counts[best] {
                     best = k;
                 }
             }
@@ -122,8 +143,18 @@ fn check(cond: bool, index: usize, message: impl FnOnce() -> String) -> Result<(
 }
 
 impl HostBatch {
-    /// Checks every example against the model config and packs them.
+    /// Checks every example against the model config and packs them (segmentation targets by
+    /// majority).
     pub fn from_examples(examples: &[&Example], cfg: &ModelConfig) -> Result<HostBatch, BatchError> {
+        Self::from_examples_pooled(examples, cfg, SegPooling::Majority)
+    }
+
+    /// [`HostBatch::from_examples`] with the segmentation targets pooled by `pooling`.
+    pub fn from_examples_pooled(
+        examples: &[&Example],
+        cfg: &ModelConfig,
+        pooling: SegPooling,
+    ) -> Result<HostBatch, BatchError> {
         if examples.is_empty() {
             return Err(BatchError::Empty);
         }
@@ -215,7 +246,7 @@ impl HostBatch {
                             format!("segmentation target has {} cells, not {}", target.len(), size * size)
                         })?;
                         seg.classes
-                            .extend(downsample_seg(target, size, stride, cfg.seg_classes));
+                            .extend(downsample_seg(target, size, stride, cfg.seg_classes, pooling));
                         seg.weights.extend(std::iter::repeat_n(1.0, grid * grid));
                     }
                     None => {
@@ -317,6 +348,29 @@ mod tests {
             2, 2, 3, 3,
             3, 3, 3, 0,
         ];
-        assert_eq!(downsample_seg(&seg, 4, 2, 4), vec![0, 1, 3, 3]);
+        assert_eq!(downsample_seg(&seg, 4, 2, 4, SegPooling::Majority), vec![0, 1, 3, 3]);
+    }
+
+    #[test]
+    fn agents_first_keeps_a_small_agent() {
+        // One agent pixel in a drivable block: lost to the majority, kept by agents-first.
+        #[rustfmt::skip]
+        let seg = [
+            1, 1, 0, 0,
+            1, 3, 0, 0,
+            2, 2, 0, 0,
+            2, 1, 0, 0,
+        ];
+        assert_eq!(downsample_seg(&seg, 4, 2, 4, SegPooling::Majority), vec![1, 0, 2, 0]);
+        assert_eq!(downsample_seg(&seg, 4, 2, 4, SegPooling::AgentsFirst), vec![3, 0, 2, 0]);
+    }
+
+    #[test]
+    fn agents_first_picks_the_commoner_road_user_class() {
+        // Standing (3) and moving (4) road users in one block: the commoner wins, the map never.
+        assert_eq!(downsample_seg(&[3, 4, 4, 1], 2, 2, 5, SegPooling::AgentsFirst), vec![4]);
+        assert_eq!(downsample_seg(&[3, 1, 1, 1], 2, 2, 5, SegPooling::AgentsFirst), vec![3]);
+        let seg = [1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1];
+        assert_eq!(downsample_seg(&seg, 4, 2, 5, SegPooling::AgentsFirst), vec![1; 4]);
     }
 }

@@ -1,6 +1,7 @@
 //! Presets (`trainer/presets/{tiny,small,paper}.json`): the model config and the training
 //! hyper-parameters of a run.
 
+use crate::batch::SegPooling;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 use tisa_core::ModelConfig;
@@ -49,6 +50,14 @@ pub struct TrainConfig {
     /// configs written before it.
     #[serde(default, skip_serializing_if = "is_false")]
     pub status_dropout_states: bool,
+    /// How the map-segmentation target is pooled to the backbone's grid. Absent in configs
+    /// written before it (they trained with the majority).
+    #[serde(default, skip_serializing_if = "is_majority")]
+    pub seg_pooling: SegPooling,
+}
+
+fn is_majority(p: &SegPooling) -> bool {
+    *p == SegPooling::Majority
 }
 
 fn is_false(v: &bool) -> bool {

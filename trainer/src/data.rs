@@ -6,7 +6,7 @@
 //! seed, so a [`DataPosition`] (epoch, cursor) is all a resumed run needs. Examples whose labels
 //! are filtered (label inference could not reproduce the GT) are skipped and counted.
 
-use crate::batch::{BatchError, HostBatch};
+use crate::batch::{BatchError, HostBatch, SegPooling};
 use crate::checkpoint::DataPosition;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -90,6 +90,7 @@ pub struct BatchStream {
     order: Vec<usize>,
     status_dropout: f64,
     status_dropout_states: bool,
+    seg_pooling: SegPooling,
 }
 
 impl BatchStream {
@@ -113,6 +114,7 @@ impl BatchStream {
             order,
             status_dropout: 0.0,
             status_dropout_states: false,
+            seg_pooling: SegPooling::Majority,
         })
     }
 
@@ -127,6 +129,12 @@ impl BatchStream {
     /// With the status dropout, also zeroes every decoder state input of a dropped example.
     pub fn with_status_dropout_states(mut self, on: bool) -> Self {
         self.status_dropout_states = on;
+        self
+    }
+
+    /// Pools the segmentation targets to the backbone's grid by `pooling`.
+    pub fn with_seg_pooling(mut self, pooling: SegPooling) -> Self {
+        self.seg_pooling = pooling;
         self
     }
 
@@ -171,7 +179,7 @@ impl BatchStream {
             examples.push(ex);
         }
         let refs: Vec<&Example> = examples.iter().collect();
-        let mut batch = HostBatch::from_examples(&refs, &self.config)?;
+        let mut batch = HostBatch::from_examples_pooled(&refs, &self.config, self.seg_pooling)?;
         for (row, _) in dropped.iter().enumerate().filter(|(_, d)| **d) {
             batch.status[row * 8 + 4..row * 8 + 8].fill(0.0);
             if self.status_dropout_states {

@@ -302,7 +302,8 @@ pub fn train(
     let total = state.schedule.total_steps;
     let stream = BatchStream::new(source, run.model.clone(), tc.batch_size, state.seed, state.data)?
         .with_status_dropout(tc.status_dropout)
-        .with_status_dropout_states(tc.status_dropout_states);
+        .with_status_dropout_states(tc.status_dropout_states)
+        .with_seg_pooling(tc.seg_pooling);
     let loader = Loader::spawn(stream, 3);
     let mut metrics = MetricsWriter::<MetricsRecord>::open(&run_dir.join(checkpoint::METRICS_FILE), state.step)?;
     let bar = progress_bar(opts.progress, total, state.step, STEPS_TEMPLATE);
