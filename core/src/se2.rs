@@ -5,10 +5,14 @@ use serde::{Deserialize, Serialize};
 
 /// A planar pose: position (x, y) in metres and heading in radians, counter-clockwise from +x.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "schema", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct Pose2 {
+    /// m, along +x of the frame.
     pub x: f64,
+    /// m, along +y of the frame (90° counter-clockwise from +x: left when x points forward).
     pub y: f64,
+    /// rad, counter-clockwise from +x; need not be wrapped.
     pub heading: f64,
 }
 

@@ -6,6 +6,7 @@ pub const STATUS_DIM: usize = 8;
 
 /// The NAVSIM driving command, in NAVSIM's one-hot order.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "schema", derive(utoipa::ToSchema))]
 #[serde(rename_all = "lowercase")]
 pub enum Command {
     Left,

@@ -6,8 +6,11 @@ use serde::{Deserialize, Serialize};
 
 /// The planning horizon: `steps` of `dt` seconds (NAVSIM: 8 × 0.5 s).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(utoipa::ToSchema))]
 pub struct Horizon {
+    /// Poses planned.
     pub steps: usize,
+    /// Seconds between them (the first at t + dt).
     pub dt: f64,
 }
 

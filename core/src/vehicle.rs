@@ -6,13 +6,16 @@ use serde::{Deserialize, Serialize};
 
 /// Vehicle geometry relative to the rear axle (NAVSIM's Pacifica parameters by default).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct VehicleParams {
+    /// Rear axle to front axle, m.
     pub wheelbase: f64,
+    /// Across the body, m.
     pub width: f64,
-    /// Rear axle to the front bumper.
+    /// Rear axle to the front bumper, m.
     pub front_length: f64,
-    /// Rear axle to the rear bumper.
+    /// Rear axle to the rear bumper, m (0: the bumper at the axle).
     pub rear_length: f64,
 }
 

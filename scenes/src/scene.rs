@@ -16,7 +16,9 @@ pub const HISTORY_STEPS: usize = 15;
 /// Future states after t stored per track (5 s).
 pub const FUTURE_STEPS: usize = 50;
 
+/// The synthetic world's road layout. Statistics only: it does not change a plan.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "schema", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum Layout {
     #[default]
@@ -57,7 +59,9 @@ impl Layout {
     }
 }
 
+/// NAVSIM's object classes. Hitting a `static_object` scores ½, any other class 0.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "schema", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum AgentClass {
     #[default]
@@ -91,12 +95,17 @@ impl AgentClass {
     }
 }
 
-/// A box state: centre pose and world-frame velocity.
+/// A state of a track: a pose (an agent's box centre, the ego's rear axle) and its velocity, both
+/// in the world frame.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "schema", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct TrackState {
+    /// World frame: an agent's box centre, the ego's rear axle.
     pub pose: Pose2,
+    /// (vx, vy) in the world frame, m/s (not the ego frame, even in the ego's history).
     #[serde(default)]
+    #[cfg_attr(feature = "schema", schema(min_items = 2, max_items = 2))]
     pub velocity: [f64; 2],
 }
 
@@ -108,24 +117,35 @@ impl TrackState {
 
 /// Another road user: an oriented box (centre pose) with its tracks.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct Agent {
+    /// Unique within the scene.
     pub id: u32,
+    /// Rendered (LiDAR intensity) and scored (a static object scores ½ when hit).
     #[serde(default)]
     pub class: AgentClass,
+    /// Of the box along its heading, m.
     pub length: f64,
+    /// Of the box across its heading, m.
     pub width: f64,
+    /// Of the box, m (default 1.6); the rendered LiDAR sweep and camera see it.
     #[serde(default = "default_height")]
     pub height: f64,
-    /// The state at t.
+    /// The state at t: the pose of the box centre (not a rear axle), world frame.
     pub state: TrackState,
-    /// Parked or otherwise never moving (NAVSIM's static objects score ½ when hit).
+    /// Parked or otherwise never moving: held where it is instead of moving on at constant
+    /// velocity. Read only when scoring (`"select": "score"`).
     #[serde(default)]
     pub is_static: bool,
-    /// States at t − k·0.1 s, oldest first, t itself excluded.
+    /// States at t − k·0.1 s, oldest first, t itself excluded (box centres, world frame). Read by
+    /// the past LiDAR sweep of models that have one (its pose 0.5 s before t; a shorter history
+    /// is extrapolated back at constant velocity) and by the constant-acceleration forecast of
+    /// `"select": "score"` (its last 0.5 s).
     #[serde(default)]
     pub history: Vec<TrackState>,
-    /// States at t + k·0.1 s, k = 1, 2, …
+    /// States at t + k·0.1 s, k = 1, 2, … (the recorded future). Accepted but unused by the
+    /// server: a plan sees only the present and the past.
     #[serde(default)]
     pub future: Vec<TrackState>,
 }
@@ -168,8 +188,11 @@ impl Agent {
     }
 }
 
-/// The kind of line painted at a lane's edge.
+/// The kind of line painted at a lane's edge, 0.15 m wide (`raster::LINE_WIDTH`); a dashed line
+/// is painted 3 m in every 9 m (`raster::DASH_ON`, `DASH_PERIOD`), measured from the start of
+/// the lane's centreline. Double and mixed lines are `solid`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "schema", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum LineType {
     #[default]
@@ -194,23 +217,32 @@ impl LineType {
     }
 }
 
+/// A lane or a junction connector: a centreline with one width.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct Lane {
+    /// An integer id, unique within the map (map string ids to integers when converting).
     pub id: u32,
-    /// Centreline in the direction of travel, world frame.
+    /// Centreline in the direction of travel, world frame: [x, y] points, m, at least 2.
     pub centerline: Vec<[f64; 2]>,
+    /// m; the lane is the centreline ± width/2 (its painted lines, and the scorer's
+    /// "multiple lanes").
     pub width: f64,
+    /// Ids of the lanes that continue this one, each a lane of this map. Checked, but unused by
+    /// the server.
     #[serde(default)]
     pub successors: Vec<u32>,
-    /// m/s.
+    /// m/s (default 13.9). Checked, but unused by the server (PDM-Closed's target speed).
     #[serde(default = "default_speed_limit")]
     pub speed_limit: f64,
+    /// The line along the lane's left edge, seen in its direction of travel (rendered).
     #[serde(default)]
     pub left_line: LineType,
+    /// The line along the lane's right edge, seen in its direction of travel (rendered).
     #[serde(default)]
     pub right_line: LineType,
-    /// A connector inside a junction.
+    /// A connector inside a junction. Accepted but unused by the server.
     #[serde(default)]
     pub in_junction: bool,
 }
@@ -219,18 +251,25 @@ fn default_speed_limit() -> f64 {
     13.9
 }
 
+/// The map around the ego, world frame. A polygon is [[x, y], …] (m), at least 3 points, not
+/// closed (the first point is not repeated).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "schema", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct Map {
+    /// Lanes and junction connectors (their painted lines are rendered; scored with
+    /// `"select": "score"`).
     #[serde(default)]
     pub lanes: Vec<Lane>,
     /// Drivable-area polygons (simple polygons, any orientation); their union is drivable.
+    /// Rendered, and the drivable-area metric when scoring.
     #[serde(default)]
     pub drivable: Vec<Vec<[f64; 2]>>,
-    /// Pedestrian crossings (painted zebras), polygons.
+    /// Pedestrian crossings (painted zebras), polygons. Rendered.
     #[serde(default)]
     pub crosswalks: Vec<Vec<[f64; 2]>>,
-    /// Junction areas (NAVSIM's intersection layer, used by the TTC rule), polygons.
+    /// Junction areas (NAVSIM's intersection layer, used by the TTC rule), polygons. Read only
+    /// when scoring.
     #[serde(default)]
     pub intersections: Vec<Vec<[f64; 2]>>,
 }
@@ -244,6 +283,7 @@ impl Map {
 /// What happens in a generated scene, for filtering and statistics (world version 3; a scene
 /// read from a version-2 shard or from JSON without the field has none).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum SceneTag {
     /// A vehicle near the ego changed lanes during the recorded 6.5 s.
@@ -318,46 +358,69 @@ impl SceneTag {
 
 /// The ego at t, with its past and (in generated scenes) its expert future.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "schema", derive(utoipa::ToSchema), schema(as = SceneEgo))]
 #[serde(deny_unknown_fields)]
 pub struct Ego {
-    /// Rear-axle pose in the world frame.
+    /// Rear-axle pose in the world frame (default the origin: the world at the ego). The plan
+    /// comes back in the ego frame at t, whose origin is this rear axle.
     #[serde(default)]
     pub pose: Pose2,
-    /// (vx, vy) in the ego frame, m/s.
+    /// (vx, vy) in the ego frame (x forward, y left), m/s: `[speed, 0]` driving straight.
     #[serde(default)]
+    #[cfg_attr(feature = "schema", schema(min_items = 2, max_items = 2))]
     pub velocity: [f64; 2],
-    /// (ax, ay) in the ego frame, m/s².
+    /// (ax, ay) in the ego frame, m/s² (ay = speed × yaw rate).
     #[serde(default)]
+    #[cfg_attr(feature = "schema", schema(min_items = 2, max_items = 2))]
     pub acceleration: [f64; 2],
+    /// NAVSIM's driving command, the turn the route takes at the next junction (default
+    /// `straight`).
     #[serde(default)]
     pub command: Command,
+    /// The footprint relative to the rear axle (default NAVSIM's Pacifica: wheelbase 3.089,
+    /// width 2.297, front_length 4.049, rear_length 1.127, so the box centre is
+    /// (front_length − rear_length) / 2 = 1.461 m ahead of the axle). Read only when scoring.
     #[serde(default)]
     pub vehicle: VehicleParams,
-    /// Rear-axle states at t − k·0.1 s, oldest first (velocity in the world frame).
+    /// Rear-axle states at t − k·0.1 s, oldest first, t itself excluded (velocity in the world
+    /// frame). Read by the past LiDAR sweep of models that have one (where the ego was 0.5 s
+    /// before t; a shorter history is extrapolated back at the velocity at t).
     #[serde(default)]
     pub history: Vec<TrackState>,
-    /// The expert's rear-axle states at t + k·0.1 s, k = 1, 2, … (the ground truth).
+    /// The expert's rear-axle states at t + k·0.1 s, k = 1, 2, … (the ground truth). Accepted
+    /// but unused by the server.
     #[serde(default)]
     pub future: Vec<TrackState>,
 }
 
+/// One moment t of a drive (docs/scene-format.md). The world frame is right-handed, x and y in
+/// metres with y 90° counter-clockwise from x (x forward, y left along the road), headings in
+/// radians counter-clockwise from +x; the world drives on the right. A simulator whose y axis
+/// points down (or right) must mirror: negate y, headings, vy, ay and yaw rates going in, and
+/// the plan's y and headings coming back. Tracks are sampled every 0.1 s.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "schema", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct Scene {
-    /// The generator seed (0 for scenes that came from elsewhere).
+    /// The generator seed (0 for scenes that came from elsewhere). It seeds the noise of the
+    /// rendered LiDAR sweep, so it changes the plan.
     #[serde(default)]
     pub id: u64,
+    /// Statistics only: it does not change the plan.
     #[serde(default)]
     pub layout: Layout,
     pub ego: Ego,
+    /// Other road users and static obstacles, rendered and (with `"select": "score"`) scored.
     #[serde(default)]
     pub agents: Vec<Agent>,
     #[serde(default)]
     pub map: Map,
-    /// Lane ids of the ego's route, in order.
+    /// Lane ids of the ego's route, in driving order, each a lane of `map.lanes`. Read only
+    /// when scoring (progress along the joined centrelines; empty: straight ahead).
     #[serde(default)]
     pub route: Vec<u32>,
-    /// What happens in the scene (sorted, no duplicates).
+    /// What happens in the scene (sorted, no duplicates). Statistics only: it does not change
+    /// the plan.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub tags: Vec<SceneTag>,
 }

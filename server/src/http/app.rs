@@ -1,7 +1,11 @@
 //! The HTTP application: routes, the plan handler with its limits, health, model, metrics.
 //! A validated plan request becomes encoder inputs (`inputs`) and is planned (`planning`).
+//! Each handler documents its route (`#[utoipa::path]`), and [`routes`] registers them with the
+//! router and the OpenAPI document at once, so the two cannot disagree.
 
 use super::error::ApiError;
+use super::health::{BatchingHealth, HealthReply};
+use super::openapi::{self, PlanResponses};
 use super::request;
 use super::response::{PlanReply, ReplyContext, SamplingReply, SelectionReply, TimingReply};
 use crate::config::ServerConfig;
@@ -13,12 +17,11 @@ use crate::planning::selection::{ScoreSelect, SelectRule, Selection};
 use crate::planning::Planning;
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
-use axum::extract::{DefaultBodyLimit, FromRequest, Request, State};
+use axum::extract::{DefaultBodyLimit, FromRequest, MatchedPath, Request, State};
 use axum::http::{header, HeaderMap, StatusCode};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
-use axum::routing::{get, post};
-use axum::{Json, Router};
+use axum::{Extension, Json, Router};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
@@ -26,6 +29,8 @@ use tisa_core::status::StatusVector;
 use tisa_runtime::{EncoderInput, InputShapes, ModelFiles, PlanError, Planner, Runtime};
 use tisa_scenes::forecast::SeenForecast;
 use tokio::sync::{OwnedSemaphorePermit, Semaphore};
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
 
 /// Everything a request needs, shared by all of them.
 pub struct App {
@@ -64,39 +69,41 @@ impl App {
     }
 }
 
-const ROUTES: [&str; 6] = [
-    "/v1/plan",
-    "/plan",
-    "/healthz",
-    "/v1/model",
-    "/metrics",
-    "/openapi.json",
-];
+/// Every route, each with its documentation: the one list of them.
+pub fn routes() -> OpenApiRouter<Arc<App>> {
+    OpenApiRouter::with_openapi(openapi::base())
+        .routes(routes!(plan))
+        .routes(routes!(plan_unversioned))
+        .routes(routes!(healthz))
+        .routes(routes!(model))
+        .routes(routes!(metrics))
+        .routes(routes!(openapi_json))
+}
 
 pub fn router(app: Arc<App>) -> Router {
-    Router::new()
-        .route("/v1/plan", post(plan))
-        .route("/plan", post(plan))
-        .route("/healthz", get(healthz))
-        .route("/v1/model", get(model))
-        .route("/metrics", get(metrics))
-        .route("/openapi.json", get(openapi))
+    let (router, api) = routes().split_for_parts();
+    let document = Arc::new(openapi::document(api, &app.config.limits));
+    router
         .fallback(not_found)
         .method_not_allowed_fallback(method_not_allowed)
         .layer(DefaultBodyLimit::max(app.config.max_body_bytes))
+        .layer(Extension(document))
         .layer(middleware::from_fn(super::head_limits::refuse_large_heads))
         .layer(middleware::from_fn_with_state(app.clone(), track))
         .with_state(app)
 }
 
-/// Counts every request by route and status, and the requests in flight.
+/// Counts every request by route (`other` for what no route matched) and status, and the
+/// requests in flight.
 async fn track(State(app): State<Arc<App>>, req: Request, next: Next) -> Response {
-    let path = req.uri().path();
-    let route = ROUTES.iter().find(|r| **r == path).copied().unwrap_or("other");
+    let route = req
+        .extensions()
+        .get::<MatchedPath>()
+        .map_or_else(|| "other".to_string(), |m| m.as_str().to_string());
     app.metrics.enter();
     let response = next.run(req).await;
     app.metrics.leave();
-    app.metrics.count_request(route, response.status().as_u16());
+    app.metrics.count_request(&route, response.status().as_u16());
     response
 }
 
@@ -112,23 +119,31 @@ async fn method_not_allowed(req: Request) -> ApiError {
     )
 }
 
-async fn healthz(State(app): State<Arc<App>>) -> Json<serde_json::Value> {
-    Json(serde_json::json!({
-        "status": "ok",
-        "model_id": app.model.model_id(),
-        "runtime": app.runtime_name(),
-        "in_flight": app.metrics.in_flight(),
-        "batching": app.planning.batching().map(|b| serde_json::json!({
-            "window_us": b.window.as_micros() as u64,
-            "max_rows": b.max_rows,
-        })),
-    }))
+/// Liveness.
+#[utoipa::path(get, path = "/healthz", responses((status = 200, description = "Serving", body = HealthReply)))]
+async fn healthz(State(app): State<Arc<App>>) -> Json<HealthReply> {
+    Json(HealthReply {
+        status: "ok".into(),
+        model_id: app.model.model_id().to_string(),
+        runtime: app.runtime_name().to_string(),
+        in_flight: app.metrics.in_flight(),
+        batching: app.planning.batching().map(|b| BatchingHealth {
+            window_us: b.window.as_micros() as u64,
+            max_rows: b.max_rows,
+        }),
+    })
 }
 
+/// The model's manifest: its id, configuration (input shapes, horizon) and graph files.
+#[utoipa::path(get, path = "/v1/model", responses((status = 200, description = "manifest.json", body = Object)))]
 async fn model(State(app): State<Arc<App>>) -> Json<serde_json::Value> {
     Json(app.model.manifest_json.clone())
 }
 
+/// Prometheus metrics.
+#[utoipa::path(get, path = "/metrics", responses(
+    (status = 200, description = "The Prometheus text format", body = String, content_type = "text/plain; version=0.0.4")
+))]
 async fn metrics(State(app): State<Arc<App>>) -> Response {
     (
         [(header::CONTENT_TYPE, "text/plain; version=0.0.4; charset=utf-8")],
@@ -137,8 +152,10 @@ async fn metrics(State(app): State<Arc<App>>) -> Response {
         .into_response()
 }
 
-async fn openapi() -> Json<serde_json::Value> {
-    Json(super::openapi::document())
+/// This document.
+#[utoipa::path(get, path = "/openapi.json", responses((status = 200, description = "OpenAPI 3.1", body = Object)))]
+async fn openapi_json(Extension(document): Extension<Arc<serde_json::Value>>) -> Json<serde_json::Value> {
+    Json(document.as_ref().clone())
 }
 
 /// Sets the flag when dropped: a request that times out (its future dropped) stops its plan.
@@ -154,6 +171,8 @@ fn ms(since: Instant) -> f64 {
     since.elapsed().as_secs_f64() * 1e3
 }
 
+/// Plan T steps: the encoder once, then single decoder steps with the KV cache.
+#[utoipa::path(post, path = "/v1/plan", request_body = request::Body, responses(PlanResponses))]
 async fn plan(State(app): State<Arc<App>>, req: Request) -> Response {
     let start = Instant::now();
     let result = plan_request(&app, req, start).await;
@@ -169,6 +188,12 @@ async fn plan(State(app): State<Arc<App>>, req: Request) -> Response {
             e.into_response()
         }
     }
+}
+
+/// The unversioned alias of `POST /v1/plan`.
+#[utoipa::path(post, path = "/plan", request_body = request::Body, responses(PlanResponses))]
+async fn plan_unversioned(state: State<Arc<App>>, req: Request) -> Response {
+    plan(state, req).await
 }
 
 fn check_content_type(headers: &HeaderMap) -> Result<(), ApiError> {

@@ -14,14 +14,20 @@ pub struct ApiError {
     pub retry_after: Option<u64>,
 }
 
-#[derive(Serialize)]
-struct Body<'a> {
+/// Every refusal and failure: `{"error": {"field", "message"}}`.
+#[derive(Serialize, utoipa::ToSchema)]
+#[schema(as = Error)]
+pub(crate) struct Body<'a> {
     error: Detail<'a>,
 }
 
-#[derive(Serialize)]
+#[derive(Serialize, utoipa::ToSchema)]
+#[schema(as = ErrorDetail)]
 struct Detail<'a> {
+    /// The path of the field at fault (`ego.velocity`, `scene.agents[3].state.pose.heading`),
+    /// or `body`, `input`, `content-type`, `path`, `method`, `request`.
     field: &'a str,
+    /// What is wrong, with the value and the limit where there is one.
     message: &'a str,
 }
 

@@ -8,6 +8,7 @@ pub mod app;
 pub mod client;
 pub mod error;
 pub mod head_limits;
+pub mod health;
 pub mod json_fields;
 pub mod local;
 pub mod openapi;

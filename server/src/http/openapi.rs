@@ -1,130 +1,533 @@
-//! The OpenAPI 3 description of the API, served at `GET /openapi.json`.
+//! The OpenAPI 3.1 description of the API, served at `GET /openapi.json`. Nothing of it is
+//! written by hand: the schemas are derived from the types the server parses and answers
+//! (`utoipa::ToSchema` on the request, the reply and the scene types, their doc comments the
+//! descriptions), the paths from the handlers as `app::routes` registers them, and the limits
+//! from the server's own [`RequestLimits`], put into the schemas as `maximum`, `maxItems`, …
+//! (with the limit's name, which refusals quote) by [`document`].
 
+use super::error;
+use super::response::PlanReply;
+pub use crate::limits::RequestLimits;
 use serde_json::{json, Value};
+use std::collections::BTreeMap;
+use tisa_core::JOINT_ACTIONS;
+use utoipa::openapi::{ContentBuilder, OpenApi, RefOr, Response, ResponseBuilder};
+use utoipa::ToSchema;
 
-fn error_response(description: &str) -> Value {
-    json!({"description": description, "content": {"application/json": {"schema": {"$ref": "#/components/schemas/Error"}}}})
+/// What the document says before the routes add their paths.
+#[derive(utoipa::OpenApi)]
+#[openapi(
+    info(
+        title = "TISA planner",
+        description = "Autoregressive end-to-end planning with time-invariant spatial alignment. \
+            Frames: a scene's world frame is right-handed (x and y in metres, y 90° counter-clockwise \
+            from x, headings in radians counter-clockwise from +x), and the world drives on the right; \
+            the ego frame at t has its origin at the ego's rear axle, x forward, y left, z up. A \
+            simulator whose y axis points down or right must mirror (negate y, headings, lateral \
+            velocities, accelerations and yaw rates) going in and coming back. Units: metres, \
+            seconds, radians, m/s, m/s². Every refusal is a 4xx with {\"error\": {\"field\", \
+            \"message\"}} naming the field's path."
+    ),
+    components(schemas(PlanReply, error::Body))
+)]
+struct Base;
+
+pub fn base() -> OpenApi {
+    <Base as utoipa::OpenApi>::openapi()
 }
 
-pub fn document() -> Value {
-    let tensor = json!({
-        "type": "object", "required": ["shape", "data"],
-        "properties": {
-            "shape": {"type": "array", "items": {"type": "integer", "minimum": 1}, "description": "[C, H, W] or [1, C, H, W], as the model's manifest gives"},
-            "data": {"type": "string", "format": "byte", "description": "base64 of little-endian f32, row-major; every value in [0, 1], the range of the BEV raster (and of a camera image's RGB ÷ 255)"},
-            "dtype": {"type": "string", "enum": ["f32", "float32"]}
+/// The answers of `POST /v1/plan` besides the plan: each status and when it is given.
+pub const PLAN_REFUSALS: [(u16, &str); 10] = [
+    (400, "Not JSON"),
+    (405, "Not POST"),
+    (
+        413,
+        "Body over the size limit (refused by its Content-Length before it is read)",
+    ),
+    (414, "URI over 8 KiB"),
+    (415, "Content-Type is not application/json"),
+    (
+        422,
+        "A field is missing, unknown, of the wrong type, shape or range, or over a limit (named in the message, as in this document)",
+    ),
+    (431, "More than 64 headers, or over 16 KiB of them"),
+    (500, "The model failed"),
+    (503, "Too many requests in flight; see Retry-After"),
+    (504, "The plan took longer than the request timeout"),
+];
+
+/// The responses of the plan routes: the plan, and [`PLAN_REFUSALS`] as errors.
+pub struct PlanResponses;
+
+impl utoipa::IntoResponses for PlanResponses {
+    fn responses() -> BTreeMap<String, RefOr<Response>> {
+        let json = |name: &str| {
+            ContentBuilder::new()
+                .schema(Some(RefOr::Ref(utoipa::openapi::Ref::from_schema_name(name))))
+                .build()
+        };
+        let mut out = BTreeMap::new();
+        out.insert(
+            "200".to_string(),
+            ResponseBuilder::new()
+                .description("The plan")
+                .content("application/json", json(&PlanReply::name()))
+                .build()
+                .into(),
+        );
+        for (status, description) in PLAN_REFUSALS {
+            out.insert(
+                status.to_string(),
+                ResponseBuilder::new()
+                    .description(description)
+                    .content("application/json", json(&error::Body::name()))
+                    .build()
+                    .into(),
+            );
         }
-    });
-    let trajectory = json!({
-        "type": "object",
-        "properties": {
-            "poses": {"type": "array", "items": {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3}, "description": "[x, y, heading] after each step, ego frame at t"},
-            "speeds": {"type": "array", "items": {"type": "number"}},
-            "actions": {"type": "array", "items": {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2}, "description": "[acceleration, yaw rate]"},
-            "action_indices": {"type": "array", "items": {"type": "integer"}},
-            "log_prob": {"type": "number"}
+        out
+    }
+}
+
+/// The document of `api` (the routes' paths and schemas) with the limits put in.
+pub fn document(api: OpenApi, limits: &RequestLimits) -> Value {
+    let mut doc = serde_json::to_value(&api).unwrap_or_else(|e| json!({"error": e.to_string()}));
+    for c in constraints(limits) {
+        if let Some(target) = doc.pointer_mut(&c.pointer()) {
+            c.apply(target);
         }
-    });
-    let plan = json!({
-        "post": {
-            "summary": "Plan T steps: the encoder once, then single decoder steps with the KV cache",
-            "requestBody": {"required": true, "content": {"application/json": {"schema": {"$ref": "#/components/schemas/PlanRequest"}}}},
-            "responses": {
-                "200": {"description": "The plan", "content": {"application/json": {"schema": {"$ref": "#/components/schemas/PlanReply"}}}},
-                "400": error_response("Not JSON"),
-                "413": error_response("Body over the size limit (refused by its Content-Length before it is read)"),
-                "414": error_response("URI over 8 KiB"),
-                "415": error_response("Content-Type is not application/json"),
-                "422": error_response("A field is missing, unknown, of the wrong type, shape or range, or over a limit of server/src/limits.rs (named in the message)"),
-                "431": error_response("More than 64 headers, or over 16 KiB of them"),
-                "500": error_response("The model failed"),
-                "503": error_response("Too many requests in flight; see Retry-After"),
-                "504": error_response("The plan took longer than the request timeout")
+    }
+    doc
+}
+
+/// One constraint on a value of the document: the schema, the JSON pointer of the value within
+/// it, the keywords, and the limit's name (added to the description, as refusals name it).
+struct Constraint {
+    schema: &'static str,
+    at: &'static str,
+    keywords: Value,
+    note: Option<String>,
+}
+
+impl Constraint {
+    fn pointer(&self) -> String {
+        format!("/components/schemas/{}{}", self.schema, self.at)
+    }
+
+    fn apply(&self, target: &mut Value) {
+        let Some(object) = target.as_object_mut() else {
+            return;
+        };
+        merge(object, &self.keywords);
+        if let Some(note) = &self.note {
+            let described = match object.get("description").and_then(Value::as_str) {
+                Some(d) => format!("{d} {note}"),
+                None => note.clone(),
+            };
+            object.insert("description".into(), Value::String(described));
+        }
+    }
+}
+
+/// `keywords` into `object`, objects within merged rather than replaced (`items` keeps its type).
+fn merge(object: &mut serde_json::Map<String, Value>, keywords: &Value) {
+    let Value::Object(keywords) = keywords else {
+        return;
+    };
+    for (k, v) in keywords {
+        match (object.get_mut(k), v) {
+            (Some(Value::Object(inner)), Value::Object(_)) => merge(inner, v),
+            _ => {
+                object.insert(k.clone(), v.clone());
             }
         }
-    });
-    json!({
-        "openapi": "3.0.3",
-        "info": {"title": "TISA planner", "version": env!("CARGO_PKG_VERSION"),
-                 "description": "Autoregressive end-to-end planning with time-invariant spatial alignment. Frame: ego rear axle at t, x forward, y left; metres, seconds, radians."},
-        "paths": {
-            "/v1/plan": plan.clone(),
-            "/plan": plan,
-            "/healthz": {"get": {"summary": "Liveness", "responses": {"200": {"description": "ok"}}}},
-            "/v1/model": {"get": {"summary": "The model's manifest", "responses": {"200": {"description": "manifest.json"}}}},
-            "/metrics": {"get": {"summary": "Prometheus metrics", "responses": {"200": {"description": "text/plain; version=0.0.4"}}}},
-            "/openapi.json": {"get": {"summary": "This document", "responses": {"200": {"description": "OpenAPI 3"}}}}
-        },
-        "components": {"schemas": {
-            "Tensor": tensor,
-            "Ego": {"type": "object", "required": ["velocity"], "properties": {
-                "velocity": {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2, "description": "(vx, vy) m/s, ego frame"},
-                "acceleration": {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2, "description": "(ax, ay) m/s², default 0"},
-                "command": {"type": "string", "enum": ["left", "straight", "right", "unknown"], "default": "unknown"}
-            }},
-            "PlanRequest": {
-                "type": "object",
-                "description": "Exactly one of features, sensors, scene as the model's input; with \"select\": \"score\", a scene may also come beside features or sensors, as the scene the candidates are scored against. ego is required with features and sensors, refused with scene alone.",
-                "properties": {
-                    "features": {"type": "object", "properties": {"lidar_bev": {"$ref": "#/components/schemas/Tensor"}, "camera": {"$ref": "#/components/schemas/Tensor"}}},
-                    "sensors": {"type": "object", "properties": {
-                        "lidar": {"type": "object", "required": ["shape", "points"], "properties": {
-                            "shape": {"type": "array", "items": {"type": "integer"}, "description": "[N, 3] (x, y, z) or [N, 4] (+ intensity), N ≤ 500,000"},
-                            "points": {"type": "string", "format": "byte", "description": "base64 little-endian f32, ego frame; |x|, |y|, |z| ≤ 100 km, intensity in [0, 1]"}}},
-                        "past_lidar": {"type": "object", "required": ["shape", "points"], "description": "Models whose BEV has a past-sweep channel (manifest config.bev.past_sweep): the sweep that many seconds before t, its points moved into the ego frame at t; refused by other models", "properties": {
-                            "shape": {"type": "array", "items": {"type": "integer"}, "description": "[N, 3] (x, y, z) or [N, 4] (+ intensity)"},
-                            "points": {"type": "string", "format": "byte", "description": "base64 little-endian f32, ego frame at t"}}},
-                        "camera": {"type": "string", "format": "byte", "description": "PNG or JPEG, base64 (models with a camera)"}
-                    }},
-                    "scene": {"type": "object", "description": "A tisa-scenes Scene (ego, agents, lanes, drivable polygons; docs/scene-format.md), rendered with the training sensor model. Unknown fields are refused at every depth. Limits: |velocity| ≤ 70 m/s, |acceleration| ≤ 30 m/s², |x|, |y| ≤ 100 km, |heading| ≤ 1000 rad, object sizes in (0, 50] m, lane widths in (0, 20] m, at most 256 agents, 1024 lanes, 1024 polygons, 50,000 map vertices, 100 states per history or future"},
-                    "ego": {"$ref": "#/components/schemas/Ego"},
-                    "samples": {"type": "integer", "minimum": 1, "default": 1, "description": "Trajectories sampled in one batch"},
-                    "temperature": {"type": "number", "minimum": 0, "description": "0: greedy; default 1 when sampling"},
-                    "top_k": {"type": "integer", "minimum": 0, "maximum": 8192, "description": "0: all actions"},
-                    "seed": {"type": "integer", "minimum": 0, "default": 0},
-                    "select": {"type": "string", "enum": ["likelihood", "score"], "default": "likelihood", "description": "How the plan is chosen among the samples. likelihood: the most likely. score: candidate 0 is decoded greedily, and the plan is the candidate of the best PDM score (NAVSIM's sub-metrics and aggregation) against the scene at t: each candidate's lower score with the agents forecast at constant velocity and at constant acceleration (measured over their last 0.5 s of history), the drivable area, lanes and route; ties go to the greedy plan. Needs a scene (the input, or beside features or sensors, in the same ego frame)."}
-                }
-            },
-            "Trajectory": trajectory,
-            "CandidateScore": {"type": "object", "description": "PDM score and sub-metrics, each in [0, 1]", "properties": {
-                "pdms": {"type": "number"}, "nc": {"type": "number", "description": "no at-fault collision"},
-                "dac": {"type": "number", "description": "drivable-area compliance"}, "ttc": {"type": "number", "description": "time to collision"},
-                "ep": {"type": "number", "description": "ego progress relative to the best candidate's"}, "comfort": {"type": "number"}}},
-            "PlanReply": {"type": "object", "allOf": [{"$ref": "#/components/schemas/Trajectory"}], "properties": {
-                "model_id": {"type": "string"}, "runtime": {"type": "string", "enum": ["tract", "ort"]},
-                "input": {"type": "string", "enum": ["features", "sensors", "scene"]},
-                "horizon": {"type": "object", "properties": {"steps": {"type": "integer"}, "dt": {"type": "number"}}},
-                "candidates": {"type": "array", "items": {"$ref": "#/components/schemas/Trajectory"}, "description": "When samples > 1"},
-                "best": {"type": "integer"},
-                "sampling": {"type": "object"},
-                "selection": {"type": "object", "required": ["rule"], "properties": {
-                    "rule": {"type": "string", "enum": ["likelihood", "score"]},
-                    "scores": {"type": "array", "description": "With score: each candidate's score against the scene, in candidate order; best is the chosen one", "items": {"$ref": "#/components/schemas/CandidateScore"}}}},
-                "timing_ms": {"type": "object", "description": "decode, features, queue, encoder, steps[], steps_total, sampling, plan, scoring (select: score), total"},
-                "batch": {"type": "object", "description": "With dynamic batching on: requests and rows planned together (encoder and steps in timing_ms are the batch's), window_ms waited for the batch to close", "properties": {
-                    "requests": {"type": "integer"}, "rows": {"type": "integer"}, "window_ms": {"type": "number"}}}
-            }},
-            "Error": {"type": "object", "properties": {"error": {"type": "object", "properties": {
-                "field": {"type": "string", "description": "Dotted path of the field at fault"}, "message": {"type": "string"}}}}}
-        }}
-    })
+    }
+}
+
+fn c(schema: &'static str, at: &'static str, keywords: Value) -> Constraint {
+    Constraint {
+        schema,
+        at,
+        keywords,
+        note: None,
+    }
+}
+
+/// [`c`] with the limit's name and value in the description.
+fn limit(schema: &'static str, at: &'static str, keywords: Value, note: String) -> Constraint {
+    Constraint {
+        note: Some(note),
+        ..c(schema, at, keywords)
+    }
+}
+
+/// Bounds of a number in [−max, max].
+fn symmetric(max: f64) -> Value {
+    json!({"minimum": -max, "maximum": max})
+}
+
+/// Bounds of a number in (0, max].
+fn positive(max: f64) -> Value {
+    json!({"exclusiveMinimum": 0, "maximum": max})
+}
+
+/// An [x, y] point of the world frame.
+fn point(schema: &'static str, at: &'static str, l: &RequestLimits) -> Constraint {
+    c(
+        schema,
+        at,
+        json!({"minItems": 2, "maxItems": 2, "items": symmetric(l.max_coordinate)}),
+    )
+}
+
+/// Every limit of `l`, and the fixed shapes the parser requires (points, vectors), where they
+/// apply in the document.
+fn constraints(l: &RequestLimits) -> Vec<Constraint> {
+    let speed = format!("|velocity| ≤ max_speed = {} m/s.", l.max_speed);
+    let accel = format!("|acceleration| ≤ max_accel = {} m/s².", l.max_accel);
+    let states = || format!("At most max_track_states = {}.", l.max_track_states);
+    let size = || format!("In (0, max_object_size = {}] m.", l.max_object_size);
+    let coordinate = format!("|x|, |y| ≤ max_coordinate = {} m.", l.max_coordinate);
+    let polygons = format!(
+        "At most max_polygons = {} polygons in drivable, crosswalks and intersections together.",
+        l.max_polygons
+    );
+    let polygon = |at: &'static str, point_at: &'static str| {
+        [
+            limit("Map", at, json!({"maxItems": l.max_polygons}), polygons.clone()),
+            c("Map", point_at, json!({"minItems": 3})),
+        ]
+    };
+    let mut out = vec![
+        limit(
+            "PlanRequest",
+            "/properties/samples",
+            json!({"minimum": 1, "maximum": l.max_samples}),
+            format!("In 1..=max_samples = {}.", l.max_samples),
+        ),
+        limit(
+            "PlanRequest",
+            "/properties/temperature",
+            json!({"minimum": 0, "maximum": l.max_temperature}),
+            format!("In [0, max_temperature = {}].", l.max_temperature),
+        ),
+        limit(
+            "PlanRequest",
+            "/properties/top_k",
+            json!({"maximum": JOINT_ACTIONS}),
+            format!("In 0..={JOINT_ACTIONS}, the joint actions."),
+        ),
+        limit(
+            "Ego",
+            "/properties/velocity",
+            json!({"items": symmetric(l.max_speed)}),
+            speed.clone(),
+        ),
+        limit(
+            "Ego",
+            "/properties/acceleration",
+            json!({"items": symmetric(l.max_accel)}),
+            accel.clone(),
+        ),
+        c(
+            "Tensor",
+            "/properties/shape",
+            json!({"items": {"minimum": 1, "maximum": super::request::MAX_DIMENSION}}),
+        ),
+        limit(
+            "Sweep",
+            "/properties/shape",
+            json!({"items": {"minimum": 0}}),
+            format!("N ≤ max_points = {}.", l.max_points),
+        ),
+        limit(
+            "Sweep",
+            "/properties/points",
+            json!({}),
+            format!("|x|, |y|, |z| ≤ max_coordinate = {} m.", l.max_coordinate),
+        ),
+        limit(
+            "Sensors",
+            "/properties/camera",
+            json!({}),
+            format!("At most max_image_bytes = {} bytes decoded.", l.max_image_bytes),
+        ),
+        limit(
+            "Pose2",
+            "/properties/x",
+            symmetric(l.max_coordinate),
+            coordinate.clone(),
+        ),
+        limit(
+            "Pose2",
+            "/properties/y",
+            symmetric(l.max_coordinate),
+            coordinate.clone(),
+        ),
+        limit(
+            "Pose2",
+            "/properties/heading",
+            symmetric(l.max_heading),
+            format!("|heading| ≤ max_heading = {} rad.", l.max_heading),
+        ),
+        limit(
+            "TrackState",
+            "/properties/velocity",
+            json!({"items": symmetric(l.max_speed)}),
+            speed.clone(),
+        ),
+        limit(
+            "SceneEgo",
+            "/properties/velocity",
+            json!({"items": symmetric(l.max_speed)}),
+            speed,
+        ),
+        limit(
+            "SceneEgo",
+            "/properties/acceleration",
+            json!({"items": symmetric(l.max_accel)}),
+            accel,
+        ),
+        limit(
+            "SceneEgo",
+            "/properties/history",
+            json!({"maxItems": l.max_track_states}),
+            states(),
+        ),
+        limit(
+            "SceneEgo",
+            "/properties/future",
+            json!({"maxItems": l.max_track_states}),
+            states(),
+        ),
+        limit(
+            "VehicleParams",
+            "/properties/wheelbase",
+            positive(l.max_object_size),
+            size(),
+        ),
+        limit(
+            "VehicleParams",
+            "/properties/width",
+            positive(l.max_object_size),
+            size(),
+        ),
+        limit(
+            "VehicleParams",
+            "/properties/front_length",
+            positive(l.max_object_size),
+            size(),
+        ),
+        limit(
+            "VehicleParams",
+            "/properties/rear_length",
+            json!({"minimum": 0, "maximum": l.max_object_size}),
+            format!("In [0, max_object_size = {}] m.", l.max_object_size),
+        ),
+        limit("Agent", "/properties/length", positive(l.max_object_size), size()),
+        limit("Agent", "/properties/width", positive(l.max_object_size), size()),
+        limit("Agent", "/properties/height", positive(l.max_object_size), size()),
+        limit(
+            "Agent",
+            "/properties/history",
+            json!({"maxItems": l.max_track_states}),
+            states(),
+        ),
+        limit(
+            "Agent",
+            "/properties/future",
+            json!({"maxItems": l.max_track_states}),
+            states(),
+        ),
+        limit(
+            "Scene",
+            "/properties/agents",
+            json!({"maxItems": l.max_agents}),
+            format!("At most max_agents = {}.", l.max_agents),
+        ),
+        limit(
+            "Scene",
+            "/properties/route",
+            json!({"maxItems": l.max_lanes}),
+            format!("At most max_lanes = {}.", l.max_lanes),
+        ),
+        limit(
+            "Map",
+            "",
+            json!({}),
+            format!(
+                "At most max_vertices = {} points in all lane centrelines and polygons together.",
+                l.max_vertices
+            ),
+        ),
+        limit(
+            "Map",
+            "/properties/lanes",
+            json!({"maxItems": l.max_lanes}),
+            format!("At most max_lanes = {}.", l.max_lanes),
+        ),
+        c("Lane", "/properties/centerline", json!({"minItems": 2})),
+        limit(
+            "Lane",
+            "/properties/width",
+            positive(l.max_lane_width),
+            format!("In (0, max_lane_width = {}] m.", l.max_lane_width),
+        ),
+        limit(
+            "Lane",
+            "/properties/speed_limit",
+            positive(l.max_speed),
+            format!("In (0, max_speed = {}] m/s.", l.max_speed),
+        ),
+    ];
+    out.push(point("Lane", "/properties/centerline/items", l));
+    for (at, point_at, xy) in [
+        (
+            "/properties/drivable",
+            "/properties/drivable/items",
+            "/properties/drivable/items/items",
+        ),
+        (
+            "/properties/crosswalks",
+            "/properties/crosswalks/items",
+            "/properties/crosswalks/items/items",
+        ),
+        (
+            "/properties/intersections",
+            "/properties/intersections/items",
+            "/properties/intersections/items/items",
+        ),
+    ] {
+        out.extend(polygon(at, point_at));
+        out.push(point("Map", xy, l));
+    }
+    for (schema, at) in [
+        ("Trajectory", "/properties/poses/items"),
+        ("Trajectory", "/properties/actions/items"),
+    ] {
+        let n = if at.contains("poses") { 3 } else { 2 };
+        out.push(c(schema, at, json!({"minItems": n, "maxItems": n})));
+    }
+    out
 }
 
 #[cfg(test)]
 mod tests {
+    use super::*;
+
+    fn doc() -> Value {
+        let (_, api) = super::super::app::routes().split_for_parts();
+        document(api, &RequestLimits::default())
+    }
+
     #[test]
     fn lists_every_route() {
-        let d = super::document();
-        for p in [
-            "/v1/plan",
-            "/plan",
-            "/healthz",
-            "/v1/model",
-            "/metrics",
-            "/openapi.json",
+        let d = doc();
+        for (p, method) in [
+            ("/v1/plan", "post"),
+            ("/plan", "post"),
+            ("/healthz", "get"),
+            ("/v1/model", "get"),
+            ("/metrics", "get"),
+            ("/openapi.json", "get"),
         ] {
-            assert!(d["paths"].get(p).is_some(), "{p}");
+            assert!(d["paths"][p][method].is_object(), "{method} {p}");
         }
-        assert_eq!(d["openapi"], "3.0.3");
+        assert_eq!(d["paths"].as_object().map(|p| p.len()), Some(6));
+        assert!(d["openapi"].as_str().unwrap_or("").starts_with("3.1"));
+        for status in PLAN_REFUSALS.map(|(s, _)| s.to_string()) {
+            assert!(
+                d["paths"]["/v1/plan"]["post"]["responses"][&status].is_object(),
+                "{status}"
+            );
+        }
+    }
+
+    #[test]
+    fn every_constraint_lands_on_a_schema() {
+        let d = doc();
+        let limits = RequestLimits::default();
+        for c in constraints(&limits) {
+            assert!(d.pointer(&c.pointer()).is_some_and(Value::is_object), "{}", c.pointer());
+        }
+        assert_eq!(
+            d.pointer("/components/schemas/Scene/properties/agents/maxItems"),
+            Some(&json!(256))
+        );
+        assert_eq!(
+            d.pointer("/components/schemas/Pose2/properties/x/maximum"),
+            Some(&json!(limits.max_coordinate))
+        );
+        // The limits are the server's, not the defaults.
+        let fewer = RequestLimits {
+            max_agents: 3,
+            ..RequestLimits::default()
+        };
+        let (_, api) = super::super::app::routes().split_for_parts();
+        let d = document(api, &fewer);
+        assert_eq!(
+            d.pointer("/components/schemas/Scene/properties/agents/maxItems"),
+            Some(&json!(3))
+        );
+        let described = d.pointer("/components/schemas/Scene/properties/agents/description");
+        assert!(described
+            .and_then(Value::as_str)
+            .is_some_and(|s| s.contains("max_agents = 3")));
+    }
+
+    #[test]
+    fn the_scene_is_described_field_by_field() {
+        let d = doc();
+        let names: Vec<&String> = d["components"]["schemas"]
+            .as_object()
+            .map(|s| s.keys().collect())
+            .unwrap_or_default();
+        for name in [
+            "PlanRequest",
+            "Ego",
+            "Features",
+            "Sensors",
+            "Tensor",
+            "Sweep",
+            "Scene",
+            "SceneEgo",
+            "Agent",
+            "TrackState",
+            "Pose2",
+            "VehicleParams",
+            "Map",
+            "Lane",
+            "LineType",
+            "PlanReply",
+            "Error",
+        ] {
+            assert!(names.iter().any(|n| *n == name), "{name} in {names:?}");
+        }
+        let schemas = &d["components"]["schemas"];
+        assert_eq!(schemas["Scene"]["additionalProperties"], json!(false));
+        for (schema, field) in [
+            ("SceneEgo", "pose"),
+            ("SceneEgo", "velocity"),
+            ("SceneEgo", "history"),
+            ("Agent", "state"),
+            ("Agent", "future"),
+            ("Lane", "successors"),
+            ("Scene", "route"),
+            ("Ego", "velocity"),
+        ] {
+            let property = &schemas[schema]["properties"][field];
+            assert!(property.is_object(), "{schema}.{field}");
+        }
+        let text = d.to_string();
+        for needle in [
+            "rear axle",
+            "box centre",
+            "world frame",
+            "ego frame",
+            "unused by the server",
+            "3 m in every 9 m",
+        ] {
+            assert!(text.contains(needle), "{needle}");
+        }
     }
 }

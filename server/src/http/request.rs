@@ -20,6 +20,7 @@ use tisa_core::status::{Command, StatusVector};
 use tisa_core::JOINT_ACTIONS;
 use tisa_runtime::{InputShapes, Tensor};
 use tisa_scenes::Scene;
+use utoipa::ToSchema;
 
 #[derive(Debug, Clone)]
 pub struct PlanRequest {
@@ -45,80 +46,161 @@ impl PlanRequest {
     }
 }
 
-/// The body as it arrives. A field given as `null` is refused (`present`), not taken as absent.
-#[derive(Deserialize)]
+// The body as it arrives, and (through `ToSchema`, its doc comments becoming descriptions) the
+// request of the OpenAPI document: what is documented is what is parsed. A field given as `null`
+// is refused (`present`), not taken as absent, so no field is nullable in the schema. The limits
+// of `RequestLimits` are put into the schema by `super::openapi`.
+
+/// Exactly one of `features`, `sensors`, `scene` as the model's input; with `"select": "score"`,
+/// a `scene` may also come beside `features` or `sensors`, as the scene the candidates are
+/// scored against (in the same ego frame). `ego` is required with `features` and `sensors`, and
+/// refused with `scene` as the input (the scene carries its ego). Unknown fields are refused at
+/// every depth; every refusal is a 422 naming the field's path (such as
+/// `scene.agents[3].state.pose.heading`).
+#[derive(Deserialize, ToSchema)]
+#[schema(as = PlanRequest)]
 #[serde(deny_unknown_fields)]
-struct Body<'a> {
+pub(super) struct Body<'a> {
+    /// Ready encoder inputs: the BEV raster (and the camera tensor of a model with a camera).
     #[serde(borrow, default)]
+    #[schema(nullable = false)]
     features: Option<FeaturesBody<'a>>,
+    /// Raw sensors, rendered into the encoder inputs by the training sensor model.
     #[serde(borrow, default)]
+    #[schema(nullable = false)]
     sensors: Option<SensorsBody<'a>>,
+    /// A structured scene (docs/scene-format.md), rendered with the training sensor model: the
+    /// input, or beside `features` or `sensors` the scene a scored selection scores against.
     #[serde(default, deserialize_with = "present")]
+    #[schema(nullable = false)]
     scene: Option<Box<Scene>>,
+    /// The ego status, with `features` and `sensors` (a scene carries its own).
     #[serde(default, deserialize_with = "present")]
+    #[schema(nullable = false)]
     ego: Option<EgoBody>,
+    /// Trajectories sampled in one batch (default 1).
     #[serde(default, deserialize_with = "present")]
+    #[schema(nullable = false)]
     samples: Option<u64>,
+    /// Softmax temperature of the sampling; 0: greedy (default 1 when sampling). A single sample
+    /// with neither `temperature` nor `top_k` is greedy.
     #[serde(default, deserialize_with = "present")]
+    #[schema(nullable = false)]
     temperature: Option<f64>,
+    /// Sample among the k most likely joint actions; 0: all (the default).
     #[serde(default, deserialize_with = "present")]
+    #[schema(nullable = false)]
     top_k: Option<u64>,
+    /// Seed of the sampling (default 0): the same request and seed give the same plan.
     #[serde(default, deserialize_with = "present")]
+    #[schema(nullable = false)]
     seed: Option<u64>,
+    /// How the plan is chosen among the samples (default `likelihood`).
     #[serde(default, deserialize_with = "present")]
+    #[schema(nullable = false)]
     select: Option<SelectRule>,
 }
 
-#[derive(Deserialize)]
+/// The ego status at t, with `features` and `sensors`.
+#[derive(Deserialize, ToSchema)]
+#[schema(as = Ego)]
 #[serde(deny_unknown_fields)]
 struct EgoBody {
+    /// (vx, vy) in the ego frame (x forward, y left), m/s: `[speed, 0]` driving straight.
+    #[schema(min_items = 2, max_items = 2)]
     velocity: [f64; 2],
+    /// (ax, ay) in the ego frame, m/s² (default [0, 0]).
     #[serde(default)]
+    #[schema(min_items = 2, max_items = 2)]
     acceleration: [f64; 2],
+    /// NAVSIM's driving command (default `unknown` here; a scene's ego defaults to `straight`).
     #[serde(default, deserialize_with = "present")]
+    #[schema(nullable = false)]
     command: Option<Command>,
 }
 
-/// `{"shape": [..], "data": base64, "dtype"?: "f32"}`.
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct TensorBody<'a> {
-    shape: Vec<u64>,
-    #[serde(borrow)]
-    data: Cow<'a, str>,
-    #[serde(default)]
-    dtype: Option<String>,
+/// A tensor's element type: f32 is the only one.
+#[derive(Deserialize, ToSchema)]
+#[serde(rename_all = "lowercase")]
+enum Dtype {
+    F32,
+    Float32,
 }
 
-#[derive(Deserialize)]
+/// A dense f32 tensor.
+#[derive(Deserialize, ToSchema)]
+#[schema(as = Tensor)]
+#[serde(deny_unknown_fields)]
+struct TensorBody<'a> {
+    /// [C, H, W] or [1, C, H, W], as the model's manifest gives (`GET /v1/model`); each
+    /// dimension in 1..=16,777,216.
+    #[schema(min_items = 1, max_items = 8)]
+    shape: Vec<u64>,
+    /// Base64 of the little-endian f32 values, row-major; every value in [0, 1], the range of the
+    /// BEV raster (point counts over the manifest's max_points_per_pixel, mean intensities) and
+    /// of a camera image's RGB ÷ 255.
+    #[serde(borrow)]
+    #[schema(value_type = String, content_encoding = "base64")]
+    data: Cow<'a, str>,
+    /// Default f32.
+    #[serde(default, deserialize_with = "present")]
+    #[schema(nullable = false)]
+    #[allow(dead_code)] // Checked by its type: nothing but f32 parses.
+    dtype: Option<Dtype>,
+}
+
+/// Ready encoder inputs, as the model's manifest shapes them.
+#[derive(Deserialize, ToSchema)]
+#[schema(as = Features)]
 #[serde(deny_unknown_fields)]
 struct FeaturesBody<'a> {
+    /// The LiDAR BEV raster, [C, H, W] of the manifest's `config.bev`.
     #[serde(borrow)]
     lidar_bev: TensorBody<'a>,
+    /// The camera image [3, H, W], RGB ÷ 255: required by a model with a camera, refused by
+    /// others.
     #[serde(borrow, default)]
+    #[schema(nullable = false)]
     camera: Option<TensorBody<'a>>,
-    /// Refused with a pointer to `ego`; read without keeping it.
+    /// Refused with a pointer to `ego`; read without keeping it (not part of the API).
     #[serde(default)]
+    #[schema(ignore)]
     status: Option<IgnoredAny>,
 }
 
-/// One sweep: `{shape: [N, 3|4], points: base64 f32}`.
-#[derive(Deserialize)]
+/// One LiDAR sweep.
+#[derive(Deserialize, ToSchema)]
+#[schema(as = Sweep)]
 #[serde(deny_unknown_fields)]
 struct PointsBody<'a> {
+    /// [N, 3] (x, y, z) or [N, 4] (x, y, z, intensity).
+    #[schema(min_items = 2, max_items = 2)]
     shape: Vec<u64>,
+    /// Base64 of the N × 3 or N × 4 little-endian f32 values, row-major: x, y, z in metres in the
+    /// ego frame at t (x forward, y left, z up, origin at the rear axle on the ground),
+    /// intensity in [0, 1].
     #[serde(borrow)]
+    #[schema(value_type = String, content_encoding = "base64")]
     points: Cow<'a, str>,
 }
 
-#[derive(Deserialize)]
+/// Raw sensors in the ego frame at t.
+#[derive(Deserialize, ToSchema)]
+#[schema(as = Sensors)]
 #[serde(deny_unknown_fields)]
 struct SensorsBody<'a> {
+    /// The sweep at t.
     #[serde(borrow)]
     lidar: PointsBody<'a>,
+    /// For models whose BEV has a past-sweep channel (the manifest's `config.bev.past_sweep`,
+    /// required there, refused by others): the sweep that many seconds before t, its points
+    /// already moved into the ego frame at t.
     #[serde(borrow, default)]
+    #[schema(nullable = false)]
     past_lidar: Option<PointsBody<'a>>,
+    /// A PNG or JPEG image, base64: required by a model with a camera, refused by others.
     #[serde(borrow, default)]
+    #[schema(nullable = false, value_type = String, content_encoding = "base64")]
     camera: Option<Cow<'a, str>>,
 }
 
@@ -282,12 +364,15 @@ fn parse_ego(e: EgoBody, limits: &RequestLimits) -> Result<StatusVector, ApiErro
     })
 }
 
+/// The largest dimension of a tensor's shape.
+pub const MAX_DIMENSION: u64 = 1 << 24;
+
 /// A shape: 1 to 8 positive dimensions.
 fn check_shape(shape: &[u64], field: &str) -> Result<Vec<usize>, ApiError> {
-    if shape.is_empty() || shape.len() > 8 || shape.iter().any(|&d| d == 0 || d > 1 << 24) {
+    if shape.is_empty() || shape.len() > 8 || shape.iter().any(|&d| d == 0 || d > MAX_DIMENSION) {
         return Err(ApiError::invalid(
             field,
-            format!("must be 1 to 8 integers in 1..={}, got {shape:?}", 1 << 24),
+            format!("must be 1 to 8 integers in 1..={MAX_DIMENSION}, got {shape:?}"),
         ));
     }
     Ok(shape.iter().map(|&d| d as usize).collect())
@@ -302,14 +387,7 @@ fn parse_tensor(
     range: &std::ops::RangeInclusive<f32>,
     what: &str,
 ) -> Result<Tensor, ApiError> {
-    if let Some(d) = &t.dtype {
-        if d != "f32" && d != "float32" {
-            return Err(ApiError::invalid(
-                format!("{field}.dtype"),
-                format!("must be f32, got {d:?}"),
-            ));
-        }
-    }
+    // `dtype`, when given, is f32 by its type.
     let shape_field = format!("{field}.shape");
     let s = check_shape(&t.shape, &shape_field)?;
     let core = if s.len() == want.len() + 1 && s[0] == 1 {

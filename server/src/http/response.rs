@@ -6,13 +6,16 @@ use tisa_core::sampling::Sampling;
 use tisa_core::trajectory::{Horizon, Trajectory};
 use tisa_core::Pose2;
 use tisa_runtime::{Candidate, PlanOutput};
+use utoipa::ToSchema;
 
 use crate::planning::selection::{Scored, SelectRule};
 
-/// One trajectory: the T states after each step, in the frame of t.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// One trajectory: the T states after each step, in the ego frame at t (origin at the rear
+/// axle, x forward, y left).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[schema(as = Trajectory)]
 pub struct TrajectoryReply {
-    /// [x, y, heading] after each step (m, m, rad).
+    /// [x, y, heading] of the rear axle after each step (m, m, rad), ego frame at t.
     pub poses: Vec<[f64; 3]>,
     /// m/s after each step.
     pub speeds: Vec<f64>,
@@ -50,15 +53,20 @@ impl TrajectoryReply {
     }
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// How the candidates were decoded.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[schema(as = Sampling)]
 pub struct SamplingReply {
     /// `greedy` or `sample`.
     pub mode: String,
+    /// With `sample`: the softmax temperature.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub temperature: Option<f32>,
+    /// With `sample`: the k most likely actions sampled among (0: all).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub top_k: Option<usize>,
     pub seed: u64,
+    /// Candidates decoded.
     pub samples: usize,
 }
 
@@ -84,8 +92,10 @@ impl SamplingReply {
 }
 
 /// One candidate's PDM score against the scene at t (NAVSIM's sub-metrics, each in [0, 1]).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct CandidateScore {
+    /// The PDM score: the product of the multiplicative metrics times the weighted mean of the
+    /// others.
     pub pdms: f64,
     /// No at-fault collision.
     pub nc: f64,
@@ -95,11 +105,13 @@ pub struct CandidateScore {
     pub ttc: f64,
     /// Ego progress, relative to the best candidate's.
     pub ep: f64,
+    /// Within NAVSIM's comfort bounds (acceleration, jerk, yaw rate and acceleration).
     pub comfort: f64,
 }
 
 /// How the plan was chosen among the candidates.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[schema(as = Selection)]
 pub struct SelectionReply {
     /// `likelihood` or `score`.
     pub rule: String,
@@ -131,7 +143,8 @@ impl SelectionReply {
 }
 
 /// Milliseconds per stage.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, ToSchema)]
+#[schema(as = Timing)]
 pub struct TimingReply {
     /// Parsing and validating the request.
     pub decode: f64,
@@ -139,9 +152,11 @@ pub struct TimingReply {
     pub features: f64,
     /// Waiting for a planning worker.
     pub queue: f64,
+    /// The encoder call (the batch's, when batched).
     pub encoder: f64,
     /// Each decoder step.
     pub steps: Vec<f64>,
+    /// The sum of `steps`.
     pub steps_total: f64,
     /// Choosing actions and kinematics, all steps.
     pub sampling: f64,
@@ -155,7 +170,8 @@ pub struct TimingReply {
 }
 
 /// How the plan shared its encoder call and step loop (present when the server batches).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[schema(as = Batch)]
 pub struct BatchReply {
     /// Requests planned together (1: alone); `timing_ms.encoder` and `steps` are the batch's.
     pub requests: usize,
@@ -165,12 +181,16 @@ pub struct BatchReply {
     pub window_ms: f64,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// The plan, with the candidates it was chosen among and how long each stage took.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct PlanReply {
+    /// The model's id (its manifest's `model_id`).
     pub model_id: String,
+    /// `tract` or `ort` (ONNX Runtime).
     pub runtime: String,
     /// `features`, `sensors` or `scene`.
     pub input: String,
+    /// The plan's steps and their spacing.
     pub horizon: Horizon,
     /// The plan: the candidate `selection` chose.
     #[serde(flatten)]
@@ -180,9 +200,11 @@ pub struct PlanReply {
     pub candidates: Option<Vec<TrajectoryReply>>,
     /// Index of the plan among the candidates.
     pub best: usize,
+    /// How the candidates were decoded.
     pub sampling: SamplingReply,
     pub selection: SelectionReply,
     pub timing_ms: TimingReply,
+    /// With dynamic batching on: the requests and rows planned together.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub batch: Option<BatchReply>,
 }

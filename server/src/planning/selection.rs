@@ -14,8 +14,13 @@ use tisa_scenes::score::PdmResult;
 use tisa_scenes::select::{best_index, score_candidates_with};
 use tisa_scenes::Scene;
 
-/// How a request's plan is chosen among its candidates (`"select"`: `likelihood`, `score`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize)]
+/// How a request's plan is chosen among its candidates. `likelihood`: the most likely.
+/// `score`: candidate 0 is decoded greedily, and the plan is the candidate of the best PDM score
+/// (NAVSIM's sub-metrics and aggregation) against the scene at t: each candidate's lower score
+/// with the agents forecast at constant velocity and at constant acceleration (measured over
+/// their last 0.5 s of history), the drivable area, lanes and route; ties go to the greedy plan.
+/// `score` needs a scene (the input, or beside `features` or `sensors`, in the same ego frame).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum SelectRule {
     /// The highest log-probability.
