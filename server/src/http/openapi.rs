@@ -199,6 +199,7 @@ fn constraints(l: &RequestLimits) -> Vec<Constraint> {
         ]
     };
     let mut out = vec![
+        c("PlanRequest", "", json!({"anyOf": super::request::input_rules()})),
         limit(
             "PlanRequest",
             "/properties/samples",
@@ -237,7 +238,10 @@ fn constraints(l: &RequestLimits) -> Vec<Constraint> {
         limit(
             "Sweep",
             "/properties/shape",
-            json!({"items": {"minimum": 0}}),
+            json!({"prefixItems": [
+                {"type": "integer", "minimum": 0, "maximum": l.max_points},
+                {"type": "integer", "enum": [3, 4]}
+            ]}),
             format!("N ≤ max_points = {}.", l.max_points),
         ),
         limit(
@@ -518,6 +522,8 @@ mod tests {
             let property = &schemas[schema]["properties"][field];
             assert!(property.is_object(), "{schema}.{field}");
         }
+        let examples = schemas["PlanRequest"]["examples"].as_array().map(Vec::len);
+        assert_eq!(examples, Some(2), "the request's examples");
         let text = d.to_string();
         for needle in [
             "rear axle",

@@ -58,7 +58,7 @@ impl PlanRequest {
 /// every depth; every refusal is a 422 naming the field's path (such as
 /// `scene.agents[3].state.pose.heading`).
 #[derive(Deserialize, ToSchema)]
-#[schema(as = PlanRequest)]
+#[schema(as = PlanRequest, examples(example_scene, example_scored))]
 #[serde(deny_unknown_fields)]
 pub(super) struct Body<'a> {
     /// Ready encoder inputs: the BEV raster (and the camera tensor of a model with a camera).
@@ -99,6 +99,28 @@ pub(super) struct Body<'a> {
     #[serde(default, deserialize_with = "present")]
     #[schema(nullable = false)]
     select: Option<SelectRule>,
+}
+
+/// The smallest request: a scene of the ego alone, at 5 m/s.
+pub fn example_scene() -> serde_json::Value {
+    serde_json::json!({"scene": {"ego": {"velocity": [5.0, 0.0], "command": "straight"}}})
+}
+
+/// A scored selection among 4 candidates, in the minimal scene of docs/scene-format.md (a car
+/// 10 m ahead on a straight lane).
+pub fn example_scored() -> serde_json::Value {
+    serde_json::json!({
+        "scene": {
+            "ego": {"velocity": [5.0, 0.0], "command": "left"},
+            "agents": [{"id": 1, "length": 4.5, "width": 1.9,
+                        "state": {"pose": {"x": 10, "y": 0, "heading": 0}, "velocity": [3, 0]}}],
+            "map": {"lanes": [{"id": 7, "centerline": [[0, 0], [50, 0]], "width": 3.5, "right_line": "solid"}],
+                    "drivable": [[[-5, -2], [60, -2], [60, 2], [-5, 2]]]},
+            "route": [7]
+        },
+        "samples": 4,
+        "select": "score"
+    })
 }
 
 /// The ego status at t, with `features` and `sensors`.
@@ -245,6 +267,25 @@ fn field_of(path: &str, message: &str) -> String {
         ("", None) => "body".to_string(),
         (parent, None) => parent.to_string(),
     }
+}
+
+/// Which inputs may come together, as [`parse`] checks it, in JSON Schema for the document (one
+/// branch for each allowed combination; `false` forbids a field): a scene alone (its ego inside
+/// it); features or sensors with `ego`, without a scene and not scored; or with a scene beside
+/// them, scored against it.
+pub fn input_rules() -> serde_json::Value {
+    use serde_json::json;
+    let beside = |input: &str, other: &str| {
+        [
+            json!({"required": [input, "ego"], "properties": {other: false, "scene": false, "select": {"const": "likelihood"}}}),
+            json!({"required": [input, "ego", "scene", "select"], "properties": {other: false, "select": {"const": "score"}}}),
+        ]
+    };
+    let mut rules =
+        vec![json!({"required": ["scene"], "properties": {"features": false, "sensors": false, "ego": false}})];
+    rules.extend(beside("features", "sensors"));
+    rules.extend(beside("sensors", "features"));
+    json!(rules)
 }
 
 /// Parses the body of `POST /v1/plan`.
@@ -702,6 +743,73 @@ mod tests {
                 panic!("examples/{name}.json: {e}");
             }
         }
+    }
+
+    #[test]
+    fn the_documented_examples_are_valid_for_the_shipped_model() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        let model = tisa_runtime::ModelFiles::load(&root.join("models/default")).expect("models/default");
+        let shapes = InputShapes::of(&model.manifest.config);
+        for example in [example_scene(), example_scored()] {
+            let r = parse(example.to_string().as_bytes(), &shapes, &RequestLimits::default());
+            assert!(r.is_ok(), "{example}: {:?}", r.err());
+        }
+        let scored = parse(
+            example_scored().to_string().as_bytes(),
+            &shapes,
+            &RequestLimits::default(),
+        );
+        assert_eq!(scored.map(|r| (r.samples, r.select)).ok(), Some((4, SelectRule::Score)));
+    }
+
+    /// Whether `body` satisfies one of the branches of [`input_rules`] (they use `required`, and
+    /// `false` or `const` under `properties`).
+    fn allowed_by_rules(body: &Value) -> bool {
+        let rules = input_rules();
+        let branches = rules.as_array().cloned().unwrap_or_default();
+        branches.iter().any(|branch| {
+            let required = branch["required"].as_array().cloned().unwrap_or_default();
+            let has_all = required.iter().filter_map(Value::as_str).all(|k| body.get(k).is_some());
+            let properties = branch["properties"].as_object().cloned().unwrap_or_default();
+            let fits = properties.iter().all(|(k, rule)| match (body.get(k), rule) {
+                (None, _) => true,
+                (Some(_), Value::Bool(allowed)) => *allowed,
+                (Some(v), rule) => rule.get("const").is_none_or(|c| c == v),
+            });
+            has_all && fits
+        })
+    }
+
+    #[test]
+    fn the_documented_input_rules_are_the_parsers() {
+        let parts = [
+            ("features", features()),
+            ("sensors", sensors()),
+            ("scene", json!({"ego": {}})),
+            ("ego", ego()),
+        ];
+        let mut accepted = 0;
+        for mask in 0..16u32 {
+            for select in [None, Some("likelihood"), Some("score")] {
+                let mut body = serde_json::Map::new();
+                for (i, (k, v)) in parts.iter().enumerate() {
+                    if mask & (1 << i) != 0 {
+                        body.insert(k.to_string(), v.clone());
+                    }
+                }
+                if let Some(s) = select {
+                    body.insert("select".into(), json!(s));
+                }
+                let body = Value::Object(body);
+                let parsed = parse(body.to_string().as_bytes(), &shapes(), &RequestLimits::default());
+                accepted += usize::from(parsed.is_ok());
+                assert_eq!(parsed.is_ok(), allowed_by_rules(&body), "{body}: {:?}", parsed.err());
+            }
+        }
+        assert_eq!(
+            accepted, 9,
+            "scene alone (3 selects), features or sensors with ego (2 each), and scored beside a scene (1 each)"
+        );
     }
 
     #[test]
