@@ -14,6 +14,7 @@ pub mod example;
 pub mod forecast;
 pub mod generate;
 pub mod geometry;
+pub mod integer;
 pub mod layouts;
 pub mod lidar;
 pub mod pdm_closed;

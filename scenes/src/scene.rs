@@ -121,6 +121,7 @@ impl TrackState {
 #[serde(deny_unknown_fields)]
 pub struct Agent {
     /// Unique within the scene.
+    #[serde(deserialize_with = "crate::integer::one")]
     pub id: u32,
     /// Rendered (LiDAR intensity) and scored (a static object scores ½ when hit).
     #[serde(default)]
@@ -223,6 +224,7 @@ impl LineType {
 #[serde(deny_unknown_fields)]
 pub struct Lane {
     /// An integer id, unique within the map (map string ids to integers when converting).
+    #[serde(deserialize_with = "crate::integer::one")]
     pub id: u32,
     /// Centreline in the direction of travel, world frame: [x, y] points, m, at least 2.
     pub centerline: Vec<[f64; 2]>,
@@ -231,7 +233,7 @@ pub struct Lane {
     pub width: f64,
     /// Ids of the lanes that continue this one, each a lane of this map. Checked, but unused by
     /// the server.
-    #[serde(default)]
+    #[serde(default, deserialize_with = "crate::integer::many")]
     pub successors: Vec<u32>,
     /// m/s (default 13.9). Checked, but unused by the server (PDM-Closed's target speed).
     #[serde(default = "default_speed_limit")]
@@ -404,7 +406,7 @@ pub struct Ego {
 pub struct Scene {
     /// The generator seed (0 for scenes that came from elsewhere). It seeds the noise of the
     /// rendered LiDAR sweep, so it changes the plan.
-    #[serde(default)]
+    #[serde(default, deserialize_with = "crate::integer::one")]
     pub id: u64,
     /// Statistics only: it does not change the plan.
     #[serde(default)]
@@ -417,7 +419,7 @@ pub struct Scene {
     pub map: Map,
     /// Lane ids of the ego's route, in driving order, each a lane of `map.lanes`. Read only
     /// when scoring (progress along the joined centrelines; empty: straight ahead).
-    #[serde(default)]
+    #[serde(default, deserialize_with = "crate::integer::many")]
     pub route: Vec<u32>,
     /// What happens in the scene (sorted, no duplicates). Statistics only: it does not change
     /// the plan.
@@ -625,6 +627,19 @@ mod tests {
             SceneTag::from_bits(SceneTag::to_bits(&SceneTag::ALL)).unwrap(),
             SceneTag::ALL.to_vec()
         );
+    }
+
+    #[test]
+    fn ids_may_be_written_as_integral_floats_as_json_schema_allows() {
+        let json = r#"{"id": 9.0, "ego": {}, "agents": [{"id": 1.0, "length": 4, "width": 2,
+            "state": {"pose": {"x": 0, "y": 0, "heading": 0}}}],
+            "map": {"lanes": [{"id": 7.0, "centerline": [[0, 0], [1, 0]], "width": 3, "successors": [7.0]}]},
+            "route": [7.0]}"#;
+        let s: Scene = serde_json::from_str(json).unwrap();
+        assert_eq!((s.id, s.agents[0].id, s.map.lanes[0].id), (9, 1, 7));
+        assert_eq!((s.route.clone(), s.map.lanes[0].successors.clone()), (vec![7], vec![7]));
+        let e = serde_json::from_str::<Scene>(r#"{"ego": {}, "route": [7.5]}"#).unwrap_err();
+        assert!(e.to_string().contains("floating point `7.5`"), "{e}");
     }
 
     #[test]

@@ -19,7 +19,7 @@ use tisa_core::sampling::Sampling;
 use tisa_core::status::{Command, StatusVector};
 use tisa_core::JOINT_ACTIONS;
 use tisa_runtime::{InputShapes, Tensor};
-use tisa_scenes::Scene;
+use tisa_scenes::{integer, Scene};
 use utoipa::ToSchema;
 
 #[derive(Debug, Clone)]
@@ -79,7 +79,7 @@ pub(super) struct Body<'a> {
     #[schema(nullable = false)]
     ego: Option<EgoBody>,
     /// Trajectories sampled in one batch (default 1).
-    #[serde(default, deserialize_with = "present")]
+    #[serde(default, deserialize_with = "present_integer")]
     #[schema(nullable = false)]
     samples: Option<u64>,
     /// Softmax temperature of the sampling; 0: greedy (default 1 when sampling). A single sample
@@ -88,11 +88,11 @@ pub(super) struct Body<'a> {
     #[schema(nullable = false)]
     temperature: Option<f64>,
     /// Sample among the k most likely joint actions; 0: all (the default).
-    #[serde(default, deserialize_with = "present")]
+    #[serde(default, deserialize_with = "present_integer")]
     #[schema(nullable = false)]
     top_k: Option<u64>,
     /// Seed of the sampling (default 0): the same request and seed give the same plan.
-    #[serde(default, deserialize_with = "present")]
+    #[serde(default, deserialize_with = "present_integer")]
     #[schema(nullable = false)]
     seed: Option<u64>,
     /// How the plan is chosen among the samples (default `likelihood`).
@@ -156,6 +156,7 @@ enum Dtype {
 struct TensorBody<'a> {
     /// [C, H, W] or [1, C, H, W], as the model's manifest gives (`GET /v1/model`); each
     /// dimension in 1..=16,777,216.
+    #[serde(deserialize_with = "integer::many")]
     #[schema(min_items = 1, max_items = 8)]
     shape: Vec<u64>,
     /// Base64 of the little-endian f32 values, row-major; every value in [0, 1], the range of the
@@ -196,6 +197,7 @@ struct FeaturesBody<'a> {
 #[serde(deny_unknown_fields)]
 struct PointsBody<'a> {
     /// [N, 3] (x, y, z) or [N, 4] (x, y, z, intensity).
+    #[serde(deserialize_with = "integer::many")]
     #[schema(min_items = 2, max_items = 2)]
     shape: Vec<u64>,
     /// Base64 of the N × 3 or N × 4 little-endian f32 values, row-major: x, y, z in metres in the
@@ -229,6 +231,11 @@ struct SensorsBody<'a> {
 /// A field that, when given, must hold a value: `null` is a type error rather than absent.
 fn present<'de, D: Deserializer<'de>, T: Deserialize<'de>>(d: D) -> Result<Option<T>, D::Error> {
     T::deserialize(d).map(Some)
+}
+
+/// [`present`] for an integer, which may be written `3.0` as JSON Schema allows.
+fn present_integer<'de, D: Deserializer<'de>>(d: D) -> Result<Option<u64>, D::Error> {
+    integer::one(d).map(Some)
 }
 
 /// The body deserialised, or the error with its field's path: 400 for what is not JSON (a
@@ -813,6 +820,26 @@ mod tests {
     }
 
     #[test]
+    fn integers_may_be_written_as_integral_floats_as_json_schema_allows() {
+        let r = ok(json!({
+            "features": {"lidar_bev": {"shape": [1.0, 2.0, 4.0, 4.0], "data": encode_f32(&[0.5; 32])}},
+            "ego": ego(), "samples": 4.0, "top_k": 3.0, "seed": 7.0
+        }));
+        assert_eq!((r.samples, r.seed), (4, 7));
+        assert_eq!(
+            r.sampling,
+            Sampling::Sample {
+                temperature: 1.0,
+                top_k: 3
+            }
+        );
+        let r = ok(
+            json!({"sensors": {"lidar": {"shape": [1.0, 3.0], "points": encode_f32(&[1.0, 2.0, 0.5])}}, "ego": ego()}),
+        );
+        assert_eq!(r.input.kind(), "sensors");
+    }
+
+    #[test]
     fn sampling_modes() {
         assert_eq!(sampling_mode(1, None, None), Sampling::Greedy);
         assert_eq!(sampling_mode(8, Some(0.0), Some(5)), Sampling::Greedy);
@@ -915,6 +942,12 @@ mod tests {
             ),
             (json!({"features": f, "ego": ego(), "top_k": 9000}), "top_k", 422),
             (json!({"features": f, "ego": ego(), "seed": -3}), "seed", 422),
+            (json!({"features": f, "ego": ego(), "seed": 2.5}), "seed", 422),
+            (
+                json!({"features": {"lidar_bev": {"shape": [2, 4.5, 4], "data": ""}}, "ego": ego()}),
+                "features.lidar_bev.shape[1]",
+                422,
+            ),
             (json!({"features": f, "ego": {"velocity": [1.0]}}), "ego.velocity", 422),
             (
                 json!({"features": f, "ego": {"velocity": [1.0, 0.0], "command": "up"}}),
