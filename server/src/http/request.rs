@@ -19,7 +19,8 @@ use tisa_core::sampling::Sampling;
 use tisa_core::status::{Command, StatusVector};
 use tisa_core::JOINT_ACTIONS;
 use tisa_runtime::{InputShapes, Tensor};
-use tisa_scenes::Scene;
+use tisa_scenes::{integer, Scene};
+use utoipa::ToSchema;
 
 #[derive(Debug, Clone)]
 pub struct PlanRequest {
@@ -45,86 +46,196 @@ impl PlanRequest {
     }
 }
 
-/// The body as it arrives. A field given as `null` is refused (`present`), not taken as absent.
-#[derive(Deserialize)]
+// The body as it arrives, and (through `ToSchema`, its doc comments becoming descriptions) the
+// request of the OpenAPI document: what is documented is what is parsed. A field given as `null`
+// is refused (`present`), not taken as absent, so no field is nullable in the schema. The limits
+// of `RequestLimits` are put into the schema by `super::openapi`.
+
+/// Exactly one of `features`, `sensors`, `scene` as the model's input; with `"select": "score"`,
+/// a `scene` may also come beside `features` or `sensors`, as the scene the candidates are
+/// scored against (in the same ego frame). `ego` is required with `features` and `sensors`, and
+/// refused with `scene` as the input (the scene carries its ego). Unknown fields are refused at
+/// every depth; every refusal is a 422 naming the field's path (such as
+/// `scene.agents[3].state.pose.heading`).
+#[derive(Deserialize, ToSchema)]
+#[schema(as = PlanRequest, examples(example_scene, example_scored))]
 #[serde(deny_unknown_fields)]
-struct Body<'a> {
+pub(super) struct Body<'a> {
+    /// Ready encoder inputs: the BEV raster (and the camera tensor of a model with a camera).
     #[serde(borrow, default)]
+    #[schema(nullable = false)]
     features: Option<FeaturesBody<'a>>,
+    /// Raw sensors, rendered into the encoder inputs by the training sensor model.
     #[serde(borrow, default)]
+    #[schema(nullable = false)]
     sensors: Option<SensorsBody<'a>>,
+    /// A structured scene (docs/scene-format.md), rendered with the training sensor model: the
+    /// input, or beside `features` or `sensors` the scene a scored selection scores against.
     #[serde(default, deserialize_with = "present")]
+    #[schema(nullable = false)]
     scene: Option<Box<Scene>>,
+    /// The ego status, with `features` and `sensors` (a scene carries its own).
     #[serde(default, deserialize_with = "present")]
+    #[schema(nullable = false)]
     ego: Option<EgoBody>,
-    #[serde(default, deserialize_with = "present")]
+    /// Trajectories sampled in one batch (default 1).
+    #[serde(default, deserialize_with = "present_integer")]
+    #[schema(nullable = false)]
     samples: Option<u64>,
+    /// Softmax temperature of the sampling; 0: greedy (default 1 when sampling). A single sample
+    /// with neither `temperature` nor `top_k` is greedy.
     #[serde(default, deserialize_with = "present")]
+    #[schema(nullable = false)]
     temperature: Option<f64>,
-    #[serde(default, deserialize_with = "present")]
+    /// Sample among the k most likely joint actions; 0: all (the default).
+    #[serde(default, deserialize_with = "present_integer")]
+    #[schema(nullable = false)]
     top_k: Option<u64>,
-    #[serde(default, deserialize_with = "present")]
+    /// Seed of the sampling (default 0): the same request and seed give the same plan.
+    #[serde(default, deserialize_with = "present_integer")]
+    #[schema(nullable = false)]
     seed: Option<u64>,
+    /// How the plan is chosen among the samples (default `likelihood`).
     #[serde(default, deserialize_with = "present")]
+    #[schema(nullable = false)]
     select: Option<SelectRule>,
 }
 
-#[derive(Deserialize)]
+/// The smallest request: a scene of the ego alone, at 5 m/s.
+pub fn example_scene() -> serde_json::Value {
+    serde_json::json!({"scene": {"ego": {"velocity": [5.0, 0.0], "command": "straight"}}})
+}
+
+/// A scored selection among 4 candidates, in the minimal scene of docs/scene-format.md (a car
+/// 10 m ahead on a straight lane).
+pub fn example_scored() -> serde_json::Value {
+    serde_json::json!({
+        "scene": {
+            "ego": {"velocity": [5.0, 0.0], "command": "left"},
+            "agents": [{"id": 1, "length": 4.5, "width": 1.9,
+                        "state": {"pose": {"x": 10, "y": 0, "heading": 0}, "velocity": [3, 0]}}],
+            "map": {"lanes": [{"id": 7, "centerline": [[0, 0], [50, 0]], "width": 3.5, "right_line": "solid"}],
+                    "drivable": [[[-5, -2], [60, -2], [60, 2], [-5, 2]]]},
+            "route": [7]
+        },
+        "samples": 4,
+        "select": "score"
+    })
+}
+
+/// The ego status at t, with `features` and `sensors`.
+#[derive(Deserialize, ToSchema)]
+#[schema(as = Ego)]
 #[serde(deny_unknown_fields)]
 struct EgoBody {
+    /// (vx, vy) in the ego frame (x forward, y left), m/s: `[speed, 0]` driving straight.
+    #[schema(min_items = 2, max_items = 2)]
     velocity: [f64; 2],
+    /// (ax, ay) in the ego frame, m/s² (default [0, 0]).
     #[serde(default)]
+    #[schema(min_items = 2, max_items = 2)]
     acceleration: [f64; 2],
+    /// NAVSIM's driving command (default `unknown` here; a scene's ego defaults to `straight`).
     #[serde(default, deserialize_with = "present")]
+    #[schema(nullable = false)]
     command: Option<Command>,
 }
 
-/// `{"shape": [..], "data": base64, "dtype"?: "f32"}`.
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct TensorBody<'a> {
-    shape: Vec<u64>,
-    #[serde(borrow)]
-    data: Cow<'a, str>,
-    #[serde(default)]
-    dtype: Option<String>,
+/// A tensor's element type: f32 is the only one.
+#[derive(Deserialize, ToSchema)]
+#[serde(rename_all = "lowercase")]
+enum Dtype {
+    F32,
+    Float32,
 }
 
-#[derive(Deserialize)]
+/// A dense f32 tensor.
+#[derive(Deserialize, ToSchema)]
+#[schema(as = Tensor)]
+#[serde(deny_unknown_fields)]
+struct TensorBody<'a> {
+    /// [C, H, W] or [1, C, H, W], as the model's manifest gives (`GET /v1/model`); each
+    /// dimension in 1..=16,777,216.
+    #[serde(deserialize_with = "integer::many")]
+    #[schema(min_items = 1, max_items = 8)]
+    shape: Vec<u64>,
+    /// Base64 of the little-endian f32 values, row-major; every value in [0, 1], the range of the
+    /// BEV raster (point counts over the manifest's max_points_per_pixel, mean intensities) and
+    /// of a camera image's RGB ÷ 255.
+    #[serde(borrow)]
+    #[schema(value_type = String, content_encoding = "base64")]
+    data: Cow<'a, str>,
+    /// Default f32.
+    #[serde(default, deserialize_with = "present")]
+    #[schema(nullable = false)]
+    #[allow(dead_code)] // Checked by its type: nothing but f32 parses.
+    dtype: Option<Dtype>,
+}
+
+/// Ready encoder inputs, as the model's manifest shapes them.
+#[derive(Deserialize, ToSchema)]
+#[schema(as = Features)]
 #[serde(deny_unknown_fields)]
 struct FeaturesBody<'a> {
+    /// The LiDAR BEV raster, [C, H, W] of the manifest's `config.bev`.
     #[serde(borrow)]
     lidar_bev: TensorBody<'a>,
+    /// The camera image [3, H, W], RGB ÷ 255: required by a model with a camera, refused by
+    /// others.
     #[serde(borrow, default)]
+    #[schema(nullable = false)]
     camera: Option<TensorBody<'a>>,
-    /// Refused with a pointer to `ego`; read without keeping it.
+    /// Refused with a pointer to `ego`; read without keeping it (not part of the API).
     #[serde(default)]
+    #[schema(ignore)]
     status: Option<IgnoredAny>,
 }
 
-/// One sweep: `{shape: [N, 3|4], points: base64 f32}`.
-#[derive(Deserialize)]
+/// One LiDAR sweep.
+#[derive(Deserialize, ToSchema)]
+#[schema(as = Sweep)]
 #[serde(deny_unknown_fields)]
 struct PointsBody<'a> {
+    /// [N, 3] (x, y, z) or [N, 4] (x, y, z, intensity).
+    #[serde(deserialize_with = "integer::many")]
+    #[schema(min_items = 2, max_items = 2)]
     shape: Vec<u64>,
+    /// Base64 of the N × 3 or N × 4 little-endian f32 values, row-major: x, y, z in metres in the
+    /// ego frame at t (x forward, y left, z up, origin at the rear axle on the ground),
+    /// intensity in [0, 1].
     #[serde(borrow)]
+    #[schema(value_type = String, content_encoding = "base64")]
     points: Cow<'a, str>,
 }
 
-#[derive(Deserialize)]
+/// Raw sensors in the ego frame at t.
+#[derive(Deserialize, ToSchema)]
+#[schema(as = Sensors)]
 #[serde(deny_unknown_fields)]
 struct SensorsBody<'a> {
+    /// The sweep at t.
     #[serde(borrow)]
     lidar: PointsBody<'a>,
+    /// For models whose BEV has a past-sweep channel (the manifest's `config.bev.past_sweep`,
+    /// required there, refused by others): the sweep that many seconds before t, its points
+    /// already moved into the ego frame at t.
     #[serde(borrow, default)]
+    #[schema(nullable = false)]
     past_lidar: Option<PointsBody<'a>>,
+    /// A PNG or JPEG image, base64: required by a model with a camera, refused by others.
     #[serde(borrow, default)]
+    #[schema(nullable = false, value_type = String, content_encoding = "base64")]
     camera: Option<Cow<'a, str>>,
 }
 
 /// A field that, when given, must hold a value: `null` is a type error rather than absent.
 fn present<'de, D: Deserializer<'de>, T: Deserialize<'de>>(d: D) -> Result<Option<T>, D::Error> {
     T::deserialize(d).map(Some)
+}
+
+/// [`present`] for an integer, which may be written `3.0` as JSON Schema allows.
+fn present_integer<'de, D: Deserializer<'de>>(d: D) -> Result<Option<u64>, D::Error> {
+    integer::one(d).map(Some)
 }
 
 /// The body deserialised, or the error with its field's path: 400 for what is not JSON (a
@@ -163,6 +274,25 @@ fn field_of(path: &str, message: &str) -> String {
         ("", None) => "body".to_string(),
         (parent, None) => parent.to_string(),
     }
+}
+
+/// Which inputs may come together, as [`parse`] checks it, in JSON Schema for the document (one
+/// branch for each allowed combination; `false` forbids a field): a scene alone (its ego inside
+/// it); features or sensors with `ego`, without a scene and not scored; or with a scene beside
+/// them, scored against it.
+pub fn input_rules() -> serde_json::Value {
+    use serde_json::json;
+    let beside = |input: &str, other: &str| {
+        [
+            json!({"required": [input, "ego"], "properties": {other: false, "scene": false, "select": {"const": "likelihood"}}}),
+            json!({"required": [input, "ego", "scene", "select"], "properties": {other: false, "select": {"const": "score"}}}),
+        ]
+    };
+    let mut rules =
+        vec![json!({"required": ["scene"], "properties": {"features": false, "sensors": false, "ego": false}})];
+    rules.extend(beside("features", "sensors"));
+    rules.extend(beside("sensors", "features"));
+    json!(rules)
 }
 
 /// Parses the body of `POST /v1/plan`.
@@ -282,12 +412,15 @@ fn parse_ego(e: EgoBody, limits: &RequestLimits) -> Result<StatusVector, ApiErro
     })
 }
 
+/// The largest dimension of a tensor's shape.
+pub const MAX_DIMENSION: u64 = 1 << 24;
+
 /// A shape: 1 to 8 positive dimensions.
 fn check_shape(shape: &[u64], field: &str) -> Result<Vec<usize>, ApiError> {
-    if shape.is_empty() || shape.len() > 8 || shape.iter().any(|&d| d == 0 || d > 1 << 24) {
+    if shape.is_empty() || shape.len() > 8 || shape.iter().any(|&d| d == 0 || d > MAX_DIMENSION) {
         return Err(ApiError::invalid(
             field,
-            format!("must be 1 to 8 integers in 1..={}, got {shape:?}", 1 << 24),
+            format!("must be 1 to 8 integers in 1..={MAX_DIMENSION}, got {shape:?}"),
         ));
     }
     Ok(shape.iter().map(|&d| d as usize).collect())
@@ -302,14 +435,7 @@ fn parse_tensor(
     range: &std::ops::RangeInclusive<f32>,
     what: &str,
 ) -> Result<Tensor, ApiError> {
-    if let Some(d) = &t.dtype {
-        if d != "f32" && d != "float32" {
-            return Err(ApiError::invalid(
-                format!("{field}.dtype"),
-                format!("must be f32, got {d:?}"),
-            ));
-        }
-    }
+    // `dtype`, when given, is f32 by its type.
     let shape_field = format!("{field}.shape");
     let s = check_shape(&t.shape, &shape_field)?;
     let core = if s.len() == want.len() + 1 && s[0] == 1 {
@@ -627,6 +753,93 @@ mod tests {
     }
 
     #[test]
+    fn the_documented_examples_are_valid_for_the_shipped_model() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        let model = tisa_runtime::ModelFiles::load(&root.join("models/default")).expect("models/default");
+        let shapes = InputShapes::of(&model.manifest.config);
+        for example in [example_scene(), example_scored()] {
+            let r = parse(example.to_string().as_bytes(), &shapes, &RequestLimits::default());
+            assert!(r.is_ok(), "{example}: {:?}", r.err());
+        }
+        let scored = parse(
+            example_scored().to_string().as_bytes(),
+            &shapes,
+            &RequestLimits::default(),
+        );
+        assert_eq!(scored.map(|r| (r.samples, r.select)).ok(), Some((4, SelectRule::Score)));
+    }
+
+    /// Whether `body` satisfies one of the branches of [`input_rules`] (they use `required`, and
+    /// `false` or `const` under `properties`).
+    fn allowed_by_rules(body: &Value) -> bool {
+        let rules = input_rules();
+        let branches = rules.as_array().cloned().unwrap_or_default();
+        branches.iter().any(|branch| {
+            let required = branch["required"].as_array().cloned().unwrap_or_default();
+            let has_all = required.iter().filter_map(Value::as_str).all(|k| body.get(k).is_some());
+            let properties = branch["properties"].as_object().cloned().unwrap_or_default();
+            let fits = properties.iter().all(|(k, rule)| match (body.get(k), rule) {
+                (None, _) => true,
+                (Some(_), Value::Bool(allowed)) => *allowed,
+                (Some(v), rule) => rule.get("const").is_none_or(|c| c == v),
+            });
+            has_all && fits
+        })
+    }
+
+    #[test]
+    fn the_documented_input_rules_are_the_parsers() {
+        let parts = [
+            ("features", features()),
+            ("sensors", sensors()),
+            ("scene", json!({"ego": {}})),
+            ("ego", ego()),
+        ];
+        let mut accepted = 0;
+        for mask in 0..16u32 {
+            for select in [None, Some("likelihood"), Some("score")] {
+                let mut body = serde_json::Map::new();
+                for (i, (k, v)) in parts.iter().enumerate() {
+                    if mask & (1 << i) != 0 {
+                        body.insert(k.to_string(), v.clone());
+                    }
+                }
+                if let Some(s) = select {
+                    body.insert("select".into(), json!(s));
+                }
+                let body = Value::Object(body);
+                let parsed = parse(body.to_string().as_bytes(), &shapes(), &RequestLimits::default());
+                accepted += usize::from(parsed.is_ok());
+                assert_eq!(parsed.is_ok(), allowed_by_rules(&body), "{body}: {:?}", parsed.err());
+            }
+        }
+        assert_eq!(
+            accepted, 9,
+            "scene alone (3 selects), features or sensors with ego (2 each), and scored beside a scene (1 each)"
+        );
+    }
+
+    #[test]
+    fn integers_may_be_written_as_integral_floats_as_json_schema_allows() {
+        let r = ok(json!({
+            "features": {"lidar_bev": {"shape": [1.0, 2.0, 4.0, 4.0], "data": encode_f32(&[0.5; 32])}},
+            "ego": ego(), "samples": 4.0, "top_k": 3.0, "seed": 7.0
+        }));
+        assert_eq!((r.samples, r.seed), (4, 7));
+        assert_eq!(
+            r.sampling,
+            Sampling::Sample {
+                temperature: 1.0,
+                top_k: 3
+            }
+        );
+        let r = ok(
+            json!({"sensors": {"lidar": {"shape": [1.0, 3.0], "points": encode_f32(&[1.0, 2.0, 0.5])}}, "ego": ego()}),
+        );
+        assert_eq!(r.input.kind(), "sensors");
+    }
+
+    #[test]
     fn sampling_modes() {
         assert_eq!(sampling_mode(1, None, None), Sampling::Greedy);
         assert_eq!(sampling_mode(8, Some(0.0), Some(5)), Sampling::Greedy);
@@ -729,6 +942,12 @@ mod tests {
             ),
             (json!({"features": f, "ego": ego(), "top_k": 9000}), "top_k", 422),
             (json!({"features": f, "ego": ego(), "seed": -3}), "seed", 422),
+            (json!({"features": f, "ego": ego(), "seed": 2.5}), "seed", 422),
+            (
+                json!({"features": {"lidar_bev": {"shape": [2, 4.5, 4], "data": ""}}, "ego": ego()}),
+                "features.lidar_bev.shape[1]",
+                422,
+            ),
             (json!({"features": f, "ego": {"velocity": [1.0]}}), "ego.velocity", 422),
             (
                 json!({"features": f, "ego": {"velocity": [1.0, 0.0], "command": "up"}}),
