@@ -61,6 +61,14 @@ fn check_reactions(selection: Option<Selection>, minima: &[(Family, f64, f64)]) 
             report.table()
         );
     }
+    // The bound on false stops is over all negatives.
+    let negatives: usize = report.families.iter().map(|f| f.cases).sum();
+    let false_stops: usize = report.families.iter().map(|f| f.false_stops).sum();
+    assert!(
+        false_stops as f64 <= 0.05 * negatives as f64,
+        "{false_stops} false stops in {negatives} negatives, above 5 %\n{}",
+        report.table()
+    );
     server.shutdown().expect("graceful shutdown");
 }
 
@@ -81,15 +89,16 @@ fn with_scored_selection_the_shipped_model_reacts_to_what_is_ahead() {
 }
 
 /// (family, lowest reaction rate, highest false-stop rate): a little below what `models/default`
-/// reaches on the small set (`trainer probe --checkpoint` of its run: 5/27, 2/17, 7/29, 9/11,
-/// 1/7, 7/7, no false stops), so that one case changing between burn and tract does not fail it.
+/// reaches on the small set (`trainer probe --checkpoint` of its run: 10/27, 4/17, 7/29, 9/11,
+/// 1/7, 7/7; one false stop, in the 16 lane-ending negatives, where the full set has 2 of 48),
+/// so that one case changing between burn and tract does not fail it.
 const MINIMA: [(Family, f64, f64); 6] = [
-    (Family::StoppedVehicle, 0.10, 0.05),
-    (Family::BrakingLead, 0.05, 0.05),
-    (Family::Pedestrian, 0.12, 0.05),
-    (Family::ParkedCar, 0.5, 0.05),
+    (Family::StoppedVehicle, 0.3, 0.05),
+    (Family::BrakingLead, 0.15, 0.05),
+    (Family::Pedestrian, 0.17, 0.05),
+    (Family::ParkedCar, 0.7, 0.05),
     (Family::CrossingTraffic, 0.0, 0.05),
-    (Family::LaneEnd, 0.7, 0.05),
+    (Family::LaneEnd, 0.85, 0.07),
 ];
 
 /// The same with `"select": "score"` over 16 candidates at temperature 1.5, a little below what
