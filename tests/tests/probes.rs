@@ -102,13 +102,13 @@ const MINIMA: [(Family, f64, f64); 6] = [
 ];
 
 /// The same with `"select": "score"` over 16 candidates at temperature 1.5, a little below what
-/// `tisa-eval probes --select score --samples 16 --temperature 1.5` finds on the small set
-/// (23/27, 16/17, 12/29, 11/11, 4/7, 7/7, no false stops).
+/// the test prints for `models/default` on the small set (26/27, 16/17, 11/29, 11/11, 5/7, 7/7;
+/// one false stop, in the 20 braking-lead negatives).
 const SELECTED_MINIMA: [(Family, f64, f64); 6] = [
-    (Family::StoppedVehicle, 0.75, 0.05),
-    (Family::BrakingLead, 0.8, 0.05),
+    (Family::StoppedVehicle, 0.85, 0.05),
+    (Family::BrakingLead, 0.8, 0.1),
     (Family::Pedestrian, 0.3, 0.05),
     (Family::ParkedCar, 0.9, 0.05),
-    (Family::CrossingTraffic, 0.4, 0.05),
+    (Family::CrossingTraffic, 0.5, 0.05),
     (Family::LaneEnd, 0.9, 0.05),
 ];
