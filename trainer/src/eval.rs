@@ -18,7 +18,7 @@ use std::time::Instant;
 use tisa_core::example::Example;
 use tisa_core::Pose2;
 use tisa_runtime::{Candidate, PlanError};
-use tisa_scenes::{PdmResult, PdmScorer, PdmSummary};
+use tisa_scenes::{PdmResult, PdmScorer, PdmSummary, SceneTag};
 
 #[derive(Debug, thiserror::Error)]
 pub enum EvalError {
@@ -88,6 +88,9 @@ pub struct EvalReport {
     /// PDM score of the greedy plans (means over the scenes, as NAVSIM averages them); `None`
     /// when the source holds no scenes to score against.
     pub pdm: Option<PdmSummary>,
+    /// The same PDM means over the scenes of each scene tag (tags the split has; a scene with
+    /// several tags counts in each), and over the untagged scenes: where a model fails.
+    pub pdm_by_tag: Vec<(String, PdmSummary)>,
     /// The detection head's AP and box errors (`None` for a model without the head).
     pub detection: Option<DetectionSummary>,
     pub plans_per_s: f64,
@@ -119,6 +122,18 @@ impl EvalReport {
                 "| NC | {:.3} |\n| DAC | {:.3} |\n| TTC | {:.3} |\n| C | {:.3} |\n| EP | {:.3} |\n| PDMS | {:.3} |\n",
                 p.nc, p.dac, p.ttc, p.c, p.ep, p.pdms
             ));
+        }
+        if !self.pdm_by_tag.is_empty() {
+            s.push_str(
+                "\n| scene tag | scenes | NC | DAC | TTC | EP | PDMS |\n| --- | --- | --- | --- | --- | --- | --- |\n",
+            );
+            for (tag, p) in &self.pdm_by_tag {
+                s.push_str(&format!(
+                    "| {tag} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} |\n",
+                    p.scenes, p.nc, p.dac, p.ttc, p.ep, p.pdms
+                ));
+            }
+            s.push('\n');
         }
         if let Some(d) = &self.detection {
             let ap: Vec<String> = d
@@ -185,6 +200,7 @@ pub fn evaluate_model(
     let mut plan_time = 0.0;
     let scorer = PdmScorer::default();
     let mut pdm: Vec<PdmResult> = Vec::new();
+    let mut pdm_tags: Vec<Vec<SceneTag>> = Vec::new();
     let mut detection = model.det_head.as_ref().map(|_| ApAccumulator::new());
     let mut start = 0;
     while start < n {
@@ -212,6 +228,7 @@ pub fn evaluate_model(
                         message: e.to_string(),
                     })?;
                 pdm.push(result);
+                pdm_tags.push(scene.tags.clone());
             }
             let d = displacements(plan, &ex.gt_future);
             sums.scenes += 1;
@@ -255,9 +272,35 @@ pub fn evaluate_model(
         ce: sums.ce_sum / sums.tokens.max(1) as f64,
         token_accuracy: sums.correct as f64 / sums.tokens.max(1) as f64,
         pdm: (!pdm.is_empty()).then(|| PdmSummary::of(&pdm)),
+        pdm_by_tag: by_tag(&pdm, &pdm_tags),
         detection: detection.map(|acc| acc.summary()),
         plans_per_s: sums.scenes as f64 / plan_time.max(1e-9),
     })
+}
+
+/// [`PdmSummary`] of the results of each tag present, then of the untagged ones.
+fn by_tag(results: &[PdmResult], tags: &[Vec<SceneTag>]) -> Vec<(String, PdmSummary)> {
+    let of = |keep: &dyn Fn(&[SceneTag]) -> bool| -> Vec<PdmResult> {
+        results
+            .iter()
+            .zip(tags)
+            .filter(|(_, t)| keep(t))
+            .map(|(r, _)| *r)
+            .collect()
+    };
+    let mut out: Vec<(String, PdmSummary)> = SceneTag::ALL
+        .iter()
+        .map(|&tag| (tag.name().to_string(), of(&|t| t.contains(&tag))))
+        .chain(std::iter::once(("(untagged)".to_string(), of(&|t| t.is_empty()))))
+        .filter(|(_, r)| !r.is_empty())
+        .map(|(name, r)| (name, PdmSummary::of(&r)))
+        .collect();
+    // A split without tags (a v3 store, or scenes from elsewhere) has only the untagged row,
+    // which is the whole table again.
+    if out.len() == 1 {
+        out.clear();
+    }
+    out
 }
 
 fn write_picture(
@@ -340,4 +383,44 @@ fn teacher_forced(
     sums.correct += losses.correct.into_scalar::<i64>();
     sums.tokens += host.size * host.steps;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn result(pdms: f64) -> PdmResult {
+        PdmResult {
+            nc: 1.0,
+            dac: 1.0,
+            ttc: 1.0,
+            ep: pdms,
+            comfort: 1.0,
+            pdms,
+            progress: 0.0,
+            reference_progress: 0.0,
+            collision_time: None,
+            ttc_time: None,
+            comfort_checks: [true; 6],
+        }
+    }
+
+    #[test]
+    fn each_tag_averages_its_own_scenes_and_the_untagged_come_last() {
+        let results = [result(1.0), result(0.5), result(0.0)];
+        let tags = [
+            vec![SceneTag::StoppedLead, SceneTag::Cyclist],
+            vec![SceneTag::StoppedLead],
+            vec![],
+        ];
+        let table = by_tag(&results, &tags);
+        let names: Vec<&str> = table.iter().map(|(n, _)| n.as_str()).collect();
+        assert_eq!(names, ["cyclist", "stopped_lead", "(untagged)"]);
+        assert_eq!(table[0].1.scenes, 1);
+        assert_eq!(table[1].1.scenes, 2);
+        assert!((table[1].1.pdms - 0.75).abs() < 1e-12);
+        assert_eq!(table[2].1.pdms, 0.0);
+        // Without any tag the breakdown would only repeat the whole table.
+        assert!(by_tag(&results, &[vec![], vec![], vec![]]).is_empty());
+    }
 }
