@@ -9,6 +9,7 @@ use crate::batch::Batch;
 use crate::cross_entropy::cross_entropy_sum;
 use crate::model::TisaPlanner;
 use crate::set_loss::{set_loss, SetLossNorm, SetLossWeights};
+use burn::module::{Module, ModuleVisitor, Param};
 use burn::tensor::{Int, Tensor};
 use tisa_core::actions::JOINT_ACTIONS;
 
@@ -43,7 +44,37 @@ pub struct Losses {
     pub correct: Tensor<1, Int>,
 }
 
+/// Sums the parameters it visits, each times zero.
+#[derive(Default)]
+struct ZeroSum(Option<Tensor<1>>);
+
+impl ModuleVisitor for ZeroSum {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        let term = param.val().sum().mul_scalar(0.0);
+        self.0 = Some(match self.0.take() {
+            Some(sum) => sum + term,
+            None => term,
+        });
+    }
+}
+
 impl TisaPlanner {
+    /// Zero times the parameters the loss does not reach (a status-only model's BEV backbone and
+    /// projection), so that they join the backward pass. burn's autodiff keeps a graph for every
+    /// tracked tensor that no backward pass visits and scans them all after each backward: left
+    /// out, the forks' copies of these parameters pile up, and an `ego-mlp` step grew from 0.06 s
+    /// to over 1 s within 1,400 steps. The term adds exactly 0 to the loss and to every gradient
+    /// the loss has.
+    fn unreached_parameters_term(&self) -> Option<Tensor<1>> {
+        if !self.config().status_only {
+            return None;
+        }
+        let mut zero = ZeroSum::default();
+        self.bev_backbone.visit(&mut zero);
+        self.bev_proj.visit(&mut zero);
+        zero.0
+    }
+
     /// Teacher-forced forward pass and losses of `batch` (or of one thread's share of it).
     pub fn forward_train(&self, batch: &Batch, norm: LossNorm, weights: AuxWeights) -> Losses {
         let (enc, features) = self.encode_with_features(batch.bev.clone(), batch.status.clone(), batch.camera.clone());
@@ -84,6 +115,9 @@ impl TisaPlanner {
         if let Some(d) = &det {
             total = total + d.total.clone().mul_scalar(weights.det);
         }
+        if let Some(zero) = self.unreached_parameters_term() {
+            total = total + zero;
+        }
         Losses {
             total,
             ce,
@@ -91,5 +125,52 @@ impl TisaPlanner {
             det,
             correct,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::batch::HostBatch;
+    use crate::config::Preset;
+    use crate::set_loss::SetLossWeights;
+    use burn::optim::GradientsParams;
+    use burn::tensor::Device;
+
+    /// The losses of a status-only `tiny` model on synthetic examples, and the gradients.
+    fn status_only_gradients() -> (TisaPlanner, Losses, GradientsParams) {
+        let mut cfg = Preset::builtin("tiny").unwrap().model;
+        cfg.status_only = true;
+        cfg.map_segmentation = false;
+        let device = Device::flex().autodiff();
+        let model = TisaPlanner::new(&cfg, &device, 5).unwrap();
+        let examples = crate::synthetic::examples(&cfg, 3, 4);
+        let refs: Vec<_> = examples.iter().collect();
+        let host = HostBatch::from_examples(&refs, &cfg).unwrap();
+        let norm = LossNorm {
+            tokens: (host.size * host.steps) as f64,
+            seg_cells: host.seg_cells(),
+            det: host.det_norm(0, &SetLossWeights::DETR),
+        };
+        let losses = model.forward_train(&host.to_device(0..host.size, &device), norm, AuxWeights::default());
+        let grads = GradientsParams::from_grads(losses.total.backward(), &model);
+        (model, losses, grads)
+    }
+
+    #[test]
+    fn a_status_only_backward_reaches_the_unused_backbone_with_zero_gradients() {
+        let (model, losses, grads) = status_only_gradients();
+        // The total is the action CE exactly: the term only adds zeros.
+        let total: f32 = losses.total.clone().into_scalar();
+        let ce: f32 = losses.ce.clone().into_scalar();
+        assert_eq!(total.to_bits(), ce.to_bits());
+        let proj = grads
+            .get::<4>(model.bev_proj.weight.id)
+            .expect("the BEV projection joins the backward pass");
+        assert!(proj.into_data().try_to_vec::<f32>().unwrap().iter().all(|&g| g == 0.0));
+        let stem = grads
+            .get::<4>(model.bev_backbone.stem.conv.weight.id)
+            .expect("so does the backbone");
+        assert!(stem.into_data().try_to_vec::<f32>().unwrap().iter().all(|&g| g == 0.0));
     }
 }
