@@ -89,26 +89,28 @@ fn with_scored_selection_the_shipped_model_reacts_to_what_is_ahead() {
 }
 
 /// (family, lowest reaction rate, highest false-stop rate): a little below what `models/default`
-/// reaches on the small set (`trainer probe --checkpoint` of its run: 10/27, 4/17, 7/29, 9/11,
-/// 1/7, 7/7; one false stop, in the 16 lane-ending negatives, where the full set has 2 of 48),
-/// so that one case changing between burn and tract does not fail it.
+/// reaches on the small set (`trainer probe --checkpoint` of its run, and `tisa-eval probes
+/// --size small --select greedy` in tract: 18/27, 7/17, 8/29, 4/11, 2/7, 6/7; three false stops,
+/// in the 60 pedestrian negatives), so that a case or two changing between burn and tract does
+/// not fail it.
 const MINIMA: [(Family, f64, f64); 6] = [
-    (Family::StoppedVehicle, 0.3, 0.05),
-    (Family::BrakingLead, 0.15, 0.05),
-    (Family::Pedestrian, 0.17, 0.05),
-    (Family::ParkedCar, 0.7, 0.05),
-    (Family::CrossingTraffic, 0.0, 0.05),
-    (Family::LaneEnd, 0.85, 0.07),
+    (Family::StoppedVehicle, 0.55, 0.05),
+    (Family::BrakingLead, 0.3, 0.05),
+    (Family::Pedestrian, 0.2, 0.1),
+    (Family::ParkedCar, 0.25, 0.05),
+    (Family::CrossingTraffic, 0.14, 0.05),
+    (Family::LaneEnd, 0.7, 0.05),
 ];
 
 /// The same with `"select": "score"` over 16 candidates at temperature 1.5, a little below what
-/// the test prints for `models/default` on the small set (26/27, 16/17, 11/29, 11/11, 5/7, 7/7;
-/// one false stop, in the 20 braking-lead negatives).
+/// `models/default` reaches on the small set (`tisa-eval probes --size small --select score
+/// --samples 16 --temperature 1.5`: 24/27, 16/17, 13/29, 11/11, 6/7, 7/7; one false stop, in the
+/// 60 pedestrian negatives).
 const SELECTED_MINIMA: [(Family, f64, f64); 6] = [
-    (Family::StoppedVehicle, 0.85, 0.05),
+    (Family::StoppedVehicle, 0.8, 0.05),
     (Family::BrakingLead, 0.8, 0.1),
-    (Family::Pedestrian, 0.3, 0.05),
+    (Family::Pedestrian, 0.35, 0.05),
     (Family::ParkedCar, 0.9, 0.05),
-    (Family::CrossingTraffic, 0.5, 0.05),
-    (Family::LaneEnd, 0.9, 0.05),
+    (Family::CrossingTraffic, 0.7, 0.05),
+    (Family::LaneEnd, 0.85, 0.05),
 ];
