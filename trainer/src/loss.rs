@@ -133,12 +133,11 @@ mod tests {
     use super::*;
     use crate::batch::HostBatch;
     use crate::config::Preset;
-    use crate::set_loss::SetLossWeights;
     use burn::optim::GradientsParams;
     use burn::tensor::Device;
 
-    /// The losses of a status-only `tiny` model on synthetic examples, and the gradients.
-    fn status_only_gradients() -> (TisaPlanner, Losses, GradientsParams) {
+    #[test]
+    fn a_status_only_backward_reaches_the_unused_backbone_with_zero_gradients() {
         let mut cfg = Preset::builtin("tiny").unwrap().model;
         cfg.status_only = true;
         cfg.map_segmentation = false;
@@ -147,23 +146,18 @@ mod tests {
         let examples = crate::synthetic::examples(&cfg, 3, 4);
         let refs: Vec<_> = examples.iter().collect();
         let host = HostBatch::from_examples(&refs, &cfg).unwrap();
+        // Unnormalised sums: the normaliser does not matter here.
         let norm = LossNorm {
-            tokens: (host.size * host.steps) as f64,
-            seg_cells: host.seg_cells(),
-            det: host.det_norm(0, &SetLossWeights::DETR),
+            tokens: 1.0,
+            seg_cells: 1.0,
+            det: Default::default(),
         };
         let losses = model.forward_train(&host.to_device(0..host.size, &device), norm, AuxWeights::default());
-        let grads = GradientsParams::from_grads(losses.total.backward(), &model);
-        (model, losses, grads)
-    }
-
-    #[test]
-    fn a_status_only_backward_reaches_the_unused_backbone_with_zero_gradients() {
-        let (model, losses, grads) = status_only_gradients();
         // The total is the action CE exactly: the term only adds zeros.
         let total: f32 = losses.total.clone().into_scalar();
         let ce: f32 = losses.ce.clone().into_scalar();
         assert_eq!(total.to_bits(), ce.to_bits());
+        let grads = GradientsParams::from_grads(losses.total.backward(), &model);
         let proj = grads
             .get::<4>(model.bev_proj.weight.id)
             .expect("the BEV projection joins the backward pass");
