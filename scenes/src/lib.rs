@@ -1,34 +1,29 @@
 //! `tisa-scenes`: the synthetic NAVSIM-like world of the TISA toolkit.
 //!
-//! Scenes ([`scene::Scene`]) are generated from a seed ([`generate()`]), stored in checksummed
-//! shards ([`shard`]), and turned into training examples with simulated sensors
-//! ([`example::build_example`]).
+//! Scenes ([`scene::Scene`]) are generated from a seed ([`generate()`], [`world`]), stored in
+//! checksummed shards ([`store::shard`]), turned into training examples with simulated sensors
+//! ([`sensors::example::build_example`]) and scored as NAVSIM scores a plan ([`pdm`]). The
+//! closed-loop simulator and the reaction probes build on all four.
 
-pub mod baselines;
-pub mod camera;
+// The layers, each a folder: the world, the sensors, the stores, the scorer.
+pub mod pdm;
+pub mod sensors;
+pub mod store;
+pub mod world;
+
 pub mod closed_loop;
-pub mod codec;
-pub mod curate;
 pub mod error;
-pub mod example;
-pub mod forecast;
-pub mod generate;
 pub mod geometry;
 pub mod integer;
-pub mod layouts;
-pub mod lidar;
-pub mod pdm_closed;
-pub mod pdm_score;
 pub mod picture;
 pub mod probe;
-pub mod raster;
-pub mod savgol;
 pub mod scene;
-pub mod score;
-pub mod select;
-pub mod shard;
-pub mod stats;
-pub mod traffic;
+
+// The modules of the layers by their own names, as the rest of the workspace uses them.
+pub use pdm::{baselines, forecast, pdm_closed, pdm_score, savgol, score, select};
+pub use sensors::{camera, example, lidar, raster};
+pub use store::{codec, curate, shard, stats};
+pub use world::{generate, layouts, traffic};
 
 pub use error::SceneError;
 pub use example::{build_example, ExampleConfig};

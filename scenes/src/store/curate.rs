@@ -1,6 +1,8 @@
 //! NAVSIM-style curation of a split: the scenes that constant velocity already solves
 //! (PDMS ≥ 0.8) are dropped, and so are those the expert fails (PDMS < 0.8), so that what
 //! remains needs a planner that looks at its surroundings and is solvable by the log.
+//! A rule may also keep only the scenes of some tags (the reaction scenes, for targeted
+//! preference data).
 
 use crate::baselines::{constant_velocity, expert};
 use crate::error::SceneError;
@@ -12,7 +14,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 /// The thresholds (NAVSIM's navtest: 0.8 both).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct CurationRule {
     /// Scenes where constant velocity scores at least this are dropped as easy.
     pub max_constant_velocity: f64,
@@ -21,6 +23,9 @@ pub struct CurationRule {
     /// Stop once this many scenes are kept (the first ones, in the source's order).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub max_kept: Option<usize>,
+    /// When not empty, only scenes carrying at least one of these tags can be kept.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub tags: Vec<SceneTag>,
 }
 
 impl Default for CurationRule {
@@ -29,6 +34,7 @@ impl Default for CurationRule {
             max_constant_velocity: 0.8,
             min_expert: 0.8,
             max_kept: None,
+            tags: Vec::new(),
         }
     }
 }
@@ -42,6 +48,8 @@ pub enum Verdict {
     ConstantVelocitySolves,
     /// The expert scores < the rule's minimum.
     ExpertFails,
+    /// The scene carries none of the rule's tags (it is not scored).
+    Untagged,
 }
 
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -52,6 +60,8 @@ pub struct CurationReport {
     pub kept: usize,
     pub dropped_constant_velocity_solves: usize,
     pub dropped_expert_fails: usize,
+    #[serde(skip_serializing_if = "is_zero")]
+    pub dropped_untagged: usize,
     /// Scenes carrying each tag, and how many of them were kept.
     pub tags: BTreeMap<String, (usize, usize)>,
     /// Mean PDMS of constant velocity and of the expert on the kept scenes.
@@ -60,12 +70,20 @@ pub struct CurationReport {
     pub files: Vec<PathBuf>,
 }
 
-/// The verdict on one scene, and the two scores it rests on (constant velocity, expert).
+fn is_zero(n: &usize) -> bool {
+    *n == 0
+}
+
+/// The verdict on one scene, and the two scores it rests on (constant velocity, expert; both
+/// NaN for a scene the rule's tags drop unscored).
 pub fn judge(
     scene: &crate::scene::Scene,
     scorer: &PdmScorer,
     rule: &CurationRule,
 ) -> Result<(Verdict, f64, f64), SceneError> {
+    if !rule.tags.is_empty() && !scene.tags.iter().any(|t| rule.tags.contains(t)) {
+        return Ok((Verdict::Untagged, f64::NAN, f64::NAN));
+    }
     let prepared = scorer.prepare(scene)?;
     let horizon = scorer.config.horizon;
     let cv = prepared.score(&constant_velocity(scene, horizon))?.pdms;
@@ -106,11 +124,12 @@ pub fn curate(
     let header = source.shards()[0].header;
     let mut report = CurationReport {
         source: source.dir().to_path_buf(),
-        rule: *rule,
+        rule: rule.clone(),
         scenes: source.len(),
         kept: 0,
         dropped_constant_velocity_solves: 0,
         dropped_expert_fails: 0,
+        dropped_untagged: 0,
         tags: BTreeMap::new(),
         kept_constant_velocity_pdms: 0.0,
         kept_expert_pdms: 0.0,
@@ -147,6 +166,7 @@ pub fn curate(
             match verdict {
                 Verdict::ConstantVelocitySolves => report.dropped_constant_velocity_solves += 1,
                 Verdict::ExpertFails => report.dropped_expert_fails += 1,
+                Verdict::Untagged => report.dropped_untagged += 1,
                 Verdict::Kept => {
                     if writer
                         .as_ref()
@@ -204,6 +224,15 @@ impl CurationReport {
             self.dropped_expert_fails,
             pct(self.dropped_expert_fails)
         );
+        if self.dropped_untagged > 0 {
+            let tags: Vec<&str> = self.rule.tags.iter().map(|t| t.name()).collect();
+            s.push_str(&format!(
+                "{} scenes ({:.1} %) carry none of the tags {} and were dropped unscored.\n\n",
+                self.dropped_untagged,
+                pct(self.dropped_untagged),
+                tags.join(", ")
+            ));
+        }
         s.push_str("| tag | scenes | kept |\n| --- | --- | --- |\n");
         for (tag, (n, kept)) in &self.tags {
             s.push_str(&format!("| {tag} | {n} | {kept} |\n"));
@@ -272,5 +301,42 @@ mod tests {
                 .collect()
         };
         assert_eq!(ids("first"), ids("all")[..3]);
+    }
+
+    #[test]
+    fn a_tag_rule_keeps_exactly_the_kept_scenes_of_those_tags() {
+        let dir = tempfile::tempdir().unwrap();
+        let src = dir.path().join("src");
+        generate_shards(&src, Split::Train, 80, 2, &crate::GenConfig::default(), &|_| {}).unwrap();
+        let ds = Dataset::open(&src).unwrap();
+        let all = curate(&ds, &dir.path().join("all"), &CurationRule::default(), &|_| {}).unwrap();
+        let tags = vec![SceneTag::StoppedLead, SceneTag::BrakingLead];
+        let rule = CurationRule {
+            tags: tags.clone(),
+            ..CurationRule::default()
+        };
+        let tagged = curate(&ds, &dir.path().join("tagged"), &rule, &|_| {}).unwrap();
+        let scenes = |p: &str| -> Vec<crate::scene::Scene> {
+            Dataset::open(dir.path().join(p))
+                .map(|d| d.iter().map(|s| s.unwrap()).collect())
+                .unwrap_or_default()
+        };
+        let expected: Vec<u64> = scenes("all")
+            .iter()
+            .filter(|s| s.tags.iter().any(|t| tags.contains(t)))
+            .map(|s| s.id)
+            .collect();
+        assert!(!expected.is_empty() && expected.len() < all.kept, "{all:?}");
+        let got: Vec<u64> = scenes("tagged").iter().map(|s| s.id).collect();
+        assert_eq!(got, expected);
+        assert_eq!(
+            tagged.kept
+                + tagged.dropped_constant_velocity_solves
+                + tagged.dropped_expert_fails
+                + tagged.dropped_untagged,
+            80
+        );
+        assert!(tagged.dropped_untagged > 0);
+        assert!(tagged.table().contains("stopped_lead, braking_lead"));
     }
 }
