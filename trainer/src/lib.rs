@@ -14,6 +14,7 @@ pub mod dpo;
 pub mod eval;
 pub mod host_tensor;
 pub mod infer;
+pub mod likelihood;
 pub mod loss;
 pub mod metrics;
 pub mod model;

@@ -1,7 +1,7 @@
 //! `trainer`: imitation training, evaluation, preference data and DPO of the TISA planner.
 
 use anyhow::{bail, Context, Result};
-use clap::{Parser, Subcommand};
+use clap::{Args, Parser, Subcommand};
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -30,192 +30,226 @@ struct Cli {
 #[derive(Subcommand)]
 enum Cmd {
     /// Imitation training; resumes from the run's last checkpoint by itself.
-    Train {
-        /// tiny, small, paper, ego-mlp, or the path of a preset JSON file.
-        #[arg(long)]
-        preset: String,
-        /// A `scenes generate` output directory (the train split).
-        #[arg(long)]
-        data: PathBuf,
-        /// The run directory (created; resumed when it has a checkpoint).
-        #[arg(long)]
-        out: PathBuf,
-        /// Total optimiser steps of the run (default: the preset's).
-        #[arg(long)]
-        steps: Option<usize>,
-        /// Compute threads (default: the preset's).
-        #[arg(long)]
-        threads: Option<usize>,
-        /// Print one JSON object as the last line.
-        #[arg(long)]
-        json: bool,
-    },
+    Train(TrainArgs),
     /// Measures how fast examples are rendered from a scenes directory (one thread).
-    DataRate {
-        #[arg(long)]
-        preset: String,
-        #[arg(long)]
-        data: PathBuf,
-        #[arg(long, default_value_t = 100)]
-        count: usize,
-    },
+    DataRate(DataRateArgs),
     /// Closed-form evaluation of a run's latest checkpoint on a scenes split.
-    Eval {
-        #[arg(long)]
-        checkpoint: PathBuf,
-        #[arg(long)]
-        data: PathBuf,
-        /// The split the data directory must hold.
-        #[arg(long, default_value = "test")]
-        split: String,
-        /// Evaluate only the first N scenes.
-        #[arg(long)]
-        limit: Option<usize>,
-        /// Scenes per forward pass.
-        #[arg(long, default_value_t = 32)]
-        batch: usize,
-        /// Write plan-vs-GT pictures of the first scenes here.
-        #[arg(long)]
-        pictures: Option<PathBuf>,
-        /// How many scenes get a picture.
-        #[arg(long, default_value_t = 8)]
-        picture_count: usize,
-        #[arg(long)]
-        json: bool,
-    },
+    Eval(EvalArgs),
     /// Preference data for DPO: sample candidates from a run's latest checkpoint for each scene,
     /// score each with every PDM sub-metric, store them (resumes an interrupted run).
-    Prefs {
-        /// The imitation run to sample from (it becomes the DPO reference policy).
-        #[arg(long)]
-        checkpoint: PathBuf,
-        /// A `scenes generate` directory (the train split).
-        #[arg(long)]
-        data: PathBuf,
-        /// The preference directory to write.
-        #[arg(long)]
-        out: PathBuf,
-        /// Candidates per scene (paper: 128).
-        #[arg(long, default_value_t = 128)]
-        samples: usize,
-        #[arg(long, default_value_t = 1.0)]
-        temperature: f32,
-        /// Sample from the k most likely actions only (0: all 8192).
-        #[arg(long, default_value_t = 0)]
-        top_k: usize,
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Use only the first N scenes.
-        #[arg(long)]
-        limit: Option<usize>,
-        /// Scenes sampled at once, one per thread.
-        #[arg(long, default_value_t = 2)]
-        threads: usize,
-        /// Also store the greedy plan (first), so that it can be a winner or a loser.
-        #[arg(long)]
-        include_greedy: bool,
-        #[arg(long)]
-        json: bool,
-    },
+    Prefs(PrefsArgs),
     /// Multi-objective DPO (paper Eq. 3) from an imitation run on stored preferences; resumes
     /// from the run's last checkpoint by itself.
-    Dpo {
-        /// The imitation run: the initial policy and the frozen reference.
-        #[arg(long)]
-        from: PathBuf,
-        /// A `trainer prefs` directory sampled from that run.
-        #[arg(long)]
-        prefs: PathBuf,
-        /// The scenes the preferences index (the `--data` given to `trainer prefs`; default: the
-        /// directory recorded in the preferences).
-        #[arg(long)]
-        data: Option<PathBuf>,
-        /// The DPO run directory.
-        #[arg(long)]
-        out: PathBuf,
-        /// The naive baseline: one best-vs-worst pair per scene.
-        #[arg(long)]
-        naive: bool,
-        /// A DPO config JSON file (default: the paper's settings, see `DpoConfig`).
-        #[arg(long)]
-        config: Option<PathBuf>,
-        #[arg(long)]
-        steps: Option<usize>,
-        #[arg(long)]
-        beta: Option<f64>,
-        /// Validation scenes for the PDMS curve (a val split directory).
-        #[arg(long)]
-        val_data: Option<PathBuf>,
-        #[arg(long)]
-        json: bool,
-    },
+    Dpo(DpoArgs),
     /// The paper's Fig. 3: validation PDMS and DPO loss vs iteration of named DPO runs.
-    DpoCurves {
-        /// NAME=RUN_DIR, repeated (e.g. multi-pair=runs/dpo naive=runs/dpo-naive).
-        #[arg(long = "run", required = true)]
-        runs: Vec<String>,
-        /// Writes dpo-val-pdms.png and dpo-loss.png here.
-        #[arg(long)]
-        out: PathBuf,
-    },
+    DpoCurves(DpoCurvesArgs),
     /// A picture of what the policy considers in one scene: N sampled plans coloured by PDMS
     /// (red 0 → green 1) beneath the greedy plan (cyan), over the BEV scene.
-    Candidates {
-        #[arg(long)]
-        checkpoint: PathBuf,
-        #[arg(long)]
-        data: PathBuf,
-        #[arg(long, default_value_t = 0)]
-        index: usize,
-        #[arg(long, default_value_t = 128)]
-        samples: usize,
-        #[arg(long, default_value_t = 1.0)]
-        temperature: f32,
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// The PNG to write.
-        #[arg(long)]
-        out: PathBuf,
-    },
+    Candidates(CandidatesArgs),
     /// Is the TISA token used? Evaluates the latest checkpoint as trained and with TISA's
     /// attended term removed (Ego_{t+k} = p_k) on the same scenes.
-    ProbeTisa {
-        #[arg(long)]
-        checkpoint: PathBuf,
-        #[arg(long)]
-        data: PathBuf,
-        #[arg(long)]
-        limit: Option<usize>,
-        #[arg(long)]
-        json: bool,
-    },
+    ProbeTisa(ProbeTisaArgs),
     /// Reaction probes (stopped car, braking lead, pedestrian, parked car, crossing traffic,
     /// lane end), each with and without the thing: reaction rate, false stops, how far the
     /// plan moves when the thing is removed.
-    Probe {
-        #[arg(long)]
-        checkpoint: PathBuf,
-        /// The full set (the report's); by default the small one the tests run.
-        #[arg(long)]
-        full: bool,
-        /// Write every case's result as JSON here.
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Draw decisive cases (failures first, up to 3 per family) into this folder: the plan
-        /// with the thing in cyan, without it in magenta.
-        #[arg(long)]
-        pictures: Option<PathBuf>,
-        /// Print the report as one JSON object as the last line.
-        #[arg(long)]
-        json: bool,
-    },
+    Probe(ProbeArgs),
     /// What a preference directory holds and which pairs it gives.
-    PrefsStats {
-        #[arg(long)]
-        prefs: PathBuf,
-        #[arg(long)]
-        json: bool,
-    },
+    PrefsStats(PrefsStatsArgs),
+}
+
+#[derive(Args)]
+struct TrainArgs {
+    /// tiny, small, paper, ego-mlp, or the path of a preset JSON file.
+    #[arg(long)]
+    preset: String,
+    /// A `scenes generate` output directory (the train split).
+    #[arg(long)]
+    data: PathBuf,
+    /// The run directory (created; resumed when it has a checkpoint).
+    #[arg(long)]
+    out: PathBuf,
+    /// Total optimiser steps of the run (default: the preset's).
+    #[arg(long)]
+    steps: Option<usize>,
+    /// Compute threads (default: the preset's).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Print one JSON object as the last line.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Args)]
+struct DataRateArgs {
+    #[arg(long)]
+    preset: String,
+    #[arg(long)]
+    data: PathBuf,
+    #[arg(long, default_value_t = 100)]
+    count: usize,
+}
+
+#[derive(Args)]
+struct EvalArgs {
+    #[arg(long)]
+    checkpoint: PathBuf,
+    #[arg(long)]
+    data: PathBuf,
+    /// The split the data directory must hold.
+    #[arg(long, default_value = "test")]
+    split: String,
+    /// Evaluate only the first N scenes.
+    #[arg(long)]
+    limit: Option<usize>,
+    /// Scenes per forward pass.
+    #[arg(long, default_value_t = 32)]
+    batch: usize,
+    /// Write plan-vs-GT pictures of the first scenes here.
+    #[arg(long)]
+    pictures: Option<PathBuf>,
+    /// How many scenes get a picture.
+    #[arg(long, default_value_t = 8)]
+    picture_count: usize,
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Args)]
+struct PrefsArgs {
+    /// The imitation run to sample from (it becomes the DPO reference policy).
+    #[arg(long)]
+    checkpoint: PathBuf,
+    /// A `scenes generate` directory (the train split).
+    #[arg(long)]
+    data: PathBuf,
+    /// The preference directory to write.
+    #[arg(long)]
+    out: PathBuf,
+    /// Candidates per scene (paper: 128).
+    #[arg(long, default_value_t = 128)]
+    samples: usize,
+    #[arg(long, default_value_t = 1.0)]
+    temperature: f32,
+    /// Sample from the k most likely actions only (0: all 8192).
+    #[arg(long, default_value_t = 0)]
+    top_k: usize,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Use only the first N scenes.
+    #[arg(long)]
+    limit: Option<usize>,
+    /// Scenes sampled at once, one per thread.
+    #[arg(long, default_value_t = 2)]
+    threads: usize,
+    /// Also store the greedy plan (first), so that it can be a winner or a loser.
+    #[arg(long)]
+    include_greedy: bool,
+    /// Also store the expert's plan (its action labels, after the greedy plan), so that a
+    /// reaction the policy never samples can still be a winner.
+    #[arg(long)]
+    include_expert: bool,
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Args)]
+struct DpoArgs {
+    /// The imitation run: the initial policy and the frozen reference.
+    #[arg(long)]
+    from: PathBuf,
+    /// A `trainer prefs` directory sampled from that run.
+    #[arg(long)]
+    prefs: PathBuf,
+    /// The scenes the preferences index (the `--data` given to `trainer prefs`; default: the
+    /// directory recorded in the preferences).
+    #[arg(long)]
+    data: Option<PathBuf>,
+    /// The DPO run directory.
+    #[arg(long)]
+    out: PathBuf,
+    /// The naive baseline: one best-vs-worst pair per scene.
+    #[arg(long)]
+    naive: bool,
+    /// A DPO config JSON file (default: the paper's settings, see `DpoConfig`).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    #[arg(long)]
+    steps: Option<usize>,
+    #[arg(long)]
+    beta: Option<f64>,
+    /// Validation scenes for the PDMS curve (a val split directory).
+    #[arg(long)]
+    val_data: Option<PathBuf>,
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Args)]
+struct DpoCurvesArgs {
+    /// NAME=RUN_DIR, repeated (e.g. multi-pair=runs/dpo naive=runs/dpo-naive).
+    #[arg(long = "run", required = true)]
+    runs: Vec<String>,
+    /// Writes dpo-val-pdms.png and dpo-loss.png here.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+#[derive(Args)]
+struct CandidatesArgs {
+    #[arg(long)]
+    checkpoint: PathBuf,
+    #[arg(long)]
+    data: PathBuf,
+    #[arg(long, default_value_t = 0)]
+    index: usize,
+    #[arg(long, default_value_t = 128)]
+    samples: usize,
+    #[arg(long, default_value_t = 1.0)]
+    temperature: f32,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// The PNG to write.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+#[derive(Args)]
+struct ProbeTisaArgs {
+    #[arg(long)]
+    checkpoint: PathBuf,
+    #[arg(long)]
+    data: PathBuf,
+    #[arg(long)]
+    limit: Option<usize>,
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Args)]
+struct ProbeArgs {
+    #[arg(long)]
+    checkpoint: PathBuf,
+    /// The full set (the report's); by default the small one the tests run.
+    #[arg(long)]
+    full: bool,
+    /// Write every case's result as JSON here.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Draw decisive cases (failures first, up to 3 per family) into this folder: the plan
+    /// with the thing in cyan, without it in magenta.
+    #[arg(long)]
+    pictures: Option<PathBuf>,
+    /// Print the report as one JSON object as the last line.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Args)]
+struct PrefsStatsArgs {
+    #[arg(long)]
+    prefs: PathBuf,
+    #[arg(long)]
+    json: bool,
 }
 
 /// The scenes in `dir` as the inputs `model` takes; with `split`, another split is refused.
@@ -235,15 +269,270 @@ fn run_and_scenes(run: &Path, dir: &Path, split: Option<&str>) -> Result<(RunCon
     Ok((config, source))
 }
 
+fn main() -> Result<()> {
+    match Cli::parse().command {
+        Cmd::Train(args) => run_train(args),
+        Cmd::DataRate(args) => run_data_rate(args),
+        Cmd::Eval(args) => run_eval(args),
+        Cmd::Prefs(args) => run_prefs(args),
+        Cmd::Candidates(args) => run_candidates(args),
+        Cmd::ProbeTisa(args) => run_probe_tisa(args),
+        Cmd::Probe(args) => run_probe(args),
+        Cmd::PrefsStats(args) => run_prefs_stats(args),
+        Cmd::Dpo(args) => run_dpo(args),
+        Cmd::DpoCurves(args) => run_dpo_curves(args),
+    }
+}
+
+/// `trainer train`.
+fn run_train(
+    TrainArgs {
+        preset,
+        data,
+        out,
+        steps,
+        threads,
+        json,
+    }: TrainArgs,
+) -> Result<()> {
+    let preset = Preset::load(&preset)?;
+    let source = open_scenes(&data, &preset.model, None)?;
+    eprintln!(
+        "training {} on {} scenes of {} ({}), run {}",
+        preset.model.preset,
+        source.len(),
+        data.display(),
+        source.dataset().split().name(),
+        out.display()
+    );
+    let opts = TrainOptions {
+        steps,
+        stop_after: None,
+        progress: std::io::stderr().is_terminal(),
+        threads,
+    };
+    let report = train(&out, &preset, &data.display().to_string(), Arc::new(source), &opts)?;
+    eprintln!(
+        "{} steps{} in {:.1} s: {:.1} samples/s, final loss {:.4}, {} examples seen, {} filtered skipped",
+        report.steps_done,
+        report
+            .resumed_from
+            .map(|s| format!(" (resumed at step {s})"))
+            .unwrap_or_default(),
+        report.elapsed_s,
+        report.samples_per_s,
+        report.final_loss,
+        report.examples_seen,
+        report.filtered_skipped
+    );
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "run": report.run_dir.display().to_string(),
+                "resumed_from": report.resumed_from,
+                "steps_done": report.steps_done,
+                "total_steps": report.total_steps,
+                "final_loss": report.final_loss,
+                "samples_per_s": report.samples_per_s,
+                "elapsed_s": report.elapsed_s,
+                "examples_seen": report.examples_seen,
+                "filtered_skipped": report.filtered_skipped,
+            })
+        );
+    }
+    Ok(())
+}
+
+/// `trainer data-rate`.
+fn run_data_rate(DataRateArgs { preset, data, count }: DataRateArgs) -> Result<()> {
+    let preset = Preset::load(&preset)?;
+    let source = open_scenes(&data, &preset.model, None)?;
+    let n = count.min(source.len());
+    let t0 = std::time::Instant::now();
+    let mut filtered = 0;
+    for i in 0..n {
+        filtered += usize::from(source.example(i)?.labels.is_filtered());
+    }
+    let dt = t0.elapsed().as_secs_f64();
+    println!(
+        "{n} examples in {dt:.2} s: {:.1} examples/s on one thread ({filtered} filtered)",
+        n as f64 / dt
+    );
+    Ok(())
+}
+
+/// `trainer eval`.
+fn run_eval(
+    EvalArgs {
+        checkpoint,
+        data,
+        split,
+        limit,
+        batch,
+        pictures,
+        picture_count,
+        json,
+    }: EvalArgs,
+) -> Result<()> {
+    let (_, source) = run_and_scenes(&checkpoint, &data, Some(&split))?;
+    let report = evaluate(
+        &checkpoint,
+        &source,
+        &EvalOptions {
+            limit,
+            batch,
+            progress: std::io::stderr().is_terminal(),
+            pictures: pictures.map(|p| (p, picture_count)),
+            imitation_metrics: true,
+        },
+    )?;
+    eprintln!("{}", report.table());
+    if json {
+        println!("{}", serde_json::to_string(&report)?);
+    }
+    Ok(())
+}
+
+/// `trainer prefs`.
+fn run_prefs(
+    PrefsArgs {
+        checkpoint,
+        data,
+        out,
+        samples,
+        temperature,
+        top_k,
+        seed,
+        limit,
+        threads,
+        include_greedy,
+        include_expert,
+        json,
+    }: PrefsArgs,
+) -> Result<()> {
+    let (_, source) = run_and_scenes(&checkpoint, &data, None)?;
+    let info = DataInfo {
+        dir: data.display().to_string(),
+        split: source.dataset().split().name().to_string(),
+        scenes: source.len(),
+    };
+    let opts = PrefsOptions {
+        samples,
+        temperature,
+        top_k,
+        seed,
+        limit,
+        threads,
+        include_greedy,
+        include_expert,
+        progress: std::io::stderr().is_terminal(),
+    };
+    let report = generate_prefs(&checkpoint, &source, info, &out, &opts)?;
+    let (_, records) = read_prefs(&out)?;
+    let summary = PrefsSummary::of(&records, &SelectConfig::default());
+    eprintln!(
+        "{} scenes ({} resumed) in {:.1} s: {:.2} scenes/s\n\n{}",
+        report.scenes,
+        report.resumed_at,
+        report.elapsed_s,
+        report.scenes_per_s,
+        summary.table()
+    );
+    std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
+    if json {
+        println!("{}", serde_json::json!({ "report": report, "summary": summary }));
+    }
+    Ok(())
+}
+
+/// `trainer candidates`.
+fn run_candidates(
+    CandidatesArgs {
+        checkpoint,
+        data,
+        index,
+        samples,
+        temperature,
+        seed,
+        out,
+    }: CandidatesArgs,
+) -> Result<()> {
+    let (config, model) = tisa_trainer::checkpoint::load_model(&checkpoint)?;
+    let source = open_scenes(&data, &config, None)?;
+    if index >= source.len() {
+        bail!("--index {index}: {} holds {} scenes", data.display(), source.len());
+    }
+    let (img, stats) = tisa_trainer::candidates::scene_candidates_figure(
+        &model,
+        &source,
+        index,
+        samples,
+        temperature,
+        seed,
+        (640, 40.0),
+    )?;
+    img.save(&out).with_context(|| format!("writing {}", out.display()))?;
+    eprintln!(
+        "scene {index}: greedy PDMS {:.3}; {} samples: best {:.3}, mean {:.3}, {:.0} % with NC = DAC = 1 → {}",
+        stats.greedy_pdms,
+        stats.samples,
+        stats.best_pdms,
+        stats.mean_pdms,
+        100.0 * stats.safe_fraction,
+        out.display()
+    );
+    Ok(())
+}
+
+/// `trainer probe-tisa`.
+fn run_probe_tisa(
+    ProbeTisaArgs {
+        checkpoint,
+        data,
+        limit,
+        json,
+    }: ProbeTisaArgs,
+) -> Result<()> {
+    let (config, model) = tisa_trainer::checkpoint::load_model(&checkpoint)?;
+    let source = open_scenes(&data, &config, None)?;
+    let opts = EvalOptions {
+        limit,
+        progress: std::io::stderr().is_terminal(),
+        ..Default::default()
+    };
+    let label = checkpoint.display().to_string();
+    let Some(probe) = tisa_trainer::probe::probe_tisa(&model, &label, 0, &source, &opts)? else {
+        bail!("{label} has no residual TISA to probe (TISA off, or the literal reading)");
+    };
+    eprintln!(
+        "as trained:\n{}\nwithout TISA's attended term:\n{}",
+        probe.with_tisa.table(),
+        probe.without_attended_term.table()
+    );
+    if json {
+        println!("{}", serde_json::to_string(&probe)?);
+    }
+    Ok(())
+}
+
 /// `trainer probe`.
-fn probe(checkpoint: &Path, full: bool, out: Option<&Path>, pictures: Option<&Path>, json: bool) -> Result<()> {
+fn run_probe(
+    ProbeArgs {
+        checkpoint,
+        full,
+        out,
+        pictures,
+        json,
+    }: ProbeArgs,
+) -> Result<()> {
     use tisa_scenes::probe::{probe_set, Size};
     use tisa_trainer::reaction_probes::{probe_model, write_pictures};
-    let (_, model) = tisa_trainer::checkpoint::load_model(checkpoint)?;
+    let (_, model) = tisa_trainer::checkpoint::load_model(&checkpoint)?;
     let cases = probe_set(if full { Size::Full } else { Size::Small });
     let start = std::time::Instant::now();
     let (report, plans) = probe_model(&model, &cases, 32)?;
-    if let Some(dir) = pictures {
+    if let Some(dir) = &pictures {
         let written = write_pictures(dir, &cases, &report, &plans, 3)?;
         eprintln!("{} pictures in {}", written.len(), dir.display());
     }
@@ -255,7 +544,7 @@ fn probe(checkpoint: &Path, full: bool, out: Option<&Path>, pictures: Option<&Pa
         start.elapsed().as_secs_f64(),
         report.table()
     );
-    if let Some(path) = out {
+    if let Some(path) = &out {
         std::fs::write(path, serde_json::to_string_pretty(&report)?)
             .with_context(|| format!("writing {}", path.display()))?;
     }
@@ -265,322 +554,116 @@ fn probe(checkpoint: &Path, full: bool, out: Option<&Path>, pictures: Option<&Pa
     Ok(())
 }
 
-fn main() -> Result<()> {
-    match Cli::parse().command {
-        Cmd::Train {
-            preset,
-            data,
-            out,
-            steps,
-            threads,
-            json,
-        } => {
-            let preset = Preset::load(&preset)?;
-            let source = open_scenes(&data, &preset.model, None)?;
-            eprintln!(
-                "training {} on {} scenes of {} ({}), run {}",
-                preset.model.preset,
-                source.len(),
-                data.display(),
-                source.dataset().split().name(),
-                out.display()
-            );
-            let opts = TrainOptions {
-                steps,
-                stop_after: None,
-                progress: std::io::stderr().is_terminal(),
-                threads,
-            };
-            let report = train(&out, &preset, &data.display().to_string(), Arc::new(source), &opts)?;
-            eprintln!(
-                "{} steps{} in {:.1} s: {:.1} samples/s, final loss {:.4}, {} examples seen, {} filtered skipped",
-                report.steps_done,
-                report
-                    .resumed_from
-                    .map(|s| format!(" (resumed at step {s})"))
-                    .unwrap_or_default(),
-                report.elapsed_s,
-                report.samples_per_s,
-                report.final_loss,
-                report.examples_seen,
-                report.filtered_skipped
-            );
-            if json {
-                println!(
-                    "{}",
-                    serde_json::json!({
-                        "run": report.run_dir.display().to_string(),
-                        "resumed_from": report.resumed_from,
-                        "steps_done": report.steps_done,
-                        "total_steps": report.total_steps,
-                        "final_loss": report.final_loss,
-                        "samples_per_s": report.samples_per_s,
-                        "elapsed_s": report.elapsed_s,
-                        "examples_seen": report.examples_seen,
-                        "filtered_skipped": report.filtered_skipped,
-                    })
-                );
-            }
-        }
-        Cmd::DataRate { preset, data, count } => {
-            let preset = Preset::load(&preset)?;
-            let source = open_scenes(&data, &preset.model, None)?;
-            let n = count.min(source.len());
-            let t0 = std::time::Instant::now();
-            let mut filtered = 0;
-            for i in 0..n {
-                filtered += usize::from(source.example(i)?.labels.is_filtered());
-            }
-            let dt = t0.elapsed().as_secs_f64();
-            println!(
-                "{n} examples in {dt:.2} s: {:.1} examples/s on one thread ({filtered} filtered)",
-                n as f64 / dt
-            );
-        }
-        Cmd::Eval {
-            checkpoint,
-            data,
-            split,
-            limit,
-            batch,
-            pictures,
-            picture_count,
-            json,
-        } => {
-            let (_, source) = run_and_scenes(&checkpoint, &data, Some(&split))?;
-            let report = evaluate(
-                &checkpoint,
-                &source,
-                &EvalOptions {
-                    limit,
-                    batch,
-                    progress: std::io::stderr().is_terminal(),
-                    pictures: pictures.map(|p| (p, picture_count)),
-                    imitation_metrics: true,
-                },
-            )?;
-            eprintln!("{}", report.table());
-            if json {
-                println!("{}", serde_json::to_string(&report)?);
-            }
-        }
-        Cmd::Prefs {
-            checkpoint,
-            data,
-            out,
-            samples,
-            temperature,
-            top_k,
-            seed,
-            limit,
-            threads,
-            include_greedy,
-            json,
-        } => {
-            let (_, source) = run_and_scenes(&checkpoint, &data, None)?;
-            let info = DataInfo {
-                dir: data.display().to_string(),
-                split: source.dataset().split().name().to_string(),
-                scenes: source.len(),
-            };
-            let opts = PrefsOptions {
-                samples,
-                temperature,
-                top_k,
-                seed,
-                limit,
-                threads,
-                include_greedy,
-                progress: std::io::stderr().is_terminal(),
-            };
-            let report = generate_prefs(&checkpoint, &source, info, &out, &opts)?;
-            let (_, records) = read_prefs(&out)?;
-            let summary = PrefsSummary::of(&records, &SelectConfig::default());
-            eprintln!(
-                "{} scenes ({} resumed) in {:.1} s: {:.2} scenes/s\n\n{}",
-                report.scenes,
-                report.resumed_at,
-                report.elapsed_s,
-                report.scenes_per_s,
-                summary.table()
-            );
-            std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
-            if json {
-                println!("{}", serde_json::json!({ "report": report, "summary": summary }));
-            }
-        }
-        Cmd::Candidates {
-            checkpoint,
-            data,
-            index,
-            samples,
-            temperature,
-            seed,
-            out,
-        } => {
-            let (config, model) = tisa_trainer::checkpoint::load_model(&checkpoint)?;
-            let source = open_scenes(&data, &config, None)?;
-            if index >= source.len() {
-                bail!("--index {index}: {} holds {} scenes", data.display(), source.len());
-            }
-            let (img, stats) = tisa_trainer::candidates::scene_candidates_figure(
-                &model,
-                &source,
-                index,
-                samples,
-                temperature,
-                seed,
-                (640, 40.0),
-            )?;
-            img.save(&out).with_context(|| format!("writing {}", out.display()))?;
-            eprintln!(
-                "scene {index}: greedy PDMS {:.3}; {} samples: best {:.3}, mean {:.3}, {:.0} % with NC = DAC = 1 → {}",
-                stats.greedy_pdms,
-                stats.samples,
-                stats.best_pdms,
-                stats.mean_pdms,
-                100.0 * stats.safe_fraction,
-                out.display()
-            );
-        }
-        Cmd::ProbeTisa {
-            checkpoint,
-            data,
-            limit,
-            json,
-        } => {
-            let (config, model) = tisa_trainer::checkpoint::load_model(&checkpoint)?;
-            let source = open_scenes(&data, &config, None)?;
-            let opts = EvalOptions {
-                limit,
-                progress: std::io::stderr().is_terminal(),
-                ..Default::default()
-            };
-            let label = checkpoint.display().to_string();
-            let Some(probe) = tisa_trainer::probe::probe_tisa(&model, &label, 0, &source, &opts)? else {
-                bail!("{label} has no residual TISA to probe (TISA off, or the literal reading)");
-            };
-            eprintln!(
-                "as trained:\n{}\nwithout TISA's attended term:\n{}",
-                probe.with_tisa.table(),
-                probe.without_attended_term.table()
-            );
-            if json {
-                println!("{}", serde_json::to_string(&probe)?);
-            }
-        }
-        Cmd::Probe {
-            checkpoint,
-            full,
-            out,
-            pictures,
-            json,
-        } => probe(&checkpoint, full, out.as_deref(), pictures.as_deref(), json)?,
-        Cmd::PrefsStats { prefs, json } => {
-            let (_, records) = read_prefs(&prefs)?;
-            let summary = PrefsSummary::of(&records, &SelectConfig::default());
-            eprintln!("{}", summary.table());
-            if json {
-                println!("{}", serde_json::to_string(&summary)?);
-            }
-        }
-        Cmd::Dpo {
-            from,
-            prefs,
-            data,
-            out,
-            naive,
-            config,
-            steps,
-            beta,
-            val_data,
-            json,
-        } => {
-            let mut cfg = match &config {
-                Some(path) => {
-                    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-                    serde_json::from_str::<DpoConfig>(&text).with_context(|| format!("parsing {}", path.display()))?
-                }
-                None => DpoConfig::default(),
-            };
-            if naive {
-                cfg.pairing = Pairing::Naive;
-            }
-            if let Some(s) = steps {
-                cfg.steps = s;
-            }
-            if let Some(b) = beta {
-                cfg.beta = b;
-            }
-            let data = match data {
-                Some(d) => d,
-                None => PathBuf::from(tisa_trainer::prefs::store::read_meta(&prefs)?.data.dir),
-            };
-            let (run, source) = run_and_scenes(&from, &data, None)?;
-            let val = match &val_data {
-                Some(dir) => {
-                    let v = open_scenes(dir, &run.model, Some("val")).context("--val-data")?;
-                    let v: Arc<dyn ExampleSource> = Arc::new(v);
-                    Some((dir.display().to_string(), v))
-                }
-                None => {
-                    eprintln!("no --val-data: the run will have no validation PDMS curve");
-                    None
-                }
-            };
-            eprintln!(
-                "DPO ({}, β {}) from {} on {}, run {}",
-                cfg.pairing.name(),
-                cfg.beta,
-                from.display(),
-                prefs.display(),
-                out.display()
-            );
-            let opts = DpoOptions {
-                val,
-                stop_after: None,
-                progress: std::io::stderr().is_terminal(),
-            };
-            let report = train_dpo(&out, &from, &prefs, Arc::new(source), &cfg, &opts)?;
-            eprintln!(
-                "{} steps{} in {:.1} s ({:.1} scenes/s), {} of {} scenes paired {:?}, final loss {:.4}{}",
-                report.steps_done,
-                report
-                    .resumed_from
-                    .map(|s| format!(" (resumed at step {s})"))
-                    .unwrap_or_default(),
-                report.elapsed_s,
-                report.scenes_per_s,
-                report.pairing.used,
-                report.pairing.scenes,
-                report.pairing.losers,
-                report.final_loss,
-                report
-                    .last_val
-                    .map(|v| format!(", val PDMS {:.3}", v.pdms))
-                    .unwrap_or_default()
-            );
-            if json {
-                println!("{}", serde_json::to_string(&report)?);
-            }
-        }
-        Cmd::DpoCurves { runs, out } => {
-            let runs = runs
-                .iter()
-                .map(|r| match r.split_once('=') {
-                    Some((name, dir)) if !name.is_empty() && !dir.is_empty() => {
-                        Ok((name.to_string(), PathBuf::from(dir)))
-                    }
-                    _ => Err(anyhow::anyhow!("--run {r:?}: expected NAME=RUN_DIR")),
-                })
-                .collect::<Result<Vec<_>>>()?;
-            plot_comparison(&runs, &out)?;
-            eprintln!(
-                "wrote {} and {}",
-                out.join("dpo-val-pdms.png").display(),
-                out.join("dpo-loss.png").display()
-            );
-        }
+/// `trainer prefs-stats`.
+fn run_prefs_stats(PrefsStatsArgs { prefs, json }: PrefsStatsArgs) -> Result<()> {
+    let (_, records) = read_prefs(&prefs)?;
+    let summary = PrefsSummary::of(&records, &SelectConfig::default());
+    eprintln!("{}", summary.table());
+    if json {
+        println!("{}", serde_json::to_string(&summary)?);
     }
+    Ok(())
+}
+
+/// `trainer dpo`.
+fn run_dpo(
+    DpoArgs {
+        from,
+        prefs,
+        data,
+        out,
+        naive,
+        config,
+        steps,
+        beta,
+        val_data,
+        json,
+    }: DpoArgs,
+) -> Result<()> {
+    let mut cfg = match &config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+            serde_json::from_str::<DpoConfig>(&text).with_context(|| format!("parsing {}", path.display()))?
+        }
+        None => DpoConfig::default(),
+    };
+    if naive {
+        cfg.pairing = Pairing::Naive;
+    }
+    if let Some(s) = steps {
+        cfg.steps = s;
+    }
+    if let Some(b) = beta {
+        cfg.beta = b;
+    }
+    let data = match data {
+        Some(d) => d,
+        None => PathBuf::from(tisa_trainer::prefs::store::read_meta(&prefs)?.data.dir),
+    };
+    let (run, source) = run_and_scenes(&from, &data, None)?;
+    let val = match &val_data {
+        Some(dir) => {
+            let v = open_scenes(dir, &run.model, Some("val")).context("--val-data")?;
+            let v: Arc<dyn ExampleSource> = Arc::new(v);
+            Some((dir.display().to_string(), v))
+        }
+        None => {
+            eprintln!("no --val-data: the run will have no validation PDMS curve");
+            None
+        }
+    };
+    eprintln!(
+        "DPO ({}, β {}) from {} on {}, run {}",
+        cfg.pairing.name(),
+        cfg.beta,
+        from.display(),
+        prefs.display(),
+        out.display()
+    );
+    let opts = DpoOptions {
+        val,
+        stop_after: None,
+        progress: std::io::stderr().is_terminal(),
+    };
+    let report = train_dpo(&out, &from, &prefs, Arc::new(source), &cfg, &opts)?;
+    eprintln!(
+        "{} steps{} in {:.1} s ({:.1} scenes/s), {} of {} scenes paired {:?}, final loss {:.4}{}",
+        report.steps_done,
+        report
+            .resumed_from
+            .map(|s| format!(" (resumed at step {s})"))
+            .unwrap_or_default(),
+        report.elapsed_s,
+        report.scenes_per_s,
+        report.pairing.used,
+        report.pairing.scenes,
+        report.pairing.losers,
+        report.final_loss,
+        report
+            .last_val
+            .map(|v| format!(", val PDMS {:.3}", v.pdms))
+            .unwrap_or_default()
+    );
+    if json {
+        println!("{}", serde_json::to_string(&report)?);
+    }
+    Ok(())
+}
+
+/// `trainer dpo-curves`.
+fn run_dpo_curves(DpoCurvesArgs { runs, out }: DpoCurvesArgs) -> Result<()> {
+    let runs = runs
+        .iter()
+        .map(|r| match r.split_once('=') {
+            Some((name, dir)) if !name.is_empty() && !dir.is_empty() => Ok((name.to_string(), PathBuf::from(dir))),
+            _ => Err(anyhow::anyhow!("--run {r:?}: expected NAME=RUN_DIR")),
+        })
+        .collect::<Result<Vec<_>>>()?;
+    plot_comparison(&runs, &out)?;
+    eprintln!(
+        "wrote {} and {}",
+        out.join("dpo-val-pdms.png").display(),
+        out.join("dpo-loss.png").display()
+    );
     Ok(())
 }

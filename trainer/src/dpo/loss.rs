@@ -3,24 +3,13 @@
 //! L = −E_x log σ( β ( E_{y_w ∈ 𝒴_w} log π_θ(y_w|x)/π_ref(y_w|x) − E_{y_l ∈ 𝒴_l} log π_θ(y_l|x)/π_ref(y_l|x) ) )
 //!
 //! with sequence log-probabilities log π(y|x) = Σ_k log softmax(logits_k)[a_k] of the teacher-
-//! forced candidate. The inner expectations are a matrix: row s of `weights` [S, N] holds
-//! +1/|𝒴_w| at scene s's winners and −1/|𝒴_l| at its losers, so the margin of scene s is
-//! `weights[s] · (log π_θ − log π_ref)`. The naive baseline is the same loss with one winner and
-//! one loser per scene.
+//! forced candidate (`crate::likelihood`). The inner expectations are a matrix: row s of
+//! `weights` [S, N] holds +1/|𝒴_w| at scene s's winners and −1/|𝒴_l| at its losers, so the
+//! margin of scene s is `weights[s] · (log π_θ − log π_ref)`. The naive baseline is the same loss
+//! with one winner and one loser per scene.
 
-use burn::tensor::activation::{log_sigmoid, log_softmax};
-use burn::tensor::{Int, Tensor};
-
-/// Σ_k log softmax(logits[n, k])[actions[n, k]]: the sequence log-probabilities [N] of
-/// teacher-forced logits [N, T, K] and their actions [N, T].
-pub fn sequence_log_probs(logits: Tensor<3>, actions: Tensor<2, Int>) -> Tensor<1> {
-    let [n, t, _] = logits.dims();
-    log_softmax(logits, 2)
-        .gather(2, actions.reshape([n, t, 1]))
-        .reshape([n, t])
-        .sum_dim(1)
-        .reshape([n])
-}
+use burn::tensor::activation::log_sigmoid;
+use burn::tensor::Tensor;
 
 /// The loss of a batch (or of one thread's share of it).
 #[derive(Debug, Clone)]
@@ -88,8 +77,9 @@ impl WinnerNll {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::likelihood::sequence_log_probs;
     use burn::module::Param;
-    use burn::tensor::{Device, Distribution, TensorData};
+    use burn::tensor::{Device, Distribution, Int, TensorData};
 
     /// Two scenes: scene 0 has winners 0, 1 and losers 2, 3; scene 1 winner 4, loser 5.
     fn weights(device: &Device) -> Tensor<2> {
@@ -174,15 +164,5 @@ mod tests {
         for i in [2, 3, 5] {
             assert!(after[i] < before[i], "loser {i}: {} → {}", before[i], after[i]);
         }
-    }
-
-    #[test]
-    fn sequence_log_probs_sum_the_steps() {
-        let device = Device::flex();
-        let logits = Tensor::<3>::from_floats([[[0.0, 0.0], [1.0, 0.0]]], &device);
-        let actions = Tensor::<2, Int>::from_data(TensorData::new(vec![1i64, 0], [1, 2]), &device);
-        let got: f32 = sequence_log_probs(logits, actions).into_scalar();
-        let expected = 0.5f64.ln() + (1f64.exp() / (1f64.exp() + 1.0)).ln();
-        assert!((got as f64 - expected).abs() < 1e-6);
     }
 }

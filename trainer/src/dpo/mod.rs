@@ -17,36 +17,37 @@
 //!   dpo-loss.png, dpo-val-pdms.png      the curves
 //! ```
 
+mod batches;
+mod config;
+mod gradients;
 pub mod loss;
+mod pairs;
+mod plots;
 
-use crate::batch::HostBatch;
+use batches::{StepLoader, StepStream};
+pub use config::{DpoConfig, Pairing};
+use gradients::{adamw, freeze_backbones, step_gradients, StepStats};
+use pairs::preference_items;
+pub use pairs::PairingStats;
+pub use plots::{plot_comparison, plot_dpo_run};
+
 use crate::checkpoint::{
     self, latest_checkpoint, read_run_config, read_state, save_checkpoint, write_run_config, CheckpointError,
     DataPosition, RunConfig, TrainState, MODEL_FILE,
 };
-use crate::curves::{self, PlotError, Series};
-use crate::data::{epoch_order, DataError, ExampleSource};
+use crate::data::{DataError, ExampleSource};
 use crate::eval::{evaluate_model, EvalError, EvalOptions};
 use crate::metrics::{read_records, MetricsWriter, StepRecord};
 use crate::model::TisaPlanner;
-use crate::prefs::select::{select_multi, select_naive, Preference, SelectConfig};
-use crate::prefs::store::{read_prefs, SceneCandidates, StoreError};
+use crate::prefs::store::{read_prefs, StoreError};
 use crate::schedule::CosineSchedule;
-use crate::train::{progress_bar, shares, STEPS_TEMPLATE};
-use burn::grad_clipping::GradientClippingConfig;
+use crate::train::{progress_bar, STEPS_TEMPLATE};
 use burn::module::Module;
-use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer, MultiGradientsParams};
-use burn::tensor::{Device, Int, Tensor, TensorData};
-use loss::{group_dpo_loss, sequence_log_probs, WinnerNll};
+use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
-use std::collections::BTreeMap;
 use std::path::Path;
-use std::sync::mpsc::{sync_channel, Receiver};
 use std::sync::Arc;
 use std::time::Instant;
-use tisa_core::actions::ActionIndex;
-use tisa_core::kinematics::{step as kinematic_step, EgoState};
-use tisa_core::ActionBins;
 use tisa_scenes::PdmSummary;
 
 pub const DPO_FILE: &str = "dpo.json";
@@ -71,125 +72,6 @@ pub enum DpoError {
     Diverged { step: usize, loss: f64 },
     #[error("a compute thread failed: {0}")]
     Thread(String),
-}
-
-/// How each scene's candidates become preference sets.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case")]
-pub enum Pairing {
-    /// The paper's: a winner pool against one targeted loser per objective (Table I).
-    MultiObjective { winners: usize, ep_fail: f32 },
-    /// Standard DPO: the best candidate against the worst.
-    Naive,
-}
-
-impl Pairing {
-    pub fn name(&self) -> &'static str {
-        match self {
-            Pairing::MultiObjective { .. } => "multi-pair",
-            Pairing::Naive => "naive",
-        }
-    }
-
-    pub fn select(&self, candidates: &SceneCandidates) -> Option<Preference> {
-        match *self {
-            Pairing::MultiObjective { winners, ep_fail } => {
-                select_multi(&candidates.scores, &SelectConfig { winners, ep_fail })
-            }
-            Pairing::Naive => select_naive(&candidates.scores),
-        }
-    }
-}
-
-/// DPO hyper-parameters (paper §IV-B where it says).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct DpoConfig {
-    pub pairing: Pairing,
-    /// β of Eq. 3.
-    pub beta: f64,
-    /// Peak learning rate (paper: 6e-5) and the cosine floor (1e-6).
-    pub lr: f64,
-    pub lr_floor: f64,
-    pub weight_decay: f64,
-    /// Warm-up in epochs of the preference scenes (paper: 5), capped at this fraction of the run.
-    pub warmup_epochs: f64,
-    pub max_warmup_fraction: f64,
-    pub steps: usize,
-    /// Preference scenes per optimiser step.
-    pub batch_scenes: usize,
-    pub threads: usize,
-    /// Seeds the scene order.
-    pub seed: u64,
-    pub checkpoint_every: usize,
-    pub log_every: usize,
-    /// Greedy PDMS on the first `val_scenes` of the validation data every `val_every` steps.
-    pub val_every: usize,
-    pub val_scenes: usize,
-    /// Keep the sensor backbones (and their batch norms) as imitation left them.
-    pub freeze_backbone: bool,
-    #[serde(default)]
-    pub grad_clip_norm: Option<f64>,
-    /// Weight of the winners' per-token NLL added to Eq. 3 (0: Eq. 3 alone). DPO alone lowers
-    /// the winners' likelihood together with the losers' (docs/results.md); this keeps it up.
-    #[serde(default)]
-    pub winner_nll_weight: f64,
-}
-
-impl Default for DpoConfig {
-    fn default() -> Self {
-        Self {
-            pairing: Pairing::MultiObjective {
-                winners: 5,
-                ep_fail: 0.5,
-            },
-            beta: 0.1,
-            lr: 6e-5,
-            lr_floor: 1e-6,
-            weight_decay: 1e-2,
-            warmup_epochs: 5.0,
-            max_warmup_fraction: 0.1,
-            steps: 300,
-            batch_scenes: 16,
-            threads: 2,
-            seed: 0,
-            checkpoint_every: 50,
-            log_every: 5,
-            val_every: 25,
-            val_scenes: 200,
-            freeze_backbone: true,
-            grad_clip_norm: None,
-            winner_nll_weight: 0.0,
-        }
-    }
-}
-
-impl DpoConfig {
-    pub fn validate(&self) -> Result<(), String> {
-        if self.steps == 0 || self.batch_scenes == 0 || self.threads == 0 {
-            return Err("steps, batch_scenes and threads must be positive".into());
-        }
-        if self.checkpoint_every == 0 || self.log_every == 0 || self.val_every == 0 {
-            return Err("checkpoint_every, log_every and val_every must be positive".into());
-        }
-        if !(self.beta > 0.0 && self.beta.is_finite()) {
-            return Err(format!("beta must be positive, got {}", self.beta));
-        }
-        if !(self.lr > 0.0 && self.lr_floor >= 0.0 && self.lr_floor <= self.lr) {
-            return Err("need lr > 0 and 0 ≤ lr_floor ≤ lr".into());
-        }
-        if !(self.weight_decay >= 0.0 && self.warmup_epochs >= 0.0 && self.winner_nll_weight >= 0.0) {
-            return Err("weight_decay, warmup_epochs and winner_nll_weight must be ≥ 0".into());
-        }
-        if !(0.0..=1.0).contains(&self.max_warmup_fraction) {
-            return Err("max_warmup_fraction must be in [0, 1]".into());
-        }
-        if let Pairing::MultiObjective { winners, ep_fail } = self.pairing {
-            if winners == 0 || !(0.0..1.0).contains(&ep_fail) {
-                return Err("the winner pool needs ≥ 1 winner and 0 ≤ ep_fail < 1".into());
-            }
-        }
-        Ok(())
-    }
 }
 
 /// What a DPO run was started from (`RUN2/dpo.json`).
@@ -230,372 +112,6 @@ impl StepRecord for DpoRecord {
     fn step(&self) -> usize {
         self.step
     }
-}
-
-/// One candidate sequence of a preference scene.
-#[derive(Debug, Clone, PartialEq)]
-struct Sequence {
-    /// Teacher-forcing inputs s_0 … s_{T−1} (x, y, v, θ).
-    states: Vec<[f32; 4]>,
-    actions: Vec<i64>,
-    reference_log_prob: f64,
-    /// +1/|𝒴_w| for a winner, −1/|𝒴_l| for a loser.
-    weight: f32,
-    winner: bool,
-}
-
-/// One scene's preference sets, ready to batch.
-#[derive(Debug, Clone, PartialEq)]
-struct PreferenceItem {
-    scene: usize,
-    sequences: Vec<Sequence>,
-}
-
-/// The teacher-forcing inputs of an action sequence from speed `v0`.
-fn teacher_inputs(v0: f64, actions: &[ActionIndex], dt: f64) -> Vec<[f32; 4]> {
-    let bins = ActionBins::default();
-    let mut s = EgoState::initial(v0);
-    let mut out = Vec::with_capacity(actions.len());
-    for a in actions {
-        out.push(s.to_input());
-        s = kinematic_step(&s, bins.action(*a), dt);
-    }
-    out
-}
-
-/// Counts of what the pairing found.
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
-pub struct PairingStats {
-    pub scenes: usize,
-    pub used: usize,
-    pub losers: BTreeMap<String, usize>,
-}
-
-fn preference_items(records: &[SceneCandidates], pairing: &Pairing, dt: f64) -> (Vec<PreferenceItem>, PairingStats) {
-    let mut stats = PairingStats {
-        scenes: records.len(),
-        ..Default::default()
-    };
-    let mut items = Vec::new();
-    for r in records {
-        let Some(p) = pairing.select(r) else { continue };
-        stats.used += 1;
-        let mut sequences = Vec::with_capacity(p.winners.len() + p.losers.len());
-        let seq = |i: usize, weight: f32, winner: bool| Sequence {
-            states: teacher_inputs(r.speed, &r.actions[i], dt),
-            actions: r.actions[i].iter().map(|a| a.joint() as i64).collect(),
-            reference_log_prob: r.scores[i].log_prob,
-            weight,
-            winner,
-        };
-        let w = 1.0 / p.winners.len() as f32;
-        let l = -1.0 / p.losers.len() as f32;
-        sequences.extend(p.winners.iter().map(|&i| seq(i, w, true)));
-        for &(objective, i) in &p.losers {
-            let name = match pairing {
-                Pairing::Naive => "worst",
-                Pairing::MultiObjective { .. } => objective.name(),
-            };
-            *stats.losers.entry(name.to_string()).or_default() += 1;
-            sequences.push(seq(i, l, false));
-        }
-        items.push(PreferenceItem {
-            scene: r.scene,
-            sequences,
-        });
-    }
-    (items, stats)
-}
-
-/// One thread's share of a step, on the host.
-struct ShareHost {
-    scenes: HostBatch,
-    sequence_scene: Vec<i64>,
-    states: Vec<f32>,
-    actions: Vec<i64>,
-    reference: Vec<f32>,
-    weights: Vec<f32>,
-    winner: Vec<bool>,
-    steps: usize,
-}
-
-impl ShareHost {
-    fn build(
-        items: &[&PreferenceItem],
-        source: &dyn ExampleSource,
-        model: &tisa_core::ModelConfig,
-    ) -> Result<ShareHost, DataError> {
-        let examples: Vec<_> = items
-            .iter()
-            .map(|it| source.example(it.scene))
-            .collect::<Result<_, _>>()?;
-        let refs: Vec<_> = examples.iter().collect();
-        let scenes = HostBatch::from_examples(&refs, model)?;
-        let n: usize = items.iter().map(|it| it.sequences.len()).sum();
-        let s = items.len();
-        let t = model.horizon.steps;
-        let mut share = ShareHost {
-            scenes,
-            sequence_scene: Vec::with_capacity(n),
-            states: Vec::with_capacity(n * t * 4),
-            actions: Vec::with_capacity(n * t),
-            reference: Vec::with_capacity(n),
-            weights: vec![0.0; s * n],
-            winner: Vec::with_capacity(n),
-            steps: t,
-        };
-        let mut j = 0;
-        for (si, item) in items.iter().enumerate() {
-            for seq in &item.sequences {
-                share.sequence_scene.push(si as i64);
-                share.states.extend(seq.states.iter().flatten());
-                share.actions.extend(&seq.actions);
-                share.reference.push(seq.reference_log_prob as f32);
-                share.weights[si * n + j] = seq.weight;
-                share.winner.push(seq.winner);
-                j += 1;
-            }
-        }
-        Ok(share)
-    }
-
-    fn sequences(&self) -> usize {
-        self.sequence_scene.len()
-    }
-}
-
-/// Where a step's scenes come from: a per-epoch permutation of the preference items.
-struct StepStream {
-    items: Arc<Vec<PreferenceItem>>,
-    source: Arc<dyn ExampleSource>,
-    model: tisa_core::ModelConfig,
-    batch: usize,
-    threads: usize,
-    seed: u64,
-    position: DataPosition,
-    order: Vec<usize>,
-}
-
-struct LoadedStep {
-    shares: Vec<ShareHost>,
-    next: DataPosition,
-    scenes: usize,
-}
-
-impl StepStream {
-    fn next_step(&mut self) -> Result<LoadedStep, DataError> {
-        let n = self.items.len();
-        let mut picked = Vec::with_capacity(self.batch);
-        while picked.len() < self.batch.min(n) {
-            if self.position.cursor >= n {
-                self.position = DataPosition {
-                    epoch: self.position.epoch + 1,
-                    cursor: 0,
-                };
-            }
-            if self.order.len() != n || self.position.cursor == 0 {
-                self.order = epoch_order(self.seed, self.position.epoch, n);
-            }
-            picked.push(self.order[self.position.cursor]);
-            self.position.cursor += 1;
-        }
-        let items: Vec<&PreferenceItem> = picked.iter().map(|&i| &self.items[i]).collect();
-        let shares = shares(items.len(), self.threads)
-            .into_iter()
-            .map(|r| ShareHost::build(&items[r], self.source.as_ref(), &self.model))
-            .collect::<Result<Vec<_>, _>>()?;
-        Ok(LoadedStep {
-            shares,
-            next: self.position,
-            scenes: items.len(),
-        })
-    }
-}
-
-/// Builds steps on a thread ahead of the model.
-struct StepLoader {
-    rx: Option<Receiver<Result<LoadedStep, DataError>>>,
-    handle: Option<std::thread::JoinHandle<()>>,
-}
-
-impl StepLoader {
-    fn spawn(mut stream: StepStream, prefetch: usize) -> StepLoader {
-        let (tx, rx) = sync_channel(prefetch.max(1));
-        let handle = std::thread::Builder::new()
-            .name("tisa-dpo-data".into())
-            .spawn(move || loop {
-                let item = stream.next_step();
-                let failed = item.is_err();
-                if tx.send(item).is_err() || failed {
-                    break;
-                }
-            })
-            .ok();
-        StepLoader { rx: Some(rx), handle }
-    }
-
-    fn next(&self) -> Result<LoadedStep, DataError> {
-        self.rx
-            .as_ref()
-            .ok_or_else(|| DataError::Source("the data thread stopped".into()))?
-            .recv()
-            .map_err(|_| DataError::Source("the data thread stopped".into()))?
-    }
-}
-
-impl Drop for StepLoader {
-    fn drop(&mut self) {
-        drop(self.rx.take());
-        if let Some(h) = self.handle.take() {
-            let _ = h.join();
-        }
-    }
-}
-
-#[derive(Debug, Clone, Copy, Default)]
-struct StepStats {
-    loss: f64,
-    winner_nll: f64,
-    margin_sum: f64,
-    positive: usize,
-    scenes: usize,
-    winner_ratio_sum: f64,
-    winners: usize,
-    loser_ratio_sum: f64,
-    losers: usize,
-}
-
-impl StepStats {
-    fn add(&mut self, o: &StepStats) {
-        self.loss += o.loss;
-        self.winner_nll += o.winner_nll;
-        self.margin_sum += o.margin_sum;
-        self.positive += o.positive;
-        self.scenes += o.scenes;
-        self.winner_ratio_sum += o.winner_ratio_sum;
-        self.winners += o.winners;
-        self.loser_ratio_sum += o.loser_ratio_sum;
-        self.losers += o.losers;
-    }
-}
-
-fn to_vec(t: Tensor<1>) -> Vec<f32> {
-    t.into_data().try_to_vec::<f32>().unwrap_or_default()
-}
-
-/// The sequence log-probabilities [N] of a share's candidates under `model`, and the loss.
-fn share_forward(
-    model: &TisaPlanner,
-    share: &ShareHost,
-    beta: f64,
-    nll_weight: f64,
-    norm: f64,
-    device: &Device,
-) -> (loss::DpoLoss, Tensor<1>) {
-    let batch = share.scenes.to_device(0..share.scenes.size, device);
-    let enc = model.encode(batch.bev, batch.status, batch.camera);
-    let n = share.sequences();
-    let t = share.steps;
-    let index = Tensor::<1, Int>::from_data(TensorData::new(share.sequence_scene.clone(), [n]), device);
-    let ego = enc.ego_token.select(0, index.clone());
-    let memory: Vec<_> = enc
-        .memory
-        .into_iter()
-        .map(|(k, v)| (k.select(0, index.clone()), v.select(0, index.clone())))
-        .collect();
-    let states = Tensor::<3>::from_data(TensorData::new(share.states.clone(), [n, t, 4]), device);
-    let actions = Tensor::<2, Int>::from_data(TensorData::new(share.actions.clone(), [n, t]), device);
-    let logits = model.decode_full(ego, states, &memory);
-    let log_probs = sequence_log_probs(logits, actions);
-    let reference = Tensor::<1>::from_data(TensorData::new(share.reference.clone(), [n]), device);
-    let weights = Tensor::<2>::from_data(TensorData::new(share.weights.clone(), [share.scenes.size, n]), device);
-    let nll = WinnerNll {
-        weight: nll_weight,
-        steps: t,
-    };
-    (
-        group_dpo_loss(log_probs.clone(), reference, weights, beta, norm, nll),
-        log_probs,
-    )
-}
-
-fn share_gradients(
-    fork: TisaPlanner,
-    share: &ShareHost,
-    cfg: &DpoConfig,
-    norm: f64,
-    device: &Device,
-) -> (GradientsParams, StepStats) {
-    let (l, log_probs) = share_forward(&fork, share, cfg.beta, cfg.winner_nll_weight, norm, device);
-    let margins = to_vec(l.margins.clone());
-    let log_probs = to_vec(log_probs);
-    let mut stats = StepStats {
-        loss: l.loss.clone().into_scalar::<f32>() as f64,
-        winner_nll: l.winner_nll.clone().into_scalar::<f32>() as f64,
-        scenes: margins.len(),
-        positive: margins.iter().filter(|m| **m > 0.0).count(),
-        margin_sum: margins.iter().map(|m| *m as f64).sum(),
-        ..Default::default()
-    };
-    for ((lp, r), winner) in log_probs.iter().zip(&share.reference).zip(&share.winner) {
-        let ratio = (*lp - *r) as f64;
-        if *winner {
-            stats.winner_ratio_sum += ratio;
-            stats.winners += 1;
-        } else {
-            stats.loser_ratio_sum += ratio;
-            stats.losers += 1;
-        }
-    }
-    let grads = GradientsParams::from_grads(l.loss.backward(), &fork);
-    (grads, stats)
-}
-
-fn step_gradients(
-    model: &TisaPlanner,
-    loaded: &LoadedStep,
-    cfg: &DpoConfig,
-    device: &Device,
-) -> Result<(MultiGradientsParams, StepStats), DpoError> {
-    let norm = loaded.scenes as f64;
-    let results: Vec<(GradientsParams, StepStats)> = std::thread::scope(|scope| {
-        let handles: Vec<_> = loaded
-            .shares
-            .iter()
-            .map(|share| {
-                let fork = model.clone().fork(device);
-                scope.spawn(move || share_gradients(fork, share, cfg, norm, device))
-            })
-            .collect();
-        handles
-            .into_iter()
-            .map(|h| {
-                h.join()
-                    .map_err(|e| DpoError::Thread(format!("{:?}", e.downcast_ref::<String>())))
-            })
-            .collect::<Result<Vec<_>, _>>()
-    })?;
-    let mut multi = MultiGradientsParams::default();
-    let mut stats = StepStats::default();
-    for (grads, s) in results {
-        stats.add(&s);
-        multi.grads.push((grads, device.clone()));
-    }
-    Ok((multi, stats))
-}
-
-fn freeze_backbones(mut model: TisaPlanner) -> TisaPlanner {
-    model.bev_backbone = model.bev_backbone.freeze();
-    model.camera_backbone = model.camera_backbone.map(|b| b.freeze());
-    model
-}
-
-fn adamw(cfg: &DpoConfig) -> ModuleOptimizer {
-    AdamWConfig::new()
-        .with_weight_decay(cfg.weight_decay as f32)
-        .with_epsilon(1e-8)
-        .with_grad_clipping(cfg.grad_clip_norm.map(|n| GradientClippingConfig::Norm(n as f32)))
-        .init()
 }
 
 /// Options of one `trainer dpo` invocation.
@@ -692,7 +208,18 @@ pub fn train_dpo(
     open_dpo_run(run_dir, &run, &base)?;
 
     let dt = base.model.horizon.dt;
-    let (items, pairing) = preference_items(&records, &cfg.pairing, dt);
+    // Stored behind the greedy plan when that is stored too (`trainer prefs`).
+    let expert = meta
+        .sampling
+        .include_expert
+        .then_some(usize::from(meta.sampling.include_greedy));
+    if cfg.pairing.needs_expert() && expert.is_none() {
+        return Err(DpoError::Config(format!(
+            "the pairing makes the expert a winner, but {} stores no expert plan (`trainer prefs --include-expert`)",
+            prefs_dir.display()
+        )));
+    }
+    let (items, pairing) = preference_items(&records, &cfg.pairing, expert, dt);
     if items.is_empty() {
         return Err(DpoError::Config(format!(
             "no scene of {} gives a {} preference (are the candidates all alike?)",
@@ -900,72 +427,6 @@ fn open_dpo_run(run_dir: &Path, run: &DpoRun, base: &RunConfig) -> Result<(), Dp
 /// Reads a DPO run's metrics.
 pub fn read_dpo_metrics(run_dir: &Path) -> Result<Vec<DpoRecord>, CheckpointError> {
     read_records(&run_dir.join(DPO_METRICS_FILE))
-}
-
-fn loss_series(name: &str, records: &[DpoRecord]) -> Series {
-    Series {
-        name: name.to_string(),
-        points: records
-            .iter()
-            .filter_map(|r| r.loss.map(|l| (r.step as f64, l)))
-            .collect(),
-    }
-}
-
-fn val_series(name: &str, records: &[DpoRecord]) -> Series {
-    Series {
-        name: name.to_string(),
-        points: records
-            .iter()
-            .filter_map(|r| r.val.map(|v| (r.step as f64, v.pdms)))
-            .collect(),
-    }
-}
-
-/// `dpo-loss.png` (and `dpo-val-pdms.png` when validated) of one run.
-pub fn plot_dpo_run(run_dir: &Path) -> Result<(), PlotError> {
-    let records = read_dpo_metrics(run_dir)?;
-    curves::plot(
-        &run_dir.join(DPO_LOSS_CURVE),
-        "DPO loss",
-        "iteration",
-        "loss",
-        &[loss_series("loss", &records)],
-    )?;
-    let val = val_series("val PDMS", &records);
-    if !val.points.is_empty() {
-        curves::plot(
-            &run_dir.join(DPO_VAL_CURVE),
-            "validation PDMS",
-            "iteration",
-            "PDMS",
-            &[val],
-        )?;
-    }
-    Ok(())
-}
-
-/// The paper's Fig. 3 for named runs: val PDMS vs iteration on one plot, DPO loss on another.
-pub fn plot_comparison(runs: &[(String, std::path::PathBuf)], out_dir: &Path) -> Result<(), PlotError> {
-    std::fs::create_dir_all(out_dir).map_err(|e| PlotError::Draw {
-        path: out_dir.display().to_string(),
-        message: e.to_string(),
-    })?;
-    let mut losses = Vec::new();
-    let mut vals = Vec::new();
-    for (name, dir) in runs {
-        let records = read_dpo_metrics(dir)?;
-        losses.push(loss_series(name, &records));
-        vals.push(val_series(name, &records));
-    }
-    curves::plot(
-        &out_dir.join(DPO_VAL_CURVE),
-        "validation PDMS during DPO",
-        "iteration",
-        "PDMS",
-        &vals,
-    )?;
-    curves::plot(&out_dir.join(DPO_LOSS_CURVE), "DPO loss", "iteration", "loss", &losses)
 }
 
 #[cfg(test)]

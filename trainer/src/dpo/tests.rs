@@ -1,3 +1,7 @@
+use super::batches::ShareHost;
+use super::gradients::share_forward;
+use super::gradients::to_vec;
+use super::pairs::{PreferenceItem, Sequence};
 use super::*;
 use crate::checkpoint::load_model;
 use crate::prefs::store::DataInfo;
@@ -41,7 +45,7 @@ fn config(pairing: Pairing, steps: usize) -> DpoConfig {
 fn mean_margin(run: &Path, prefs: &Path, source: &dyn ExampleSource, pairing: &Pairing) -> (f64, f64) {
     let (cfg, model) = load_model(run).unwrap();
     let (_, records) = read_prefs(prefs).unwrap();
-    let (items, _) = preference_items(&records, pairing, cfg.horizon.dt);
+    let (items, _) = preference_items(&records, pairing, None, cfg.horizon.dt);
     let refs: Vec<&PreferenceItem> = items.iter().collect();
     let share = ShareHost::build(&refs, source, &cfg).unwrap();
     let (l, _) = share_forward(&model, &share, 0.1, 0.0, refs.len() as f64, &model.device());
@@ -59,6 +63,7 @@ fn dpo_starts_at_ln2_prefers_the_winners_freezes_the_backbone_and_resumes_exactl
     let multi = Pairing::MultiObjective {
         winners: 5,
         ep_fail: 0.5,
+        expert_wins: false,
     };
     // At the reference weights the loss is ln 2: the stored rollout log-probs are the policy's.
     let (margin0, loss0) = mean_margin(&f.run, &prefs, f.source.as_ref(), &multi);
@@ -132,7 +137,7 @@ fn dpo_starts_at_ln2_prefers_the_winners_freezes_the_backbone_and_resumes_exactl
 fn naive_pairs_one_per_scene_and_foreign_preferences_are_refused() {
     let (f, prefs) = fixture("dpo-naive");
     let (_, records) = read_prefs(&prefs).unwrap();
-    let (items, stats) = preference_items(&records, &Pairing::Naive, 0.5);
+    let (items, stats) = preference_items(&records, &Pairing::Naive, None, 0.5);
     assert_eq!(stats.used, items.len());
     for item in &items {
         assert_eq!(item.sequences.len(), 2);
@@ -165,6 +170,59 @@ fn naive_pairs_one_per_scene_and_foreign_preferences_are_refused() {
     )
     .unwrap_err();
     assert!(err.to_string().contains("reference policy"), "{err}");
+    // An expert-anchored pairing needs preferences that store the expert's plan.
+    let anchored = Pairing::MultiObjective {
+        winners: 5,
+        ep_fail: 0.5,
+        expert_wins: true,
+    };
+    let err = train_dpo(
+        &f.root.join("no-expert"),
+        &f.run,
+        &prefs,
+        f.source.clone(),
+        &config(anchored, 2),
+        &DpoOptions::default(),
+    )
+    .unwrap_err();
+    assert!(err.to_string().contains("--include-expert"), "{err}");
+    let _ = std::fs::remove_dir_all(&f.root);
+}
+
+#[test]
+fn an_expert_anchored_pairing_makes_the_stored_expert_a_winner_of_every_scene_it_scores_in() {
+    let f = tiny_run_on_scenes("dpo-expert-pairs");
+    let prefs = f.root.join("prefs");
+    let data = DataInfo {
+        dir: f.data.display().to_string(),
+        split: "train".into(),
+        scenes: f.source.len(),
+    };
+    let opts = PrefsOptions {
+        samples: 16,
+        include_greedy: true,
+        include_expert: true,
+        ..Default::default()
+    };
+    generate_prefs(&f.run, f.source.as_ref(), data, &prefs, &opts).unwrap();
+    let (_, records) = read_prefs(&prefs).unwrap();
+    let anchored = Pairing::MultiObjective {
+        winners: 5,
+        ep_fail: 0.5,
+        expert_wins: true,
+    };
+    let (items, stats) = preference_items(&records, &anchored, Some(1), 0.5);
+    assert!(stats.used > 0);
+    for item in &items {
+        let r = records.iter().find(|r| r.scene == item.scene).unwrap();
+        let expert: Vec<i64> = r.actions[1].iter().map(|a| a.joint() as i64).collect();
+        let winners: Vec<&Sequence> = item.sequences.iter().filter(|s| s.winner).collect();
+        if r.scores[1].pdms > 0.0 {
+            assert_eq!(winners[0].actions, expert, "scene {}", item.scene);
+            assert_eq!(winners[0].reference_log_prob, r.scores[1].log_prob);
+        }
+        assert!(winners.len() <= 5);
+    }
     let _ = std::fs::remove_dir_all(&f.root);
 }
 
@@ -179,7 +237,8 @@ fn the_shipped_dpo_config_parses_and_is_the_papers() {
         cfg.pairing,
         Pairing::MultiObjective {
             winners: 5,
-            ep_fail: 0.5
+            ep_fail: 0.5,
+            expert_wins: false,
         }
     );
     // The shipped model's config is the paper's plus the winners' NLL, nothing else.
@@ -190,6 +249,20 @@ fn the_shipped_dpo_config_parses_and_is_the_papers() {
         DpoConfig {
             winner_nll_weight: 1.0,
             ..cfg.clone()
+        }
+    );
+    // The expert-anchored variant is the same config with the expert always a winner.
+    let anchored: DpoConfig = serde_json::from_str(include_str!("../../presets/dpo-nll-expert.json")).unwrap();
+    assert!(anchored.pairing.needs_expert() && !nll.pairing.needs_expert());
+    assert_eq!(
+        anchored,
+        DpoConfig {
+            pairing: Pairing::MultiObjective {
+                winners: 5,
+                ep_fail: 0.5,
+                expert_wins: true,
+            },
+            ..nll.clone()
         }
     );
     let bad = DpoConfig {

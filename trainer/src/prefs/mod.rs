@@ -3,7 +3,8 @@
 //! For each scene, `samples` candidate plans are drawn from the pre-trained policy in one batch
 //! (the scene encoded once; candidate j from `sample_rng(scene_seed, j)`), each is scored with
 //! every PDM sub-metric against the scene, and all of them are stored with the reference
-//! policy's log-probability ([`store`]). Pairs are drawn from the stored candidates when a DPO
+//! policy's log-probability ([`store`]). The greedy plan and the expert's plan (its action
+//! labels) may be stored beside them. Pairs are drawn from the stored candidates when a DPO
 //! run starts ([`select`]), so the multi-objective and the naive runs share one file.
 
 pub mod select;
@@ -13,6 +14,7 @@ use crate::batch::HostBatch;
 use crate::checkpoint::{self, latest_checkpoint, read_state, CheckpointError, MODEL_FILE};
 use crate::data::{DataError, ExampleSource};
 use crate::infer::{encoder_input, plan_greedy, plan_samples};
+use crate::likelihood::scene_log_probs;
 use crate::model::TisaPlanner;
 use crate::train::{progress_bar, SCENES_TEMPLATE};
 use select::{select_multi, select_naive, CandidateScore, Objective, SelectConfig};
@@ -21,8 +23,10 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::Instant;
 use store::{DataInfo, PrefsMeta, PrefsWriter, ReferenceInfo, SamplingInfo, SceneCandidates, StoreError};
+use tisa_core::kinematics::{rollout, EgoState};
 use tisa_core::sampling::Sampling;
-use tisa_runtime::{PlanError, PlanSpec};
+use tisa_core::ActionBins;
+use tisa_runtime::{Candidate, PlanError, PlanSpec};
 use tisa_scenes::PdmScorer;
 
 #[derive(Debug, thiserror::Error)]
@@ -58,6 +62,8 @@ pub struct PrefsOptions {
     pub threads: usize,
     /// Also store the greedy plan (first), the one the deployed policy would drive.
     pub include_greedy: bool,
+    /// Also store the expert's plan (after the greedy one), with its teacher-forced log-prob.
+    pub include_expert: bool,
     pub progress: bool,
 }
 
@@ -71,6 +77,7 @@ impl Default for PrefsOptions {
             limit: None,
             threads: 2,
             include_greedy: false,
+            include_expert: false,
             progress: false,
         }
     }
@@ -106,6 +113,9 @@ pub fn scene_candidates(
     } else {
         Vec::new()
     };
+    if sampling.include_expert {
+        plans.push(expert_candidate(model, &host, &example.labels, speed, index)?);
+    }
     let spec = PlanSpec {
         initial_speed: speed,
         samples: sampling.samples,
@@ -146,6 +156,38 @@ pub fn scene_candidates(
         speed,
         actions: plans.into_iter().map(|p| p.action_indices).collect(),
         scores,
+    })
+}
+
+/// The expert's plan as its action labels reproduce it, with the policy's teacher-forced
+/// log-probability of those actions. A scene whose labels were filtered (the expert leaves the
+/// bins' range) still gets the reconstruction: the scorer judges it like any candidate.
+fn expert_candidate(
+    model: &TisaPlanner,
+    host: &HostBatch,
+    labels: &tisa_core::labels::LabelResult,
+    speed: f64,
+    index: usize,
+) -> Result<Candidate, PrefsError> {
+    let steps = model.config().horizon.steps;
+    let action_indices: Vec<_> = labels.actions.iter().take(steps).copied().collect();
+    if action_indices.len() != steps {
+        return Err(PrefsError::Input(format!(
+            "scene {index}: the expert has {} action labels, the model plans {steps}",
+            labels.actions.len()
+        )));
+    }
+    let log_prob = scene_log_probs(model, host, speed, std::slice::from_ref(&action_indices))
+        .map_err(|message| PrefsError::Input(format!("scene {index}: the expert's log-probability: {message}")))?[0];
+    let bins = ActionBins::default();
+    let initial = EgoState::initial(speed);
+    let actions: Vec<_> = action_indices.iter().map(|a| bins.action(*a)).collect();
+    Ok(Candidate {
+        initial,
+        states: rollout(&initial, &actions, model.config().horizon.dt),
+        action_indices,
+        actions,
+        log_prob,
     })
 }
 
@@ -201,6 +243,7 @@ pub fn generate_prefs(
             top_k: opts.top_k,
             seed: opts.seed,
             include_greedy: opts.include_greedy,
+            include_expert: opts.include_expert,
         },
         steps: config.horizon.steps,
     };

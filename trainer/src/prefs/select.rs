@@ -18,6 +18,9 @@
 //!   Among the candidates of a row, the one with the best overall score is the loser: Table I's
 //!   "not catastrophically bad", the failure nearest to the winners. A loser must score strictly
 //!   below the whole winner pool, so no pair is a tie or inverted.
+//! - An anchor (the expert's own plan, where the preferences store it) may be put into the pool
+//!   whatever its rank, in place of the pool's last: where the road ahead is blocked the expert
+//!   brakes with a margin that costs it progress, so by PDMS alone it is seldom among the best.
 //! - The naive baseline: one pair per scene, the best candidate against the worst.
 
 use serde::{Deserialize, Serialize};
@@ -91,6 +94,9 @@ pub struct SelectConfig {
     pub winners: usize,
     /// The progress loser's EP is at most this (Table I's "0" for a continuous score).
     pub ep_fail: f32,
+    /// A candidate in the winner pool whenever it scores above 0, whatever its rank.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub anchor: Option<usize>,
 }
 
 impl Default for SelectConfig {
@@ -98,6 +104,7 @@ impl Default for SelectConfig {
         Self {
             winners: 5,
             ep_fail: 0.5,
+            anchor: None,
         }
     }
 }
@@ -133,15 +140,22 @@ pub fn select_multi(cands: &[CandidateScore], cfg: &SelectConfig) -> Option<Pref
     if pool == 0 {
         return None;
     }
-    let winners: Vec<usize> = order[..pool].to_vec();
+    let mut winners: Vec<usize> = order[..pool].to_vec();
+    if let Some(anchor) = cfg.anchor.filter(|&a| cands.get(a).is_some_and(|c| c.pdms > 0.0)) {
+        if !winners.contains(&anchor) {
+            winners.pop();
+            winners.insert(0, anchor);
+        }
+    }
     let floor = winners.iter().map(|&i| cands[i].pdms).fold(f32::INFINITY, f32::min);
-    let rest = &order[pool..];
     let losers: Vec<(Objective, usize)> = Objective::ALL
         .iter()
         .filter_map(|&objective| {
-            // `rest` is ranked, so the first match is the row's best-scoring candidate.
-            rest.iter()
+            // `order` is ranked, so the first match is the row's best-scoring candidate.
+            order
+                .iter()
                 .copied()
+                .filter(|i| !winners.contains(i))
                 .find(|&i| cands[i].pdms < floor && objective.matches(&cands[i], cfg.ep_fail))
                 .map(|i| (objective, i))
         })
@@ -256,6 +270,7 @@ mod tests {
             &SelectConfig {
                 winners: 1,
                 ep_fail: 0.5,
+                anchor: None,
             },
         )
         .unwrap();
@@ -286,6 +301,41 @@ mod tests {
         set.push(cand(1.0, 1.0, 0.0, 0.7));
         let p = select_multi(&set, &SelectConfig::default()).unwrap();
         assert_eq!(p.losers, vec![(Objective::Ttc, 6)]);
+    }
+
+    #[test]
+    fn an_anchor_takes_the_pools_last_place_and_lowers_its_floor() {
+        let mut set = table_set();
+        set.push(cand(1.0, 1.0, 1.0, 0.6)); // 12: passes everything, ranked below the pool
+        let anchored = SelectConfig {
+            anchor: Some(12),
+            ..SelectConfig::default()
+        };
+        let p = select_multi(&set, &anchored).unwrap();
+        // The anchor first, then the four best: candidate 5 (EP 0.85, the pool's last) leaves.
+        assert_eq!(p.winners, vec![12, 3, 0, 1, 8]);
+        // Every loser still scores below the whole pool, the anchor included.
+        for &(_, i) in &p.losers {
+            assert!(set[i].pdms < set[12].pdms, "loser {i}");
+        }
+        assert!(!p.losers.iter().any(|&(_, i)| i == 5));
+        // Already in the pool: the pool is the plain one.
+        let in_pool = SelectConfig {
+            anchor: Some(3),
+            ..SelectConfig::default()
+        };
+        assert_eq!(
+            select_multi(&set, &in_pool),
+            select_multi(&set, &SelectConfig::default())
+        );
+        // An anchor that scores 0, or that is not a candidate, is no winner.
+        for anchor in [2, 99] {
+            let cfg = SelectConfig {
+                anchor: Some(anchor),
+                ..SelectConfig::default()
+            };
+            assert_eq!(select_multi(&set, &cfg), select_multi(&set, &SelectConfig::default()));
+        }
     }
 
     #[test]

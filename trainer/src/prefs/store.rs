@@ -77,11 +77,16 @@ pub struct SamplingInfo {
     pub temperature: f32,
     pub top_k: usize,
     /// Scene i's j-th sampled candidate drew from `sample_rng(scene_seed(seed, i), j)` (stored at
-    /// index j, or j + 1 behind the greedy plan with `include_greedy`).
+    /// index j, behind the greedy plan and the expert's when they are included).
     pub seed: u64,
     /// The greedy plan is stored first, before the `samples` sampled ones.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub include_greedy: bool,
+    /// The expert's plan as the action vocabulary reproduces it (the scene's action labels) is
+    /// stored next, scored like the others, with the reference policy's teacher-forced
+    /// log-probability: a winner that the policy may never sample (stopping for a standing car).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub include_expert: bool,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -413,6 +418,7 @@ mod tests {
                 top_k: 0,
                 seed: 7,
                 include_greedy: false,
+                include_expert: false,
             },
             steps: 2,
         }

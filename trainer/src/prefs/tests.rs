@@ -1,8 +1,7 @@
 use super::store::{read_prefs, DataInfo, CANDIDATES_FILE};
 use super::*;
-use crate::dpo::loss::sequence_log_probs;
+use crate::likelihood::scene_log_probs;
 use crate::test_scenes::{tiny_run_on_scenes, TinyScenes};
-use burn::tensor::{Int, Tensor, TensorData};
 
 fn data_info(f: &TinyScenes) -> DataInfo {
     DataInfo {
@@ -58,42 +57,9 @@ fn candidates_are_scored_reproducible_and_carry_the_reference_log_prob() {
     let r = &records[1];
     let example = f.source.example(1).unwrap();
     let host = crate::batch::HostBatch::from_examples(&[&example], &cfg).unwrap();
-    let batch = host.to_device(0..1, &model.device());
-    let enc = model.encode(batch.bev, batch.status, batch.camera);
-    let n = r.actions.len();
-    let t = cfg.horizon.steps;
-    let bins = tisa_core::ActionBins::default();
-    let mut states = Vec::new();
-    let mut actions = Vec::new();
-    for seq in &r.actions {
-        let mut s = tisa_core::kinematics::EgoState::initial(r.speed);
-        for a in seq {
-            states.extend(s.to_input());
-            actions.push(a.joint() as i64);
-            s = tisa_core::kinematics::step(&s, bins.action(*a), cfg.horizon.dt);
-        }
-    }
-    let device = model.device();
-    let index = Tensor::<1, Int>::from_data(TensorData::new(vec![0i64; n], [n]), &device);
-    let memory: Vec<_> = enc
-        .memory
-        .iter()
-        .map(|(k, v)| (k.clone().select(0, index.clone()), v.clone().select(0, index.clone())))
-        .collect();
-    let logits = model.decode_full(
-        enc.ego_token.select(0, index),
-        Tensor::<3>::from_data(TensorData::new(states, [n, t, 4]), &device),
-        &memory,
-    );
-    let lp = sequence_log_probs(
-        logits,
-        Tensor::<2, Int>::from_data(TensorData::new(actions, [n, t]), &device),
-    )
-    .into_data()
-    .try_to_vec::<f32>()
-    .unwrap();
+    let lp = scene_log_probs(&model, &host, r.speed, &r.actions).unwrap();
     for (got, s) in lp.iter().zip(&r.scores) {
-        assert!((*got as f64 - s.log_prob).abs() < 1e-3, "{got} vs {}", s.log_prob);
+        assert!((got - s.log_prob).abs() < 1e-3, "{got} vs {}", s.log_prob);
     }
     let summary = PrefsSummary::of(&records, &SelectConfig::default());
     assert_eq!(summary.scenes, 3);
@@ -114,4 +80,45 @@ fn candidates_are_scored_reproducible_and_carry_the_reference_log_prob() {
     assert_eq!(greedy_records[0].actions.len(), 9);
     assert_eq!(greedy_records[0].actions[0], greedy[0].action_indices);
     assert_eq!(greedy_records[0].actions[1..], records[0].actions[..]);
+}
+
+#[test]
+fn the_expert_is_stored_after_the_greedy_plan_with_its_labels_score_and_teacher_forced_log_prob() {
+    let f = tiny_run_on_scenes("prefs-expert");
+    let plain = f.root.join("prefs-plain");
+    generate_prefs(&f.run, f.source.as_ref(), data_info(&f), &plain, &opts(4, 2)).unwrap();
+    let with_expert = f.root.join("prefs-expert");
+    let o = PrefsOptions {
+        include_greedy: true,
+        include_expert: true,
+        ..opts(4, 2)
+    };
+    generate_prefs(&f.run, f.source.as_ref(), data_info(&f), &with_expert, &o).unwrap();
+    let (meta, records) = read_prefs(&with_expert).unwrap();
+    assert!(meta.sampling.include_expert && meta.sampling.include_greedy);
+    let (_, plain_records) = read_prefs(&plain).unwrap();
+    let (cfg, model) = crate::checkpoint::load_model(&f.run).unwrap();
+    let scorer = tisa_scenes::PdmScorer::default();
+    for (r, p) in records.iter().zip(&plain_records) {
+        assert_eq!(r.actions.len(), 6);
+        // Greedy, expert, then the same samples as without them.
+        assert_eq!(r.actions[2..], p.actions[..]);
+        let example = f.source.example(r.scene).unwrap();
+        assert_eq!(r.actions[1], example.labels.actions);
+        let host = crate::batch::HostBatch::from_examples(&[&example], &cfg).unwrap();
+        let lp = scene_log_probs(&model, &host, r.speed, &r.actions[1..2]).unwrap()[0];
+        assert!(lp < 0.0 && (lp - r.scores[1].log_prob).abs() < 1e-9);
+        // Its score is the scorer's on the reconstruction of its labels.
+        let scene = f.source.scene(r.scene).unwrap().unwrap();
+        let bins = tisa_core::ActionBins::default();
+        let initial = tisa_core::EgoState::initial(r.speed);
+        let actions: Vec<_> = r.actions[1].iter().map(|a| bins.action(*a)).collect();
+        let states = tisa_core::rollout(&initial, &actions, cfg.horizon.dt);
+        let trajectory = tisa_core::Trajectory::from_states(&initial, &states, cfg.horizon.dt, actions);
+        let expected = scorer.prepare(&scene).unwrap().score(&trajectory).unwrap();
+        assert_eq!(r.scores[1].pdms, expected.pdms as f32);
+    }
+    // The same directory with the expert left out is refused rather than mixed.
+    let err = generate_prefs(&f.run, f.source.as_ref(), data_info(&f), &with_expert, &opts(4, 2)).unwrap_err();
+    assert!(err.to_string().contains("made differently"), "{err}");
 }
