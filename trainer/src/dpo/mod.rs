@@ -9,6 +9,11 @@
 //! norms stay as imitation left them (batch norm in inference mode), so the policy equals the
 //! reference exactly at step 0 and preferences shape the planning layers only.
 //!
+//! This file holds the run (its record, resume, validation, the step loop); the pairing rule and
+//! settings are in `config`, the preference sets in `pairs`, a step's host batches and their
+//! loader in `batches`, its forward and backward passes in `gradients`, Eq. 3 in `loss`, the
+//! curves in `plots`.
+//!
 //! ```text
 //! RUN2/
 //!   config.json, latest, checkpoints/   as an imitation run (loadable by eval and the exporter)
