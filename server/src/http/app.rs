@@ -82,7 +82,7 @@ pub fn routes() -> OpenApiRouter<Arc<App>> {
 
 pub fn router(app: Arc<App>) -> Router {
     let (router, api) = routes().split_for_parts();
-    let document = Arc::new(openapi::document(api, &app.config.limits));
+    let document = Arc::new(openapi::document(api, &app.config.limits, &app.shapes));
     router
         .fallback(not_found)
         .method_not_allowed_fallback(method_not_allowed)

@@ -11,6 +11,7 @@ pub use crate::limits::RequestLimits;
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
 use tisa_core::JOINT_ACTIONS;
+use tisa_runtime::InputShapes;
 use utoipa::openapi::{ContentBuilder, OpenApi, RefOr, Response, ResponseBuilder};
 use utoipa::ToSchema;
 
@@ -89,10 +90,11 @@ impl utoipa::IntoResponses for PlanResponses {
     }
 }
 
-/// The document of `api` (the routes' paths and schemas) with the limits put in.
-pub fn document(api: OpenApi, limits: &RequestLimits) -> Value {
+/// The document of `api` (the routes' paths and schemas) with the limits and what the loaded
+/// model asks of its inputs (`shapes`) put in.
+pub fn document(api: OpenApi, limits: &RequestLimits, shapes: &InputShapes) -> Value {
     let mut doc = serde_json::to_value(&api).unwrap_or_else(|e| json!({"error": e.to_string()}));
-    for c in constraints(limits) {
+    for c in constraints(limits).into_iter().chain(model_constraints(shapes)) {
         if let Some(target) = doc.pointer_mut(&c.pointer()) {
             c.apply(target);
         }
@@ -159,6 +161,72 @@ fn limit(schema: &'static str, at: &'static str, keywords: Value, note: String) 
         note: Some(note),
         ..c(schema, at, keywords)
     }
+}
+
+/// What the loaded model asks, so that a caller reads it here rather than in a refusal: the BEV
+/// raster's shape, and whether the past sweep and a camera image are required or refused.
+fn model_constraints(s: &InputShapes) -> Vec<Constraint> {
+    let mut out = vec![limit(
+        "Features",
+        "/properties/lidar_bev",
+        json!({}),
+        format!(
+            "This model's raster is [C, H, W] = {:?} ([1, C, H, W] is accepted too).",
+            s.lidar_bev
+        ),
+    )];
+    let mut features_required = vec!["lidar_bev"];
+    let mut sensors_required = vec!["lidar"];
+    let mut sensors_refused = Vec::new();
+    match s.past_sweep {
+        Some(dt) => {
+            sensors_required.push("past_lidar");
+            out.push(limit(
+                "Sensors",
+                "/properties/past_lidar",
+                json!({}),
+                format!("Required by this model: the sweep {dt} s before t, in the ego frame at t."),
+            ));
+        }
+        None => {
+            sensors_refused.push("past_lidar");
+            out.push(limit(
+                "Sensors",
+                "/properties/past_lidar",
+                json!({}),
+                "Refused by this model: its BEV has no past-sweep channel.".into(),
+            ));
+        }
+    }
+    let (camera_features, camera_sensors) = match &s.camera {
+        Some(shape) => {
+            features_required.push("camera");
+            sensors_required.push("camera");
+            (
+                format!("Required by this model: [3, H, W] = {shape:?}."),
+                format!("Required by this model: a PNG or JPEG of {shape:?} ([3, H, W]), base64."),
+            )
+        }
+        None => {
+            sensors_refused.push("camera");
+            let refused = "Refused by this model: it takes no camera.".to_string();
+            (refused.clone(), refused)
+        }
+    };
+    out.push(limit("Features", "/properties/camera", json!({}), camera_features));
+    out.push(limit("Sensors", "/properties/camera", json!({}), camera_sensors));
+    let mut features = json!({"required": features_required});
+    if s.camera.is_none() {
+        features["not"] = json!({"required": ["camera"]});
+    }
+    out.push(c("Features", "", features));
+    let mut sensors = json!({"required": sensors_required});
+    if !sensors_refused.is_empty() {
+        let any: Vec<Value> = sensors_refused.iter().map(|f| json!({"required": [f]})).collect();
+        sensors["not"] = json!({"anyOf": any});
+    }
+    out.push(c("Sensors", "", sensors));
+    out
 }
 
 /// Bounds of a number in [−max, max].
@@ -419,9 +487,64 @@ fn constraints(l: &RequestLimits) -> Vec<Constraint> {
 mod tests {
     use super::*;
 
+    /// The shapes of `models/default`: a 4-channel BEV with the past sweep, no camera.
+    fn default_shapes() -> InputShapes {
+        InputShapes {
+            lidar_bev: vec![4, 128, 128],
+            camera: None,
+            past_sweep: Some(0.5),
+        }
+    }
+
     fn doc() -> Value {
+        doc_for(&default_shapes())
+    }
+
+    fn doc_for(shapes: &InputShapes) -> Value {
         let (_, api) = super::super::app::routes().split_for_parts();
-        document(api, &RequestLimits::default())
+        document(api, &RequestLimits::default(), shapes)
+    }
+
+    #[test]
+    fn the_document_says_what_the_loaded_model_requires_and_refuses() {
+        let schemas = |d: &Value| d["components"]["schemas"].clone();
+        let required = |v: &Value| -> Vec<String> {
+            v["required"]
+                .as_array()
+                .map(|a| a.iter().filter_map(|x| x.as_str().map(String::from)).collect())
+                .unwrap_or_default()
+        };
+        // models/default: the past sweep required, no camera.
+        let d = schemas(&doc());
+        assert_eq!(required(&d["Sensors"]), vec!["lidar", "past_lidar"]);
+        assert_eq!(d["Sensors"]["not"], json!({"anyOf": [{"required": ["camera"]}]}));
+        assert_eq!(d["Features"]["not"], json!({"required": ["camera"]}));
+        let bev = d["Features"]["properties"]["lidar_bev"]["description"]
+            .as_str()
+            .unwrap_or("");
+        assert!(bev.contains("[4, 128, 128]"), "{bev}");
+        let past = d["Sensors"]["properties"]["past_lidar"]["description"]
+            .as_str()
+            .unwrap_or("");
+        assert!(
+            past.contains("Required by this model") && past.contains("0.5 s"),
+            "{past}"
+        );
+        // A camera model without the past sweep: the other way round.
+        let camera = InputShapes {
+            lidar_bev: vec![2, 64, 64],
+            camera: Some(vec![3, 96, 288]),
+            past_sweep: None,
+        };
+        let d = schemas(&doc_for(&camera));
+        assert_eq!(required(&d["Sensors"]), vec!["lidar", "camera"]);
+        assert_eq!(d["Sensors"]["not"], json!({"anyOf": [{"required": ["past_lidar"]}]}));
+        assert_eq!(required(&d["Features"]), vec!["lidar_bev", "camera"]);
+        assert!(d["Features"]["not"].is_null());
+        let cam = d["Features"]["properties"]["camera"]["description"]
+            .as_str()
+            .unwrap_or("");
+        assert!(cam.contains("[3, 96, 288]"), "{cam}");
     }
 
     #[test]
@@ -468,7 +591,7 @@ mod tests {
             ..RequestLimits::default()
         };
         let (_, api) = super::super::app::routes().split_for_parts();
-        let d = document(api, &fewer);
+        let d = document(api, &fewer, &default_shapes());
         assert_eq!(
             d.pointer("/components/schemas/Scene/properties/agents/maxItems"),
             Some(&json!(3))
