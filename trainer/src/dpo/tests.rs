@@ -11,6 +11,18 @@ use crate::train::train;
 
 /// The fixture run and 16 candidates for each of its 12 scenes.
 fn fixture(tag: &str) -> (TinyScenes, std::path::PathBuf) {
+    fixture_with(
+        tag,
+        &PrefsOptions {
+            samples: 16,
+            seed: 1,
+            ..Default::default()
+        },
+    )
+}
+
+/// The fixture run and its preferences sampled with `opts`.
+fn fixture_with(tag: &str, opts: &PrefsOptions) -> (TinyScenes, std::path::PathBuf) {
     let f = tiny_run_on_scenes(tag);
     let prefs = f.root.join("prefs");
     let data = DataInfo {
@@ -18,12 +30,7 @@ fn fixture(tag: &str) -> (TinyScenes, std::path::PathBuf) {
         split: "train".into(),
         scenes: f.source.len(),
     };
-    let opts = PrefsOptions {
-        samples: 16,
-        seed: 1,
-        ..Default::default()
-    };
-    generate_prefs(&f.run, f.source.as_ref(), data, &prefs, &opts).unwrap();
+    generate_prefs(&f.run, f.source.as_ref(), data, &prefs, opts).unwrap();
     (f, prefs)
 }
 
@@ -191,20 +198,13 @@ fn naive_pairs_one_per_scene_and_foreign_preferences_are_refused() {
 
 #[test]
 fn an_expert_anchored_pairing_makes_the_stored_expert_a_winner_of_every_scene_it_scores_in() {
-    let f = tiny_run_on_scenes("dpo-expert-pairs");
-    let prefs = f.root.join("prefs");
-    let data = DataInfo {
-        dir: f.data.display().to_string(),
-        split: "train".into(),
-        scenes: f.source.len(),
-    };
     let opts = PrefsOptions {
         samples: 16,
         include_greedy: true,
         include_expert: true,
         ..Default::default()
     };
-    generate_prefs(&f.run, f.source.as_ref(), data, &prefs, &opts).unwrap();
+    let (f, prefs) = fixture_with("dpo-expert-pairs", &opts);
     let (_, records) = read_prefs(&prefs).unwrap();
     let anchored = Pairing::MultiObjective {
         winners: 5,
