@@ -74,6 +74,10 @@ struct TrainArgs {
     /// Compute threads (default: the preset's).
     #[arg(long)]
     threads: Option<usize>,
+    /// The seed of the initial weights and the data order (default: the preset's): another
+    /// seed is another run of the same recipe.
+    #[arg(long)]
+    seed: Option<u64>,
     /// Print one JSON object as the last line.
     #[arg(long)]
     json: bool,
@@ -292,10 +296,14 @@ fn run_train(
         out,
         steps,
         threads,
+        seed,
         json,
     }: TrainArgs,
 ) -> Result<()> {
-    let preset = Preset::load(&preset)?;
+    let mut preset = Preset::load(&preset)?;
+    if let Some(seed) = seed {
+        preset.train.seed = seed;
+    }
     let source = open_scenes(&data, &preset.model, None)?;
     eprintln!(
         "training {} on {} scenes of {} ({}), run {}",
@@ -429,8 +437,8 @@ fn run_prefs(
         progress: std::io::stderr().is_terminal(),
     };
     let report = generate_prefs(&checkpoint, &source, info, &out, &opts)?;
-    let (_, records) = read_prefs(&out)?;
-    let summary = PrefsSummary::of(&records, &SelectConfig::default());
+    let (meta, records) = read_prefs(&out)?;
+    let summary = PrefsSummary::of(&records, &SelectConfig::default(), meta.sampling.expert_index());
     eprintln!(
         "{} scenes ({} resumed) in {:.1} s: {:.2} scenes/s\n\n{}",
         report.scenes,
@@ -556,8 +564,8 @@ fn run_probe(
 
 /// `trainer prefs-stats`.
 fn run_prefs_stats(PrefsStatsArgs { prefs, json }: PrefsStatsArgs) -> Result<()> {
-    let (_, records) = read_prefs(&prefs)?;
-    let summary = PrefsSummary::of(&records, &SelectConfig::default());
+    let (meta, records) = read_prefs(&prefs)?;
+    let summary = PrefsSummary::of(&records, &SelectConfig::default(), meta.sampling.expert_index());
     eprintln!("{}", summary.table());
     if json {
         println!("{}", serde_json::to_string(&summary)?);

@@ -213,11 +213,7 @@ pub fn train_dpo(
     open_dpo_run(run_dir, &run, &base)?;
 
     let dt = base.model.horizon.dt;
-    // Stored behind the greedy plan when that is stored too (`trainer prefs`).
-    let expert = meta
-        .sampling
-        .include_expert
-        .then_some(usize::from(meta.sampling.include_greedy));
+    let expert = meta.sampling.expert_index();
     if cfg.pairing.needs_expert() && expert.is_none() {
         return Err(DpoError::Config(format!(
             "the pairing makes the expert a winner, but {} stores no expert plan (`trainer prefs --include-expert`)",

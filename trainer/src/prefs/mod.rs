@@ -312,10 +312,27 @@ pub struct PrefsSummary {
     pub mean_loser_pdms: f64,
     /// Scenes where best ≠ worst (the naive pairs).
     pub naive_scenes: usize,
+    /// How the expert's plan fares among the candidates, where the file stores it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub expert: Option<ExpertShare>,
+}
+
+/// The expert's stored plan against the policy's candidates of the same scenes.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct ExpertShare {
+    /// Its mean PDMS (the action vocabulary's reproduction of the expert, scored like the rest).
+    pub pdms: f64,
+    /// Scenes that give a preference (a targeted loser exists) with it in the winner pool, by
+    /// PDMS alone (`SelectConfig::anchor` left out).
+    pub winner_scenes: usize,
+    /// Scenes where no candidate scores above it.
+    pub best_scenes: usize,
 }
 
 impl PrefsSummary {
-    pub fn of(records: &[SceneCandidates], cfg: &SelectConfig) -> PrefsSummary {
+    /// `expert`: the index of the expert's plan among each scene's candidates, where stored
+    /// (`SamplingInfo::expert_index`).
+    pub fn of(records: &[SceneCandidates], cfg: &SelectConfig, expert: Option<usize>) -> PrefsSummary {
         let mut s = PrefsSummary {
             scenes: records.len(),
             candidates_per_scene: records.first().map(|r| r.scores.len()).unwrap_or(0),
@@ -330,8 +347,15 @@ impl PrefsSummary {
             mean_winner_pdms: 0.0,
             mean_loser_pdms: 0.0,
             naive_scenes: 0,
+            expert: None,
         };
         let mut n_cands = 0usize;
+        let mut share = ExpertShare {
+            pdms: 0.0,
+            winner_scenes: 0,
+            best_scenes: 0,
+        };
+        let unanchored = SelectConfig { anchor: None, ..*cfg };
         let (mut w_sum, mut w_n, mut l_sum, mut l_n) = (0.0, 0usize, 0.0, 0usize);
         for r in records {
             let mut distinct: Vec<&Vec<tisa_core::actions::ActionIndex>> = r.actions.iter().collect();
@@ -363,6 +387,12 @@ impl PrefsSummary {
                 }
             }
             s.naive_scenes += usize::from(select_naive(&r.scores).is_some());
+            if let Some(e) = expert.and_then(|e| r.scores.get(e).map(|c| (e, c.pdms as f64))) {
+                share.pdms += e.1;
+                share.best_scenes += usize::from(e.1 >= best);
+                let pool = select_multi(&r.scores, &unanchored).map(|p| p.winners);
+                share.winner_scenes += usize::from(pool.is_some_and(|w| w.contains(&e.0)));
+            }
         }
         let scenes = records.len().max(1) as f64;
         let cands = n_cands.max(1) as f64;
@@ -374,6 +404,10 @@ impl PrefsSummary {
         s.candidate_ttc_pass /= cands;
         s.mean_winner_pdms = w_sum / w_n.max(1) as f64;
         s.mean_loser_pdms = l_sum / l_n.max(1) as f64;
+        if expert.is_some() {
+            share.pdms /= scenes;
+            s.expert = Some(share);
+        }
         s
     }
 
@@ -397,6 +431,13 @@ impl PrefsSummary {
             self.mean_winner_pdms, self.mean_loser_pdms
         ));
         t.push_str(&format!("| naive pairs | {} |\n", self.naive_scenes));
+        if let Some(e) = &self.expert {
+            t.push_str(&format!("| the expert's PDMS | {:.3} |\n", e.pdms));
+            t.push_str(&format!(
+                "| scenes where the expert is a winner by PDMS / scores best | {} / {} of {} |\n",
+                e.winner_scenes, e.best_scenes, self.scenes
+            ));
+        }
         t
     }
 }

@@ -89,6 +89,13 @@ pub struct SamplingInfo {
     pub include_expert: bool,
 }
 
+impl SamplingInfo {
+    /// Where a scene's candidates hold the expert's plan: behind the greedy one, if stored.
+    pub fn expert_index(&self) -> Option<usize> {
+        self.include_expert.then_some(usize::from(self.include_greedy))
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PrefsMeta {
     pub format_version: u32,

@@ -61,7 +61,7 @@ fn candidates_are_scored_reproducible_and_carry_the_reference_log_prob() {
     for (got, s) in lp.iter().zip(&r.scores) {
         assert!((got - s.log_prob).abs() < 1e-3, "{got} vs {}", s.log_prob);
     }
-    let summary = PrefsSummary::of(&records, &SelectConfig::default());
+    let summary = PrefsSummary::of(&records, &SelectConfig::default(), None);
     assert_eq!(summary.scenes, 3);
     assert!(summary.best_of_n_pdms >= summary.candidate_pdms);
 
@@ -121,4 +121,58 @@ fn the_expert_is_stored_after_the_greedy_plan_with_its_labels_score_and_teacher_
     // The same directory with the expert left out is refused rather than mixed.
     let err = generate_prefs(&f.run, f.source.as_ref(), data_info(&f), &with_expert, &opts(4, 2)).unwrap_err();
     assert!(err.to_string().contains("made differently"), "{err}");
+}
+
+#[test]
+fn the_summary_counts_the_scenes_where_the_expert_wins_by_pdms_alone() {
+    let c = |nc: f32, ttc: f32, pdms: f32| super::select::CandidateScore {
+        nc,
+        dac: 1.0,
+        ttc,
+        comfort: 1.0,
+        ep: 1.0,
+        pdms,
+        log_prob: -5.0,
+    };
+    let scene = |scene, scores| SceneCandidates {
+        scene,
+        seed: 0,
+        speed: 5.0,
+        actions: vec![vec![]; 4],
+        scores,
+    };
+    // The expert at index 1: outranked by two candidates in scene 0, the best of scene 1.
+    let records = [
+        scene(
+            0,
+            vec![
+                c(1.0, 1.0, 0.95),
+                c(1.0, 1.0, 0.90),
+                c(1.0, 1.0, 0.92),
+                c(0.0, 0.0, 0.0),
+            ],
+        ),
+        scene(
+            1,
+            vec![
+                c(1.0, 1.0, 0.95),
+                c(1.0, 1.0, 0.99),
+                c(1.0, 0.0, 0.30),
+                c(0.0, 0.0, 0.0),
+            ],
+        ),
+    ];
+    let cfg = SelectConfig {
+        winners: 2,
+        // The anchor puts the expert into every pool; the share is counted without it.
+        anchor: Some(1),
+        ..SelectConfig::default()
+    };
+    let e = PrefsSummary::of(&records, &cfg, Some(1)).expert.unwrap();
+    assert_eq!((e.winner_scenes, e.best_scenes), (1, 1));
+    assert!((e.pdms - 0.945).abs() < 1e-6, "{}", e.pdms);
+    assert!(PrefsSummary::of(&records, &cfg, Some(1))
+        .table()
+        .contains("| 1 / 1 of 2 |"));
+    assert!(PrefsSummary::of(&records, &cfg, None).expert.is_none());
 }
