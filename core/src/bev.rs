@@ -1,7 +1,8 @@
 //! The LiDAR BEV feature builder: points in the ego frame → a [channels, H, W] raster.
 //!
-//! Layout: row 0 is the far front (x = +range), rows go backwards; column 0 is the far left
-//! (y = +range), columns go right. So the raster looks like a map with the ego's forward up.
+//! Layout: row 0 is the far front (x = center_ahead + range), rows go backwards; column 0 is the
+//! far left (y = +range), columns go right. So the raster looks like a map with the ego's forward
+//! up.
 //! Channel 0 counts points above `height_split` (obstacles), channel 1 points at or below it
 //! (ground returns); with `intensity_channel`, channel 2 holds the mean intensity of the ground
 //! returns (lane markings are bright); with `past_sweep`, the last channel counts the obstacle
@@ -27,7 +28,8 @@ pub struct LidarPoint {
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct BevConfig {
-    /// Pixels per side (the raster is square and centred on the ego rear axle).
+    /// Pixels per side (the raster is square, its centre `center_ahead` in front of the ego
+    /// rear axle).
     pub size: usize,
     /// Metres per pixel.
     pub resolution: f64,
@@ -43,6 +45,16 @@ pub struct BevConfig {
     /// one sweep only. Absent from manifests written before it existed.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub past_sweep: Option<f64>,
+    /// How far (m) the raster's centre lies ahead of the ego rear axle: 0 centres it on the
+    /// ego; 16 on a 64 m raster sees 48 m ahead and 16 m behind, what a stop from 15 m/s needs
+    /// (an ego-centred 64 m raster ends 32 m ahead). Absent from manifests written before it
+    /// existed, and left out of those where it is 0, so that their bytes stay the same.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub center_ahead: f64,
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 impl Default for BevConfig {
@@ -56,6 +68,7 @@ impl Default for BevConfig {
             max_points_per_pixel: 5,
             intensity_channel: false,
             past_sweep: None,
+            center_ahead: 0.0,
         }
     }
 }
@@ -72,16 +85,22 @@ impl BevConfig {
 
     /// The (row, column) of an ego-frame position, or `None` outside the raster.
     pub fn cell(&self, x: f64, y: f64) -> Option<(usize, usize)> {
-        grid_cell(self.size, self.resolution, x, y)
+        grid_cell(self.size, self.resolution, x - self.center_ahead, y)
     }
 
     /// The ego-frame position of a cell's centre.
     pub fn cell_center(&self, row: usize, col: usize) -> (f64, f64) {
         let r = self.range();
         (
-            r - (row as f64 + 0.5) * self.resolution,
+            self.center_ahead + r - (row as f64 + 0.5) * self.resolution,
             r - (col as f64 + 0.5) * self.resolution,
         )
+    }
+
+    /// Whether an ego-frame position is within the raster's square (edges included).
+    pub fn covers(&self, x: f64, y: f64) -> bool {
+        let r = self.range();
+        (x - self.center_ahead).abs() <= r && y.abs() <= r
     }
 
     pub fn validate(&self) -> Result<(), String> {
@@ -93,6 +112,13 @@ impl BevConfig {
         }
         if self.past_sweep.is_some_and(|dt| !(dt > 0.0 && dt <= 2.0)) {
             return Err("BEV past_sweep must be in (0, 2] seconds".into());
+        }
+        if !(self.center_ahead.is_finite() && self.center_ahead.abs() < self.range()) {
+            return Err(format!(
+                "BEV center_ahead must be finite and within the raster's half side ({} m), so that the ego is on it; got {}",
+                self.range(),
+                self.center_ahead
+            ));
         }
         Ok(())
     }
@@ -225,6 +251,54 @@ mod tests {
         assert_eq!(cfg.cell(0.5, -0.5), Some((3, 4)));
         let (cx, cy) = cfg.cell_center(3, 4);
         assert_eq!((cx, cy), (0.5, -0.5));
+    }
+
+    #[test]
+    fn a_raster_centred_ahead_sees_further_forward_and_less_behind() {
+        let cfg = BevConfig {
+            size: 8,
+            resolution: 1.0,
+            center_ahead: 2.0,
+            ..Default::default()
+        };
+        // The square spans x in [-2, 6): 5.5 m ahead is the first row, 2.5 m behind is outside.
+        assert_eq!(cfg.cell(5.5, 3.5), Some((0, 0)));
+        assert_eq!(cfg.cell(-2.5, 0.0), None);
+        assert_eq!(cfg.cell(-1.5, -3.5), Some((7, 7)));
+        assert_eq!(cfg.cell_center(0, 0), (5.5, 3.5));
+        for row in 0..8 {
+            let (x, y) = cfg.cell_center(row, 5);
+            assert_eq!(cfg.cell(x, y), Some((row, 5)));
+            assert!(cfg.covers(x, y));
+        }
+        assert!(cfg.covers(6.0, 0.0) && !cfg.covers(6.1, 0.0) && !cfg.covers(-2.1, 0.0));
+        let bev = build_bev(&[pt(5.5, 3.5, 1.0), pt(-2.5, 0.0, 1.0)], &cfg);
+        assert_eq!(bev.get(0, 0, 0), 0.2);
+        assert_eq!(bev.data.iter().filter(|&&v| v > 0.0).count(), 1);
+        assert!(cfg.validate().is_ok());
+        for bad in [4.0, -4.5, f64::NAN] {
+            let err = BevConfig {
+                center_ahead: bad,
+                ..cfg.clone()
+            }
+            .validate()
+            .unwrap_err();
+            assert!(err.contains("center_ahead"), "{err}");
+        }
+    }
+
+    #[test]
+    fn an_ego_centred_config_writes_no_center_ahead_and_reads_old_manifests() {
+        let json = serde_json::to_string(&BevConfig::default()).unwrap();
+        assert!(!json.contains("center_ahead"), "{json}");
+        let back: BevConfig = serde_json::from_str(&json).unwrap();
+        assert_eq!(back.center_ahead, 0.0);
+        let ahead = BevConfig {
+            center_ahead: 16.0,
+            ..Default::default()
+        };
+        let json = serde_json::to_string(&ahead).unwrap();
+        assert_eq!(serde_json::from_str::<BevConfig>(&json).unwrap(), ahead);
     }
 
     #[test]

@@ -25,6 +25,10 @@ pub struct InputShapes {
     /// How long before t the model's past sweep was taken (s), where its BEV has that channel:
     /// then a sensors input must carry that sweep too.
     pub past_sweep: Option<f64>,
+    /// Metres per BEV cell, and how far the raster's centre lies ahead of the ego rear axle
+    /// (`BevConfig::center_ahead`): where a caller's own raster must put each cell.
+    pub bev_resolution: f64,
+    pub bev_center_ahead: f64,
 }
 
 impl InputShapes {
@@ -35,6 +39,8 @@ impl InputShapes {
             lidar_bev: row(tisa_core::graph::LIDAR_BEV).unwrap_or_default(),
             camera: row(tisa_core::graph::CAMERA),
             past_sweep: cfg.bev.past_sweep,
+            bev_resolution: cfg.bev.resolution,
+            bev_center_ahead: cfg.bev.center_ahead,
         }
     }
 }

@@ -613,6 +613,54 @@ fn model_manifest_metrics_and_openapi() {
 }
 
 #[test]
+fn render_draws_the_encoder_inputs_that_a_plan_request_would_get() {
+    let m = files();
+    let s = TestServer::start(model(), RuntimeKind::Tract, test_config());
+    let sc = scene();
+    let render = |body: &Value| {
+        let r = s.post_raw("/v1/render", Some("application/json"), body.to_string().as_bytes());
+        assert_eq!(r.status, 200, "{}", r.text());
+        assert_eq!(r.header("content-type"), Some("image/png"));
+        image::load_from_memory_with_format(&r.body, image::ImageFormat::Png)
+            .expect("a PNG")
+            .to_rgb8()
+    };
+    // The scene as the plan route renders it, drawn.
+    let (input, _) = tisa_server::inputs::scene::render_scene_until(&sc, &m, &|| false).unwrap();
+    let want = tisa_server::http::render::input_picture(&input).unwrap();
+    let from_scene = render(&scene_request(&sc));
+    assert_eq!(from_scene, want);
+    // The features of the same scene are the same tensors; the sensors give a picture as large.
+    assert_eq!(render(&features_request(&sc, &m)), want);
+    assert_eq!(render(&sensors_request(&sc, &m)).dimensions(), want.dimensions());
+    let bev = &input.lidar_bev.shape;
+    let gaps = (bev[1] as u32 - 1) * tisa_server::http::render::GAP;
+    assert!(want.width() >= bev[1] as u32 * bev[3] as u32 + gaps && want.height() >= bev[2] as u32);
+    assert!(
+        want.pixels().any(|p| p.0 != [0, 0, 0] && p.0 != [255, 255, 255]),
+        "an empty raster"
+    );
+    // A bad request is refused as the plan route refuses it, and counted under its route.
+    let r = s.post_raw(
+        "/v1/render",
+        Some("application/json"),
+        br#"{"scene": {"ego": {"velocty": [1, 0]}}}"#,
+    );
+    assert_eq!(r.status, 422, "{}", r.text());
+    assert!(r.json().unwrap()["error"]["field"]
+        .as_str()
+        .unwrap_or("")
+        .starts_with("scene"));
+    let metrics = s.get("/metrics").text();
+    assert!(
+        metrics.contains("tisa_requests_total{route=\"/v1/render\",status=\"200\"} 3"),
+        "{metrics}"
+    );
+    let o = s.get("/openapi.json").json().unwrap();
+    assert!(o["paths"]["/v1/render"]["post"]["responses"]["200"]["content"]["image/png"].is_object());
+}
+
+#[test]
 fn a_model_whose_files_do_not_match_the_manifest_is_refused_naming_the_file() {
     let src = model();
     let bad = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("tisa-e2e-tampered-{}", std::process::id()));

@@ -83,7 +83,7 @@ pub fn example(cfg: &ModelConfig, seed: u64, index: u64) -> Example {
         let (x, y) = (rng.random_range(-20.0..30.0f32), rng.random_range(-20.0..20.0f32));
         // A 1.5 m row of returns along x: a box of that length, heading 0 (class 0, vehicle).
         let center = Pose2::new(x as f64 + 0.75, y as f64, 0.0);
-        if center.x.abs() <= cfg.bev.range() && center.y.abs() <= cfg.bev.range() {
+        if cfg.bev.covers(center.x, center.y) {
             objects.push(ObjectBox {
                 center,
                 length: 1.5,

@@ -132,14 +132,13 @@ pub fn status(scene: &Scene) -> StatusVector {
 /// Agents at t as boxes in the ego frame, those whose centre is within the BEV (static
 /// objects are not detection targets: `ObjectBox` classes are vehicle, pedestrian, cyclist).
 pub fn objects(scene: &Scene, bev: &BevConfig) -> Vec<ObjectBox> {
-    let r = bev.range();
     scene
         .agents
         .iter()
         .filter(|a| a.class != crate::scene::AgentClass::StaticObject)
         .filter_map(|a| {
             let c = scene.ego.pose.relative(&a.state.pose);
-            (c.x.abs() <= r && c.y.abs() <= r).then_some(ObjectBox {
+            bev.covers(c.x, c.y).then_some(ObjectBox {
                 center: c,
                 length: a.length,
                 width: a.width,
@@ -153,7 +152,7 @@ pub fn objects(scene: &Scene, bev: &BevConfig) -> Vec<ObjectBox> {
 /// (with `moving_apart`, those moving faster than `MOVING_SPEED` as `SEG_AGENT_MOVING`).
 pub fn seg_target(scene: &Scene, bev: &BevConfig, moving_apart: bool) -> Vec<u8> {
     let ego = &scene.ego.pose;
-    let mut g = EgoGrid::new(bev.size, bev.resolution);
+    let mut g = EgoGrid::aligned_with(bev);
     for poly in &scene.map.drivable {
         g.fill_polygon(&to_ego(ego, poly), SEG_DRIVABLE);
     }
@@ -280,6 +279,60 @@ mod tests {
             }
         }
         assert!(peds > 0 && cycs > 0, "{peds} pedestrians, {cycs} cyclists in 40 scenes");
+    }
+
+    #[test]
+    fn a_bev_centred_ahead_shows_a_car_40_m_ahead_that_the_ego_centred_one_cannot() {
+        use crate::probe::{Body, Road};
+        use crate::scene::Layout;
+        let road = Road::new(Layout::Straight, 1);
+        let route = *road.ego_routes().last().unwrap();
+        let path = road.path(route).clone();
+        let mut scene = road.scene(5, route, 110.0, 15.0);
+        let s_car = 110.0 + 44.0;
+        scene.agents.push(crate::probe::agent(1, Body::CAR, false, |_| {
+            crate::probe::on_path(&path, s_car, 0.0, 0.0)
+        }));
+        let bev = |center_ahead| BevConfig {
+            size: 128,
+            resolution: 0.5,
+            center_ahead,
+            ..Default::default()
+        };
+        // Obstacle returns and road-user target cells more than 35 m ahead, near the lane.
+        let far_ahead = |cfg: &ExampleConfig| {
+            let raster = lidar_bev(&scene, cfg);
+            let target = seg_target(&scene, &cfg.bev, false);
+            let (mut returns, mut cells) = (0, 0);
+            for row in 0..cfg.bev.size {
+                for col in 0..cfg.bev.size {
+                    let (x, y) = cfg.bev.cell_center(row, col);
+                    if x > 35.0 && y.abs() < 6.0 {
+                        returns += usize::from(raster.get(0, row, col) > 0.0);
+                        cells += usize::from(target[row * cfg.bev.size + col] == SEG_AGENT);
+                    }
+                }
+            }
+            (returns, cells, objects(&scene, &cfg.bev).len())
+        };
+        let centred = ExampleConfig {
+            bev: bev(0.0),
+            ..Default::default()
+        };
+        assert_eq!(far_ahead(&centred), (0, 0, 0));
+        let ahead = ExampleConfig {
+            bev: bev(16.0),
+            ..Default::default()
+        };
+        let (returns, cells, objects) = far_ahead(&ahead);
+        assert!(
+            returns > 0 && cells > 0 && objects == 1,
+            "{returns} returns, {cells} cells, {objects} objects"
+        );
+        // The ego still stands on the raster, on drivable ground.
+        let (row, col) = ahead.bev.cell(0.0, 0.0).unwrap();
+        assert_eq!(row, 96);
+        assert_eq!(seg_target(&scene, &ahead.bev, false)[row * 128 + col], SEG_DRIVABLE);
     }
 
     #[test]

@@ -16,15 +16,27 @@ pub const LINE_WIDTH: f64 = 0.15;
 pub struct EgoGrid {
     pub size: usize,
     pub resolution: f64,
+    /// How far the grid's centre lies ahead of the ego (`BevConfig::center_ahead`).
+    pub center_ahead: f64,
     pub data: Vec<u8>,
 }
 
 impl EgoGrid {
+    /// A grid centred on the ego.
     pub fn new(size: usize, resolution: f64) -> EgoGrid {
         EgoGrid {
             size,
             resolution,
+            center_ahead: 0.0,
             data: vec![0; size * size],
+        }
+    }
+
+    /// A grid cell for cell over the model's BEV raster.
+    pub fn aligned_with(bev: &tisa_core::BevConfig) -> EgoGrid {
+        EgoGrid {
+            center_ahead: bev.center_ahead,
+            ..EgoGrid::new(bev.size, bev.resolution)
         }
     }
 
@@ -41,7 +53,7 @@ impl EgoGrid {
     #[inline]
     pub fn cell(&self, x: f64, y: f64) -> Option<(usize, usize)> {
         let r = self.size as f64 * self.resolution / 2.0;
-        let row = (r - x) / self.resolution;
+        let row = (r - (x - self.center_ahead)) / self.resolution;
         let col = (r - y) / self.resolution;
         let n = self.size as f64;
         (row >= 0.0 && row < n && col >= 0.0 && col < n).then_some((row as usize, col as usize))
@@ -51,6 +63,7 @@ impl EgoGrid {
     pub fn finder(&self) -> CellFinder {
         let n = self.size as f64;
         CellFinder {
+            ahead: self.center_ahead,
             half: n * self.resolution / 2.0,
             resolution: self.resolution,
             inverse: 1.0 / self.resolution,
@@ -70,17 +83,19 @@ impl EgoGrid {
             return;
         }
         let (r, res, n) = (self.range(), self.resolution, self.size);
+        // The far front edge: rows count back from it, columns from the far left (at r).
+        let top = r + self.center_ahead;
         let (xmin, xmax) = poly.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
             (lo.min(p[0]), hi.max(p[0]))
         });
-        let row_lo = ((r - xmax) / res - 0.5).ceil().max(0.0) as usize;
-        let row_hi = ((r - xmin) / res - 0.5).floor().min(n as f64 - 1.0);
+        let row_lo = ((top - xmax) / res - 0.5).ceil().max(0.0) as usize;
+        let row_hi = ((top - xmin) / res - 0.5).floor().min(n as f64 - 1.0);
         if row_hi < 0.0 {
             return;
         }
         let mut ys = Vec::with_capacity(16);
         for row in row_lo..=(row_hi as usize) {
-            let xc = r - (row as f64 + 0.5) * res;
+            let xc = top - (row as f64 + 0.5) * res;
             ys.clear();
             let mut j = poly.len() - 1;
             for i in 0..poly.len() {
@@ -110,10 +125,12 @@ impl EgoGrid {
         let find = self.finder();
         let mut s0 = 0.0;
         let r = self.range() + 1.0;
+        let ahead = self.center_ahead;
         for w in pts.windows(2) {
             let (a, b) = (w[0], w[1]);
             let len = crate::geometry::dist(a, b);
-            let outside = (a[0].abs() > r && b[0].abs() > r && a[0].signum() == b[0].signum())
+            let (ax, bx) = (a[0] - ahead, b[0] - ahead);
+            let outside = (ax.abs() > r && bx.abs() > r && ax.signum() == bx.signum())
                 || (a[1].abs() > r && b[1].abs() > r && a[1].signum() == b[1].signum());
             if len < 1e-9 || outside {
                 s0 += len;
@@ -146,6 +163,8 @@ impl EgoGrid {
 /// the one `EgoGrid::cell` gives (a test pins it).
 #[derive(Debug, Clone, Copy)]
 pub struct CellFinder {
+    /// The grid centre's offset ahead of the ego, and its half side.
+    ahead: f64,
     half: f64,
     resolution: f64,
     inverse: f64,
@@ -175,7 +194,7 @@ impl CellFinder {
 
     #[inline]
     pub fn cell(&self, x: f64, y: f64) -> Option<(usize, usize)> {
-        let row = self.index(self.half - x);
+        let row = self.index(self.half - (x - self.ahead));
         let col = self.index(self.half - y);
         row.zip(col)
     }
@@ -267,12 +286,47 @@ mod tests {
             }
             pts.extend([(-0.0, 0.0), (f64::NAN, 0.0), (0.0, f64::INFINITY)]);
             let finder = g.finder();
-            for (x, y) in pts {
+            for &(x, y) in &pts {
                 let want = tisa_core::bev::grid_cell(size, res, x, y);
                 assert_eq!(g.cell(x, y), want, "{x} {y}");
                 assert_eq!(finder.cell(x, y), want, "finder: {x} {y}");
             }
+            // A grid aligned with a BEV centred ahead of the ego finds the BEV's own cells.
+            let bev = tisa_core::BevConfig {
+                size,
+                resolution: res,
+                center_ahead: r / 4.0,
+                ..Default::default()
+            };
+            let (g, ahead) = (EgoGrid::aligned_with(&bev), r / 4.0);
+            let finder = g.finder();
+            for (x, y) in pts.into_iter().map(|(x, y)| (x + ahead, y)) {
+                assert_eq!(g.cell(x, y), bev.cell(x, y), "{x} {y}");
+                assert_eq!(finder.cell(x, y), bev.cell(x, y), "finder: {x} {y}");
+            }
         }
+    }
+
+    #[test]
+    fn a_grid_centred_ahead_fills_and_strokes_where_its_cells_are() {
+        let bev = tisa_core::BevConfig {
+            size: 8,
+            resolution: 1.0,
+            center_ahead: 2.0,
+            ..Default::default()
+        };
+        let mut g = EgoGrid::aligned_with(&bev);
+        // x ∈ [4, 6], y ∈ [-1, 1]: the first two rows (x centres 5.5, 4.5), cols 3..4.
+        g.fill_polygon(&[[4.0, -1.0], [6.0, -1.0], [6.0, 1.0], [4.0, 1.0]], 1);
+        let set: Vec<(usize, usize)> = (0..64).filter(|i| g.data[*i] == 1).map(|i| (i / 8, i % 8)).collect();
+        assert_eq!(set, vec![(0, 3), (0, 4), (1, 3), (1, 4)]);
+        // A line 7–9 m ahead is off the grid; one from 3 m behind to 5 m ahead is on it to its end.
+        g.stroke(&[[7.0, 2.5], [9.0, 2.5]], 0.5, false, 2);
+        assert!(!g.data.contains(&2));
+        g.stroke(&[[-3.0, 2.5], [5.0, 2.5]], 0.5, false, 2);
+        assert_eq!(g.at(-1.5, 2.5), 2);
+        assert_eq!(g.at(4.5, 2.5), 2);
+        assert_eq!(g.at(-2.5, 2.5), 0);
     }
 
     #[test]

@@ -5,7 +5,7 @@
 
 use super::error::ApiError;
 use super::health::{BatchingHealth, HealthReply};
-use super::openapi::{self, PlanResponses};
+use super::openapi::{self, PlanResponses, RenderResponses};
 use super::request;
 use super::response::{PlanReply, ReplyContext, SamplingReply, SelectionReply, TimingReply};
 use crate::config::ServerConfig;
@@ -74,6 +74,7 @@ pub fn routes() -> OpenApiRouter<Arc<App>> {
     OpenApiRouter::with_openapi(openapi::base())
         .routes(routes!(plan))
         .routes(routes!(plan_unversioned))
+        .routes(routes!(render))
         .routes(routes!(healthz))
         .routes(routes!(model))
         .routes(routes!(metrics))
@@ -260,15 +261,71 @@ fn plan_error(e: PlanError) -> ApiError {
     }
 }
 
+/// What the model sees of a request: its encoder inputs as a PNG (see `render`).
+#[utoipa::path(post, path = "/v1/render", request_body = request::Body, responses(RenderResponses))]
+async fn render(State(app): State<Arc<App>>, req: Request) -> Response {
+    let result = admitted(&app, req, Instant::now(), |app, body, cancel, permit| {
+        render_request(app, body, cancel, permit)
+    })
+    .await;
+    match result {
+        Ok(png) => ([(header::CONTENT_TYPE, "image/png")], png).into_response(),
+        Err(e) => e.into_response(),
+    }
+}
+
+/// Parses and renders a request as `/v1/plan` would, and draws the encoder's inputs.
+async fn render_request(
+    app: Arc<App>,
+    body: Bytes,
+    cancel: Arc<AtomicBool>,
+    _admitted: OwnedSemaphorePermit,
+) -> Result<Vec<u8>, ApiError> {
+    tokio::task::spawn_blocking(move || {
+        let cancelled = || cancel.load(Ordering::Relaxed);
+        let req = request::parse(&body, &app.shapes, &app.config.limits)?;
+        drop(body);
+        let rendered = match &req.input {
+            Input::Scene(scene) => render_scene_until(scene, &app.model, &cancelled),
+            other => Some(encoder_input(other, req.ego, &app.model, &app.shapes)?),
+        };
+        let Some((input, _)) = rendered else {
+            return Err(ApiError::new(
+                StatusCode::GATEWAY_TIMEOUT,
+                "request",
+                "given up at the deadline",
+            ));
+        };
+        super::render::input_png(&input)
+    })
+    .await
+    .map_err(join_error)?
+}
+
 /// Admits the request (its place among `max_in_flight` is taken before its body is read, so
 /// that bodies in memory are bounded too), reads the body and plans it by the deadline.
 async fn plan_request(app: &Arc<App>, req: Request, start: Instant) -> Result<PlanReply, ApiError> {
+    admitted(app, req, start, move |app, body, cancel, permit| {
+        compute(app, body, cancel, start, permit)
+    })
+    .await
+}
+
+/// Admits a request to `work` under the limits every request shares: the content type and
+/// length, a place among `max_in_flight` (taken before the body is read, so that bodies in
+/// memory are bounded too) and the deadline, counted from `start`.
+async fn admitted<T, F, Fut>(app: &Arc<App>, req: Request, start: Instant, work: F) -> Result<T, ApiError>
+where
+    T: Send + 'static,
+    F: FnOnce(Arc<App>, Bytes, Arc<AtomicBool>, OwnedSemaphorePermit) -> Fut,
+    Fut: std::future::Future<Output = Result<T, ApiError>> + Send + 'static,
+{
     check_content_type(req.headers())?;
     let limit = app.config.max_body_bytes;
     check_content_length(req.headers(), limit)?;
     let admitted = app.admission.clone().try_acquire_owned().map_err(|_| {
         ApiError::overloaded(
-            format!("{} plan requests in flight, the limit", app.config.max_in_flight),
+            format!("{} requests in flight, the limit", app.config.max_in_flight),
             app.config.retry_after_s,
         )
     })?;
@@ -283,7 +340,7 @@ async fn plan_request(app: &Arc<App>, req: Request, start: Instant) -> Result<Pl
     // The work runs on a task of its own that holds the admission permit: past the deadline the
     // answer is 504 at once, while the work stops at its next look at `cancel` (between parsing,
     // rendering and each decoder step) and only then gives its place back.
-    let work = tokio::spawn(compute(app.clone(), body, cancel, start, admitted));
+    let work = tokio::spawn(work(app.clone(), body, cancel, admitted));
     match tokio::time::timeout_at(deadline, work).await {
         Err(_) => Err(timed_out(timeout)),
         Ok(joined) => joined.map_err(join_error)?,

@@ -90,6 +90,31 @@ impl utoipa::IntoResponses for PlanResponses {
     }
 }
 
+/// The responses of `POST /v1/render`: the PNG, and the refusals of the plan routes.
+pub struct RenderResponses;
+
+impl utoipa::IntoResponses for RenderResponses {
+    fn responses() -> BTreeMap<String, RefOr<Response>> {
+        let mut out = PlanResponses::responses();
+        out.insert(
+            "200".to_string(),
+            ResponseBuilder::new()
+                .description(
+                    "The encoder's inputs of the request as the plan route would build them: one grey panel \
+                     per BEV channel from left to right (obstacle returns, ground returns, then the ground \
+                     intensity and the past sweep's obstacle returns where the model has them), each pixel \
+                     the value × 255, 4 white pixels apart, row 0 the far front; the camera image below \
+                     them where the model takes one. The plan fields (samples, sampling, select) are \
+                     accepted and not used.",
+                )
+                .content("image/png", ContentBuilder::new().build())
+                .build()
+                .into(),
+        );
+        out
+    }
+}
+
 /// The document of `api` (the routes' paths and schemas) with the limits and what the loaded
 /// model asks of its inputs (`shapes`) put in.
 pub fn document(api: OpenApi, limits: &RequestLimits, shapes: &InputShapes) -> Value {
@@ -171,8 +196,9 @@ fn model_constraints(s: &InputShapes) -> Vec<Constraint> {
         "/properties/lidar_bev",
         json!({}),
         format!(
-            "This model's raster is [C, H, W] = {:?} ([1, C, H, W] is accepted too).",
-            s.lidar_bev
+            "This model's raster is [C, H, W] = {:?} ([1, C, H, W] is accepted too). {}",
+            s.lidar_bev,
+            bev_area(s)
         ),
     )];
     let mut features_required = vec!["lidar_bev"];
@@ -227,6 +253,18 @@ fn model_constraints(s: &InputShapes) -> Vec<Constraint> {
     }
     out.push(c("Sensors", "", sensors));
     out
+}
+
+/// Where the raster's cells lie in the ego frame (x forward from the rear axle, y left).
+fn bev_area(s: &InputShapes) -> String {
+    let cells = s.lidar_bev.last().copied().unwrap_or(0) as f64;
+    let half = cells * s.bev_resolution / 2.0;
+    format!(
+        "Its cells are {res} m; row 0 is the far front, {front} m ahead of the ego rear axle, the last row {back} m behind it; column 0 is {half} m to the left, the last column {half} m to the right.",
+        res = s.bev_resolution,
+        front = s.bev_center_ahead + half,
+        back = half - s.bev_center_ahead,
+    )
 }
 
 /// Bounds of a number in [−max, max].
@@ -493,6 +531,8 @@ mod tests {
             lidar_bev: vec![4, 128, 128],
             camera: None,
             past_sweep: Some(0.5),
+            bev_resolution: 0.5,
+            bev_center_ahead: 0.0,
         }
     }
 
@@ -523,6 +563,16 @@ mod tests {
             .as_str()
             .unwrap_or("");
         assert!(bev.contains("[4, 128, 128]"), "{bev}");
+        assert!(bev.contains("32 m ahead") && bev.contains("32 m behind"), "{bev}");
+        let ahead = InputShapes {
+            bev_center_ahead: 16.0,
+            ..default_shapes()
+        };
+        let d = schemas(&doc_for(&ahead));
+        let bev = d["Features"]["properties"]["lidar_bev"]["description"]
+            .as_str()
+            .unwrap_or("");
+        assert!(bev.contains("48 m ahead") && bev.contains("16 m behind"), "{bev}");
         let past = d["Sensors"]["properties"]["past_lidar"]["description"]
             .as_str()
             .unwrap_or("");
@@ -535,6 +585,8 @@ mod tests {
             lidar_bev: vec![2, 64, 64],
             camera: Some(vec![3, 96, 288]),
             past_sweep: None,
+            bev_resolution: 0.5,
+            bev_center_ahead: 0.0,
         };
         let d = schemas(&doc_for(&camera));
         assert_eq!(required(&d["Sensors"]), vec!["lidar", "camera"]);
@@ -553,6 +605,7 @@ mod tests {
         for (p, method) in [
             ("/v1/plan", "post"),
             ("/plan", "post"),
+            ("/v1/render", "post"),
             ("/healthz", "get"),
             ("/v1/model", "get"),
             ("/metrics", "get"),
@@ -560,13 +613,12 @@ mod tests {
         ] {
             assert!(d["paths"][p][method].is_object(), "{method} {p}");
         }
-        assert_eq!(d["paths"].as_object().map(|p| p.len()), Some(6));
+        assert_eq!(d["paths"].as_object().map(|p| p.len()), Some(7));
         assert!(d["openapi"].as_str().unwrap_or("").starts_with("3.1"));
         for status in PLAN_REFUSALS.map(|(s, _)| s.to_string()) {
-            assert!(
-                d["paths"]["/v1/plan"]["post"]["responses"][&status].is_object(),
-                "{status}"
-            );
+            for p in ["/v1/plan", "/v1/render"] {
+                assert!(d["paths"][p]["post"]["responses"][&status].is_object(), "{p} {status}");
+            }
         }
     }
 

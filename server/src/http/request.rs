@@ -592,6 +592,8 @@ mod tests {
             lidar_bev: vec![2, 4, 4],
             camera: None,
             past_sweep: None,
+            bev_resolution: 0.5,
+            bev_center_ahead: 0.0,
         }
     }
 
@@ -639,6 +641,8 @@ mod tests {
             lidar_bev: vec![3, 4, 4],
             camera: None,
             past_sweep: Some(0.5),
+            bev_resolution: 0.5,
+            bev_center_ahead: 0.0,
         };
         let parse_with =
             |v: Value, shapes: &InputShapes| parse(v.to_string().as_bytes(), shapes, &RequestLimits::default());

@@ -113,6 +113,8 @@ mod tests {
             lidar_bev: vec![2, 4, 4],
             camera: Some(vec![3, 2, 8]),
             past_sweep: None,
+            bev_resolution: 0.5,
+            bev_center_ahead: 0.0,
         };
         let requests = probe_requests(&shapes);
         assert_eq!(requests.len(), 5);
