@@ -158,6 +158,10 @@ fn schemathesis_finds_no_server_error_and_no_answer_off_the_document_in_tract_an
             .map(|(_, _, n)| n)
             .sum();
         assert!(plans > 0, "{name}: no generated request was planned: {counts:?}");
+        let rendered = counts
+            .iter()
+            .any(|(route, status, _)| route == "/v1/render" && *status == 200);
+        assert!(rendered, "{name}: no generated request was rendered: {counts:?}");
         eprintln!(
             "schemathesis on {name}: {generated} cases in {:.0} s, all passed; {plans} planned (200), the \
              server's counts {counts:?}",

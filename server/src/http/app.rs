@@ -1,4 +1,5 @@
-//! The HTTP application: routes, the plan handler with its limits, health, model, metrics.
+//! The HTTP application: routes, the plan handler with its limits, the render handler (a
+//! request's encoder inputs as a PNG) under the same limits, health, model, metrics.
 //! A validated plan request becomes encoder inputs (`inputs`) and is planned (`planning`).
 //! Each handler documents its route (`#[utoipa::path]`), and [`routes`] registers them with the
 //! router and the OpenAPI document at once, so the two cannot disagree.
@@ -270,7 +271,12 @@ async fn render(State(app): State<Arc<App>>, req: Request) -> Response {
     .await;
     match result {
         Ok(png) => ([(header::CONTENT_TYPE, "image/png")], png).into_response(),
-        Err(e) => e.into_response(),
+        Err(e) => {
+            if e.status.is_server_error() {
+                tracing::warn!(status = e.status.as_u16(), field = %e.field, "render failed: {}", e.message);
+            }
+            e.into_response()
+        }
     }
 }
 
@@ -302,8 +308,7 @@ async fn render_request(
     .map_err(join_error)?
 }
 
-/// Admits the request (its place among `max_in_flight` is taken before its body is read, so
-/// that bodies in memory are bounded too), reads the body and plans it by the deadline.
+/// Plans a request under the limits every request shares (`admitted`).
 async fn plan_request(app: &Arc<App>, req: Request, start: Instant) -> Result<PlanReply, ApiError> {
     admitted(app, req, start, move |app, body, cancel, permit| {
         compute(app, body, cancel, start, permit)
