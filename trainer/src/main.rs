@@ -545,12 +545,13 @@ fn run_probe(
         eprintln!("{} pictures in {}", written.len(), dir.display());
     }
     eprintln!(
-        "{}: {} probe cases, {} plans in {:.1} s\n\n{}",
+        "{}: {} probe cases, {} plans in {:.1} s\n\n{}\n{}",
         checkpoint.display(),
         cases.len(),
         2 * cases.len(),
         start.elapsed().as_secs_f64(),
-        report.table()
+        report.table(),
+        report.by_distance_table()
     );
     if let Some(path) = &out {
         std::fs::write(path, serde_json::to_string_pretty(&report)?)

@@ -322,6 +322,34 @@ impl ProbeReport {
         s
     }
 
+    /// Each family's decisive cases by the thing's distance ahead, as "gap: reacted/decisive"
+    /// (a Markdown table): where a planner stops reacting, e.g. past the end of its raster.
+    pub fn by_distance_table(&self) -> String {
+        let mut s = String::from("| family | reacted / decisive, by distance ahead |\n| --- | --- |\n");
+        for f in &self.families {
+            let mut gaps: Vec<(f64, usize, usize)> = vec![];
+            for r in self.cases.iter().filter(|r| r.family == f.family && r.decisive) {
+                match gaps.iter_mut().find(|g| g.0 == r.distance) {
+                    Some(g) => {
+                        g.1 += usize::from(r.safe);
+                        g.2 += 1;
+                    }
+                    None => gaps.push((r.distance, usize::from(r.safe), 1)),
+                }
+            }
+            if gaps.is_empty() {
+                continue;
+            }
+            gaps.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let cells: Vec<String> = gaps
+                .iter()
+                .map(|(d, reacted, n)| format!("{d} m {reacted}/{n}"))
+                .collect();
+            s.push_str(&format!("| {} | {} |\n", f.family.name(), cells.join(" · ")));
+        }
+        s
+    }
+
     pub fn family(&self, family: Family) -> Option<&FamilyReport> {
         self.families.iter().find(|f| f.family == family)
     }
@@ -330,6 +358,48 @@ impl ProbeReport {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_distance_table_counts_the_decisive_cases_of_each_gap() {
+        let case = |distance: f64, decisive: bool, safe: bool| CaseResult {
+            family: Family::StoppedVehicle,
+            label: String::new(),
+            ego_speed: 10.0,
+            distance,
+            decisive,
+            safe,
+            conflict_at: None,
+            false_stop: false,
+            moved: None,
+            min_speed: 0.0,
+        };
+        let cases = vec![
+            case(30.0, true, false),
+            case(5.0, true, true),
+            case(30.0, true, true),
+            case(5.0, false, false),
+            case(40.0, true, false),
+        ];
+        let report = ProbeReport {
+            families: vec![FamilyReport {
+                family: Family::StoppedVehicle,
+                reaction: Family::StoppedVehicle.reaction(),
+                cases: 5,
+                decisive: 4,
+                reacted: 2,
+                safe: 2,
+                false_stops: 0,
+                mean_moved: None,
+            }],
+            cases,
+        };
+        let table = report.by_distance_table();
+        let name = Family::StoppedVehicle.name();
+        assert!(
+            table.contains(&format!("| {name} | 5 m 1/1 · 30 m 1/2 · 40 m 0/1 |")),
+            "{table}"
+        );
+    }
 
     #[test]
     fn every_family_has_decisive_cases_and_valid_scenes() {
