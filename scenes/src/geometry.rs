@@ -108,6 +108,14 @@ impl Path {
         Path::new(&pts)
     }
 
+    /// How far along the segment `ab` it first crosses this path (m from `a`), if it does.
+    pub fn crossed_by(&self, a: P2, b: P2) -> Option<f64> {
+        self.pts
+            .windows(2)
+            .find_map(|w| segment_intersection(a, b, w[0], w[1]))
+            .map(|(u, _)| u * dist(a, b))
+    }
+
     /// Curvature magnitude at each point, from the turning of its neighbours (1/m).
     pub fn curvatures(&self) -> Vec<f64> {
         let n = self.pts.len();

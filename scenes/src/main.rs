@@ -50,7 +50,9 @@ struct GenerateArgs {
     /// Worker threads (default: all cores).
     #[arg(long)]
     threads: Option<usize>,
-    /// World version: 4 (default) adds reaction scenes (stopped and braking leads) to 3.
+    /// World version: 4 (default) adds reaction scenes (stopped and braking leads) to 3; 5
+    /// adds pedestrians who step onto a zebra without waiting, and stopped leads the expert
+    /// noticed 1.5–3 s before t (so it is slow or standing behind them).
     #[arg(long, default_value_t = tisa_scenes::generate::WORLD_VERSION)]
     world: u8,
 }

@@ -307,11 +307,14 @@ pub enum SceneTag {
     StoppedLead,
     /// The vehicle ahead in the ego's lane brakes hard to a stop around t (world version 4).
     BrakingLead,
+    /// A pedestrian steps onto the zebra ahead around t without waiting for the ego, and the
+    /// expert notices them only then (world version 5).
+    SuddenPedestrian,
 }
 
 impl SceneTag {
     /// In bit order: new tags go at the end, so stored bit sets keep their meaning.
-    pub const ALL: [SceneTag; 9] = [
+    pub const ALL: [SceneTag; 10] = [
         SceneTag::LaneChange,
         SceneTag::CutIn,
         SceneTag::Merge,
@@ -321,6 +324,7 @@ impl SceneTag {
         SceneTag::Cyclist,
         SceneTag::StoppedLead,
         SceneTag::BrakingLead,
+        SceneTag::SuddenPedestrian,
     ];
 
     pub fn name(self) -> &'static str {
@@ -334,6 +338,7 @@ impl SceneTag {
             SceneTag::Cyclist => "cyclist",
             SceneTag::StoppedLead => "stopped_lead",
             SceneTag::BrakingLead => "braking_lead",
+            SceneTag::SuddenPedestrian => "sudden_pedestrian",
         }
     }
 

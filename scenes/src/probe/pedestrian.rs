@@ -3,7 +3,7 @@
 
 use super::base::{agent, front_of, Body, Road};
 use super::{case_id, Family, Hazard, Negative, ProbeCase, Size};
-use crate::geometry::{segment_intersection, Path, P2};
+use crate::geometry::P2;
 use crate::scene::{Layout, TrackState};
 use tisa_core::Pose2;
 
@@ -18,15 +18,6 @@ enum Start {
     InLane,
     /// In the lane to the left of the ego's, walking to the right, towards it.
     FromLeft,
-}
-
-/// Arc length along `walk` where it crosses `path`.
-fn crossing_point(walk: [P2; 2], path: &Path) -> Option<f64> {
-    let len = (walk[1][0] - walk[0][0]).hypot(walk[1][1] - walk[0][1]);
-    path.pts
-        .windows(2)
-        .find_map(|w| segment_intersection(walk[0], walk[1], w[0], w[1]))
-        .map(|(u, _)| u * len)
 }
 
 pub fn cases(size: Size) -> Vec<ProbeCase> {
@@ -53,7 +44,7 @@ pub fn cases(size: Size) -> Vec<ProbeCase> {
             continue;
         };
         let walk = crossing.walk;
-        let Some(u_lane) = crossing_point(walk, &path) else {
+        let Some(u_lane) = path.crossed_by(walk[0], walk[1]) else {
             continue;
         };
         let near_edge = zebra.iter().map(|c| path.project(*c).0).fold(f64::INFINITY, f64::min);

@@ -675,7 +675,7 @@ mod tests {
         // A rerun of another world does not keep the finished shard of this one.
         let again = generate_shards(dir.path(), Split::Val, 1, 6, &crate::GenConfig::default(), &|_| {}).unwrap();
         assert_eq!(again.kept, 0);
-        assert!(GenConfig::for_version(5).is_err());
+        assert!(GenConfig::for_version(6).is_err());
     }
 
     #[test]

@@ -39,6 +39,13 @@ pub struct Scenarios {
     pub stopped_lead: f64,
     /// The vehicle ahead of the ego in its lane brakes hard to a stop around t (version 4).
     pub braking_lead: f64,
+    /// Of the stopped leads, the share the expert noticed 1.5–3 s before t instead (version
+    /// 5): at t it is slow or standing close behind the car, and stays there.
+    pub stopped_lead_early: f64,
+    /// Of the scenes with a zebra on the ego's route, the share where a pedestrian standing at
+    /// its kerb steps out around t without waiting for the ego, and the expert notices them
+    /// only then (version 5).
+    pub sudden_pedestrian: f64,
 }
 
 impl Default for Scenarios {
@@ -52,10 +59,12 @@ pub const WORLD_VERSION: u8 = 4;
 
 impl Scenarios {
     /// The scenario mix of a world version: 3 has no reaction scenes, 4 adds stopped and
-    /// braking leads. A scenario of probability 0 draws nothing from the scene's random
-    /// stream, so version 3 scenes are the ones the version-3 generator made.
+    /// braking leads, 5 sudden pedestrians and stopped leads noticed earlier. A scenario of
+    /// probability 0 draws nothing from the scene's random stream, so the scenes of an older
+    /// version are the ones its generator made.
     pub fn world(version: u8) -> Scenarios {
         let reactions = version >= 4;
+        let late_reactions = version >= 5;
         Scenarios {
             cut_in: 0.3,
             road_crossing: 0.35,
@@ -64,6 +73,8 @@ impl Scenarios {
             strollers: 0.4,
             stopped_lead: if reactions { 0.35 } else { 0.0 },
             braking_lead: if reactions { 0.2 } else { 0.0 },
+            stopped_lead_early: if late_reactions { 0.4 } else { 0.0 },
+            sudden_pedestrian: if late_reactions { 0.7 } else { 0.0 },
         }
     }
 }
@@ -84,11 +95,13 @@ impl Default for GenConfig {
 }
 
 impl GenConfig {
-    /// The generator of a world version (3 or 4); an unknown version is an error.
+    /// The generator of a world version (3, 4 or 5); an unknown version is an error.
     pub fn for_version(version: u8) -> Result<GenConfig, String> {
         match version {
-            3 | 4 => Ok(GenConfig::world(version)),
-            v => Err(format!("unknown world version {v}: this build makes versions 3 and 4")),
+            3..=5 => Ok(GenConfig::world(version)),
+            v => Err(format!(
+                "unknown world version {v}: this build makes versions 3, 4 and 5"
+            )),
         }
     }
 
@@ -416,32 +429,52 @@ fn near_junction(route: &RoutePath, s: f64, half: f64) -> bool {
         .any(|&(a, b, _)| s + half > a - 3.0 && s - half < b + 3.0)
 }
 
-/// A vehicle standing in the ego's lane ahead of `ego` (the ego as it is at t), which the
-/// expert notices only at t (or up to half a second before): a stop the ego's state cannot
-/// predict. Its gap leaves room to stop at 6.5 m/s² or less.
+/// When the expert first perceives a stopped lead.
+#[derive(Debug, Clone, Copy)]
+enum Noticed {
+    /// At t, or up to half a second before: a stop the ego's state cannot predict.
+    AtT,
+    /// 1.5–3 s before t, from where the ego was then (`s`, `v`): at t it is braking, slow or
+    /// standing behind the car.
+    Early { steps: usize, s: f64, v: f64 },
+}
+
+/// A vehicle standing in the ego's lane ahead of `ego` (the ego as it is at t, or when it
+/// notices the car), which the expert does not perceive before. Its gap from where the ego
+/// notices it leaves room to stop at 6.5 m/s² or less (at t), or at about 4 m/s² (early).
 fn stopped_lead(
     routes: &[RoutePath],
     ego: &Vehicle,
+    noticed: Noticed,
     rng: &mut ChaCha8Rng,
     next_id: &mut u32,
 ) -> Option<(Vehicle, Unseen)> {
     let r = ego.route?;
     let route = &routes[r];
     let dims = agent_dims(rng);
-    let lo = stopping_gap(ego.v, 6.5).max(2.0);
+    let (from, gaps) = match noticed {
+        Noticed::AtT => {
+            let lo = stopping_gap(ego.v, 6.5).max(2.0);
+            (ego.s, lo..lo.max(35.0) + 10.0)
+        }
+        Noticed::Early { s, v, .. } => {
+            let lo = stopping_gap(v, 4.0).max(3.0);
+            (s, lo..lo + 8.0)
+        }
+    };
     // A few draws, for junction approaches where the far gaps land in the junction.
     let s = (0..3)
-        .map(|_| ego.s + ego.front + rng.random_range(lo..lo.max(35.0) + 10.0) + dims.0 / 2.0)
+        .map(|_| from + ego.front + rng.random_range(gaps.clone()) + dims.0 / 2.0)
         .find(|&s| !near_junction(route, s, dims.0) && s < route.path.length() - 160.0)?;
     let idm = Idm {
         speed_factor: 0.0,
         ..agent_idm(rng)
     };
     let car = Vehicle::on_route(*next_id, AgentClass::Vehicle, dims, r, route, s, 0.0, 0.0, idm);
-    let early = if rng.random_bool(0.5) {
-        0
-    } else {
-        rng.random_range(1..=5)
+    let early = match noticed {
+        Noticed::Early { steps, .. } => steps,
+        Noticed::AtT if rng.random_bool(0.5) => 0,
+        Noticed::AtT => rng.random_range(1..=5),
     };
     let unseen = Unseen {
         id: *next_id,
@@ -470,6 +503,49 @@ fn braking_lead(routes: &[RoutePath], ego: &Vehicle, rng: &mut ChaCha8Rng, next_
     lead.yields_to_pedestrians = true;
     *next_id += 1;
     Some(lead)
+}
+
+/// A pedestrian standing at a kerb of a zebra on the ego's route, who steps out around t
+/// without waiting for the ego: the expert notices them only when they start, and must brake
+/// as hard as it takes. Only at a zebra that `ego` (as it is at t) reaches within 3.5 s at its
+/// speed and can still stop before at 6 m/s².
+fn sudden_pedestrian(built: &BuiltMap, ego: &Vehicle, rng: &mut ChaCha8Rng, next_id: &mut u32) -> Option<Vehicle> {
+    let (gap, crossing) = ego
+        .crosswalks
+        .iter()
+        .map(|&(s0, _, crossing)| (s0 - ego.s - ego.front, crossing))
+        .find(|&(gap, _)| ego.v >= 4.0 && gap >= stopping_gap(ego.v, 6.0) && gap <= 3.5 * ego.v)?;
+    let c = built.crossings.get(crossing)?;
+    let len = dist(c.walk[0], c.walk[1]);
+    // From the right kerb more often: the ego drives in a right-hand lane.
+    let (a, b, kerbs) = if rng.random_bool(0.6) {
+        (c.walk[0], c.walk[1], c.kerbs)
+    } else {
+        (c.walk[1], c.walk[0], (len - c.kerbs.1, len - c.kerbs.0))
+    };
+    let to_lane = ego.path.crossed_by(a, b)?;
+    let speed = rng.random_range(1.1..1.7);
+    let stand = kerbs.0 - 0.3;
+    // Steps out so as to reach the ego's corridor about when the ego, not braking, would be
+    // there (0.6 s of it to get going).
+    let corridor = 0.5 * ego.width + 1.0;
+    let walk_time = (to_lane - corridor - stand).max(0.0) / speed + 0.6;
+    let start = gap / ego.v - walk_time + rng.random_range(-0.5..0.8);
+    let start_step = (T0 as f64 + (10.0 * start).round()).clamp((T0 - 10) as f64, (T0 + 5) as f64) as usize;
+    let dir = [(b[0] - a[0]) / len, (b[1] - a[1]) / len];
+    let walker = Walker {
+        path: Path::new(&[a, [b[0] + 3.0 * dir[0], b[1] + 3.0 * dir[1]]]),
+        kerbs,
+        crossing: Some(crossing),
+        speed,
+        start_step,
+        waiting: false,
+        heeds_vehicles: false,
+    };
+    let dims = pedestrian_dims(rng);
+    let walker = Vehicle::walking(*next_id, dims, walker, stand);
+    *next_id += 1;
+    Some(walker)
 }
 
 /// Draws the traffic on the lanes: vehicles following their routes, changing lanes on roads.
@@ -727,6 +803,7 @@ fn place_pedestrians(
                     0
                 },
                 waiting: false,
+                heeds_vehicles: true,
             };
             let dims = pedestrian_dims(rng);
             vehicles.push(Vehicle::walking(*next_id, dims, walker, 0.0));
@@ -753,6 +830,7 @@ fn place_pedestrians(
                 speed,
                 start_step: 0,
                 waiting: false,
+                heeds_vehicles: true,
             };
             let dims = pedestrian_dims(rng);
             let mut w = Vehicle::walking(*next_id, dims, walker, s);
@@ -935,121 +1013,224 @@ type AtT = (Simulation, Vec<Vec<TrackState>>, Command);
 
 fn generate_run(seed: u64, cfg: &GenConfig, keep_t: bool) -> (Scene, Vec<Event>, Option<AtT>) {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let sc = &cfg.scenarios;
     let layout = layout_of(cfg, &mut rng);
-    let mut built = layouts::build(layout, &mut rng);
-    let road = matches!(layout, Layout::Straight | Layout::Curved);
-    let right_strip = built.parking.iter().position(|strip| {
-        let r = Path::new(&built.reference);
-        strip.first().is_some_and(|p| r.project(*p).1 < 0.0)
-    });
-    let want_intruder = road && right_strip.is_some() && rng.random_bool(sc.intruding_parked_car.clamp(0.0, 1.0));
-    let want_crossing = road && rng.random_bool(sc.road_crossing.clamp(0.0, 1.0));
-    let want_cut_in = rng.random_bool(sc.cut_in.clamp(0.0, 1.0));
-    let want_cyclists = !built.kerb_routes.is_empty() && rng.random_bool(sc.cyclists.clamp(0.0, 1.0));
-    let want_strollers = rng.random_bool(sc.strollers.clamp(0.0, 1.0));
-    let want_stopped_lead = chance(&mut rng, sc.stopped_lead);
-    let want_braking_lead = !want_stopped_lead && chance(&mut rng, sc.braking_lead);
-    let spec_index = ego_route(&built, &mut rng, want_intruder);
-    let spec = built.routes[spec_index].clone();
-    // The ego's route before crossings exist, to place a crossing ahead of it at t.
-    let mut routes = route_paths(&built);
-    let (ego, s_t0) = ego_vehicle(&built, &routes, spec_index, &mut rng);
-    let at_t0 = routes[spec_index].path.pose_at(s_t0);
-    let mut road_crossing = None;
-    if want_crossing {
-        let (s_ref, _) = Path::new(&built.reference).project([at_t0.x, at_t0.y]);
-        let ahead = rng.random_range(10.0..50.0);
-        let width = rng.random_range(3.0..4.5);
-        road_crossing = layouts::add_crossing(&mut built, s_ref + ahead, width);
-        routes = route_paths(&built);
-    }
-    let mut ego = ego;
-    ego.crosswalks = routes[spec_index].crosswalks.clone();
-    let neighbours = route_neighbours(&built, &routes);
-    let mut vehicles = vec![ego];
-    let mut next_id = 1;
-    if want_cut_in {
-        if let Some(c) = cut_in_vehicle(&routes, &neighbours, &vehicles[0], &mut rng, &mut next_id) {
-            if fits(&vehicles[1..], &c.path, c.s, c.v, (c.length, c.width, c.height)) {
-                vehicles.push(c);
-            }
-        }
-    }
-    let mut reaction = None;
-    if want_braking_lead {
-        if let Some(lead) = braking_lead(&routes, &vehicles[0], &mut rng, &mut next_id) {
-            if fits(
-                &vehicles[1..],
-                &lead.path,
-                lead.s,
-                lead.v,
-                (lead.length, lead.width, lead.height),
-            ) {
-                reaction = Some((lead.id, SceneTag::BrakingLead));
-                vehicles.push(lead);
-            }
-        }
-    }
-    place_traffic(&built, &routes, &mut rng, &mut vehicles, &mut next_id);
-    place_parked(
-        &built,
-        &mut rng,
-        &mut vehicles,
-        &mut next_id,
-        want_intruder.then_some([at_t0.x, at_t0.y]),
-    );
-    if want_cyclists {
-        place_cyclists(&built, &routes, &mut rng, &mut vehicles, &mut next_id);
-    }
-    place_pedestrians(
-        &built,
-        &mut rng,
-        &mut vehicles,
-        &mut next_id,
-        road_crossing,
-        want_strollers,
-    );
+    let built = layouts::build(layout, &mut rng);
+    let wanted = Wanted::draw(&cfg.scenarios, layout, &built, &mut rng);
+    let mut cast = Cast::place(built, &wanted, &mut rng);
+    cast.add_unseen_hazard(&wanted, &mut rng);
+    let run = cast.run(keep_t);
+    scene_of(seed, layout, cast, run)
+}
 
-    let total = WARMUP_STEPS + HISTORY_STEPS + FUTURE_STEPS;
-    let merges: Vec<(u32, u32)> = built.merge.iter().map(|m| (m.taper_lane, m.through_lane)).collect();
-    let simulation = |vehicles: Vec<Vehicle>| {
+/// What the scenario draws of one scene asked for, drawn in this order from its stream.
+struct Wanted {
+    intruder: bool,
+    crossing: bool,
+    cut_in: bool,
+    cyclists: bool,
+    strollers: bool,
+    stopped_lead: bool,
+    braking_lead: bool,
+    stopped_lead_early: bool,
+    sudden_pedestrian: bool,
+}
+
+impl Wanted {
+    fn draw(sc: &Scenarios, layout: Layout, built: &BuiltMap, rng: &mut ChaCha8Rng) -> Wanted {
+        let road = matches!(layout, Layout::Straight | Layout::Curved);
+        let right_strip = built.parking.iter().position(|strip| {
+            let r = Path::new(&built.reference);
+            strip.first().is_some_and(|p| r.project(*p).1 < 0.0)
+        });
+        let intruder = road && right_strip.is_some() && rng.random_bool(sc.intruding_parked_car.clamp(0.0, 1.0));
+        let crossing = road && rng.random_bool(sc.road_crossing.clamp(0.0, 1.0));
+        let cut_in = rng.random_bool(sc.cut_in.clamp(0.0, 1.0));
+        let cyclists = !built.kerb_routes.is_empty() && rng.random_bool(sc.cyclists.clamp(0.0, 1.0));
+        let strollers = rng.random_bool(sc.strollers.clamp(0.0, 1.0));
+        let stopped_lead = chance(rng, sc.stopped_lead);
+        let braking_lead = !stopped_lead && chance(rng, sc.braking_lead);
+        let stopped_lead_early = stopped_lead && chance(rng, sc.stopped_lead_early);
+        let sudden_pedestrian = !stopped_lead && !braking_lead && chance(rng, sc.sudden_pedestrian);
+        Wanted {
+            intruder,
+            crossing,
+            cut_in,
+            cyclists,
+            strollers,
+            stopped_lead,
+            braking_lead,
+            stopped_lead_early,
+            sudden_pedestrian,
+        }
+    }
+}
+
+/// A scene's world before it runs: the map, the routes, and the road users at the start (the
+/// ego, the expert, first), with the one the ego must react to, if any.
+struct Cast {
+    built: BuiltMap,
+    /// The ego's route (an index into `built.routes` and `routes`).
+    spec_index: usize,
+    routes: Vec<RoutePath>,
+    neighbours: Vec<Vec<usize>>,
+    vehicles: Vec<Vehicle>,
+    next_id: u32,
+    reaction: Option<(u32, SceneTag)>,
+}
+
+impl Cast {
+    /// The ego, a crossing ahead of it where wanted, and every road user but the hazards that
+    /// depend on where the ego is at t.
+    fn place(mut built: BuiltMap, wanted: &Wanted, rng: &mut ChaCha8Rng) -> Cast {
+        let spec_index = ego_route(&built, rng, wanted.intruder);
+        // The ego's route before crossings exist, to place a crossing ahead of it at t.
+        let mut routes = route_paths(&built);
+        let (mut ego, s_t0) = ego_vehicle(&built, &routes, spec_index, rng);
+        let at_t0 = routes[spec_index].path.pose_at(s_t0);
+        let mut road_crossing = None;
+        if wanted.crossing {
+            let (s_ref, _) = Path::new(&built.reference).project([at_t0.x, at_t0.y]);
+            let ahead = rng.random_range(10.0..50.0);
+            let width = rng.random_range(3.0..4.5);
+            road_crossing = layouts::add_crossing(&mut built, s_ref + ahead, width);
+            routes = route_paths(&built);
+        }
+        ego.crosswalks = routes[spec_index].crosswalks.clone();
+        let neighbours = route_neighbours(&built, &routes);
+        let mut vehicles = vec![ego];
+        let mut next_id = 1;
+        if wanted.cut_in {
+            if let Some(c) = cut_in_vehicle(&routes, &neighbours, &vehicles[0], rng, &mut next_id) {
+                if fits(&vehicles[1..], &c.path, c.s, c.v, (c.length, c.width, c.height)) {
+                    vehicles.push(c);
+                }
+            }
+        }
+        let mut reaction = None;
+        if wanted.braking_lead {
+            if let Some(lead) = braking_lead(&routes, &vehicles[0], rng, &mut next_id) {
+                if fits(
+                    &vehicles[1..],
+                    &lead.path,
+                    lead.s,
+                    lead.v,
+                    (lead.length, lead.width, lead.height),
+                ) {
+                    reaction = Some((lead.id, SceneTag::BrakingLead));
+                    vehicles.push(lead);
+                }
+            }
+        }
+        place_traffic(&built, &routes, rng, &mut vehicles, &mut next_id);
+        place_parked(
+            &built,
+            rng,
+            &mut vehicles,
+            &mut next_id,
+            wanted.intruder.then_some([at_t0.x, at_t0.y]),
+        );
+        if wanted.cyclists {
+            place_cyclists(&built, &routes, rng, &mut vehicles, &mut next_id);
+        }
+        place_pedestrians(
+            &built,
+            rng,
+            &mut vehicles,
+            &mut next_id,
+            road_crossing,
+            wanted.strollers,
+        );
+        Cast {
+            built,
+            spec_index,
+            routes,
+            neighbours,
+            vehicles,
+            next_id,
+            reaction,
+        }
+    }
+
+    /// A simulation of `vehicles` in this cast's world.
+    fn simulation(&self, vehicles: Vec<Vehicle>) -> Simulation {
+        let merges: Vec<(u32, u32)> = self
+            .built
+            .merge
+            .iter()
+            .map(|m| (m.taper_lane, m.through_lane))
+            .collect();
         Simulation::with_world(
             vehicles,
-            routes.clone(),
-            neighbours.clone(),
-            merges.clone(),
-            built.map.drivable.clone(),
+            self.routes.clone(),
+            self.neighbours.clone(),
+            merges,
+            self.built.map.drivable.clone(),
         )
-    };
-    if want_stopped_lead {
-        // Where the ego is at t decides the gap: a dry run to t finds it.
-        let dry = record_run(simulation(vehicles.clone()), T0, false);
-        if let Some((car, unseen)) = stopped_lead(&routes, &dry.sim.vehicles[0], &mut rng, &mut next_id) {
-            if fits(
-                &vehicles[1..],
-                &car.path,
-                car.s,
-                0.0,
-                (car.length, car.width, car.height),
-            ) {
-                reaction = Some((car.id, SceneTag::StoppedLead));
-                vehicles[0].unseen = Some(unseen);
-                vehicles.push(car);
+    }
+
+    /// The hazards the expert does not see coming (a stopped lead, a sudden pedestrian): where
+    /// the ego is at t decides where they go, so a dry run to t finds it first.
+    fn add_unseen_hazard(&mut self, wanted: &Wanted, rng: &mut ChaCha8Rng) {
+        if wanted.stopped_lead {
+            let dry = record_run(self.simulation(self.vehicles.clone()), T0, false);
+            let noticed = if wanted.stopped_lead_early {
+                let steps = rng.random_range(15..=30);
+                let (_, _, s) = dry.ego_controls[T0 - steps];
+                let v = dry.records[0][T0 - steps].speed();
+                Noticed::Early { steps, s, v }
+            } else {
+                Noticed::AtT
+            };
+            if let Some((car, unseen)) =
+                stopped_lead(&self.routes, &dry.sim.vehicles[0], noticed, rng, &mut self.next_id)
+            {
+                if fits(
+                    &self.vehicles[1..],
+                    &car.path,
+                    car.s,
+                    0.0,
+                    (car.length, car.width, car.height),
+                ) {
+                    self.reaction = Some((car.id, SceneTag::StoppedLead));
+                    self.vehicles[0].unseen = Some(unseen);
+                    self.vehicles.push(car);
+                }
+            }
+        }
+        if wanted.sudden_pedestrian && !self.vehicles[0].crosswalks.is_empty() {
+            let dry = record_run(self.simulation(self.vehicles.clone()), T0, false);
+            if let Some(walker) = sudden_pedestrian(&self.built, &dry.sim.vehicles[0], rng, &mut self.next_id) {
+                self.reaction = Some((walker.id, SceneTag::SuddenPedestrian));
+                self.vehicles.push(walker);
             }
         }
     }
-    let mut run = record_run(simulation(vehicles.clone()), total, keep_t);
-    if let Some((id, SceneTag::StoppedLead)) = reaction {
-        if run.ego_hits(id) {
-            // Seen too late after all (traffic before t moved the ego): the scene goes on
-            // without it.
-            vehicles.retain(|v| v.id != id);
-            vehicles[0].unseen = None;
-            reaction = None;
-            run = record_run(simulation(vehicles), total, keep_t);
+
+    /// Runs the scene from warm-up to the end of the future; an unseen hazard the expert hits
+    /// after all is taken out and the scene run again without it.
+    fn run(&mut self, keep_t: bool) -> Recording {
+        let total = WARMUP_STEPS + HISTORY_STEPS + FUTURE_STEPS;
+        let run = record_run(self.simulation(self.vehicles.clone()), total, keep_t);
+        let Some((id, SceneTag::StoppedLead | SceneTag::SuddenPedestrian)) = self.reaction else {
+            return run;
+        };
+        if !run.ego_hits(id) {
+            return run;
         }
+        // Seen too late after all (traffic before t moved the ego, or the expert could not
+        // stop): the scene goes on without it.
+        self.vehicles.retain(|v| v.id != id);
+        self.vehicles[0].unseen = None;
+        self.reaction = None;
+        record_run(self.simulation(self.vehicles.clone()), total, keep_t)
     }
+}
+
+/// The scene of a run: the ego and the road users near it at t with their pasts and futures,
+/// the map and route, and the tags of what happened.
+fn scene_of(seed: u64, layout: Layout, cast: Cast, run: Recording) -> (Scene, Vec<Event>, Option<AtT>) {
+    let total = WARMUP_STEPS + HISTORY_STEPS + FUTURE_STEPS;
+    let spec = &cast.built.routes[cast.spec_index];
     let Recording {
         sim,
         at_t,
@@ -1125,7 +1306,7 @@ fn generate_run(seed: u64, cfg: &GenConfig, keep_t: bool) -> (Scene, Vec<Event>,
     if agents.iter().any(|a| a.class == AgentClass::Cyclist) {
         tags.push(SceneTag::Cyclist);
     }
-    if let Some((_, tag)) = reaction.filter(|(id, _)| kept(*id)) {
+    if let Some((_, tag)) = cast.reaction.filter(|(id, _)| kept(*id)) {
         tags.push(tag);
     }
     tags.sort_unstable();
@@ -1135,8 +1316,8 @@ fn generate_run(seed: u64, cfg: &GenConfig, keep_t: bool) -> (Scene, Vec<Event>,
         layout,
         ego: ego_scene,
         agents,
-        map: built.map,
-        route: spec.lanes,
+        route: spec.lanes.clone(),
+        map: cast.built.map,
         tags,
     };
     scene.quantize();
@@ -1160,6 +1341,27 @@ mod tests {
             crc.update(&crate::codec::encode(&generate_with(seed, &v3)));
         }
         assert_eq!(crc.finalize(), PINNED_V3_CRC);
+    }
+
+    const PINNED_V4_CRC: u32 = 3_644_265_610;
+    const PINNED_V5_CRC: u32 = 797_243_864;
+
+    fn first_test_scenes_crc(version: u8) -> u32 {
+        let cfg = GenConfig::for_version(version).unwrap();
+        let mut crc = crc32fast::Hasher::new();
+        for i in 0..50 {
+            let seed = crate::shard::scene_seed(crate::Split::Test, 0, i);
+            crc.update(&crate::codec::encode(&generate_with(seed, &cfg)));
+        }
+        crc.finalize()
+    }
+
+    /// The same for world version 4, the curated benchmark's world, and version 5 as the
+    /// study of docs/results.md generated it: later scenarios must not change them.
+    #[test]
+    fn worlds_4_and_5_are_the_generators_that_made_their_datasets() {
+        assert_eq!(first_test_scenes_crc(4), PINNED_V4_CRC);
+        assert_eq!(first_test_scenes_crc(5), PINNED_V5_CRC);
     }
 
     #[test]
@@ -1207,6 +1409,8 @@ mod tests {
             strollers: 0.0,
             stopped_lead: 0.0,
             braking_lead: 0.0,
+            stopped_lead_early: 0.0,
+            sudden_pedestrian: 0.0,
         };
         f(&mut sc);
         GenConfig {
@@ -1459,6 +1663,72 @@ mod tests {
         assert!(
             brakes * 3 >= tagged * 2,
             "the expert slowed for it in {brakes} of {tagged}"
+        );
+    }
+
+    #[test]
+    fn a_stopped_lead_noticed_early_leaves_the_ego_slow_behind_it_at_t() {
+        let cfg = only(Layout::Straight, |s| {
+            s.stopped_lead = 1.0;
+            s.stopped_lead_early = 1.0;
+        });
+        let (mut tagged, mut slow, mut stays) = (0, 0, 0);
+        for seed in 0..100 {
+            let s = generate_with(seed, &cfg);
+            if !s.has_tag(SceneTag::StoppedLead) {
+                continue;
+            }
+            tagged += 1;
+            assert!(first_collision(&s).is_none(), "seed {seed}: {:?}", first_collision(&s));
+            // Braking at t already, or standing: the scenes of a queue, not of a surprise.
+            if s.ego.velocity[0] < 3.0 || s.ego.acceleration[0] < -1.0 {
+                slow += 1;
+            }
+            // Standing, or closing the last metres at a crawl as the traffic model does.
+            if s.ego.future.last().is_some_and(|f| f.speed() < 1.5) {
+                stays += 1;
+            }
+        }
+        assert!(tagged >= 50, "only {tagged} of 100 scenes have a stopped lead");
+        assert!(slow * 4 >= tagged * 3, "{slow} of {tagged} are slow or braking at t");
+        assert!(
+            stays * 4 >= tagged * 3,
+            "the expert crawls or stands at the end in {stays} of {tagged}"
+        );
+    }
+
+    #[test]
+    fn a_sudden_pedestrian_steps_out_around_t_and_the_expert_stops_for_them() {
+        let cfg = only(Layout::Straight, |s| {
+            s.road_crossing = 1.0;
+            s.sudden_pedestrian = 1.0;
+        });
+        let (mut tagged, mut unrevealed, mut brakes) = (0, 0, 0);
+        for seed in 0..150 {
+            let s = generate_with(seed, &cfg);
+            if !s.has_tag(SceneTag::SuddenPedestrian) {
+                continue;
+            }
+            tagged += 1;
+            assert!(first_collision(&s).is_none(), "seed {seed}: {:?}", first_collision(&s));
+            if s.ego.acceleration[0] > -1.0 {
+                unrevealed += 1;
+            }
+            let v0 = s.ego.velocity[0];
+            let v_min = s.ego.future.iter().map(|f| f.speed()).fold(f64::INFINITY, f64::min);
+            if v_min < 0.5 || v_min < 0.5 * v0 {
+                brakes += 1;
+            }
+        }
+        assert!(tagged >= 40, "only {tagged} of 150 scenes have a sudden pedestrian");
+        // Some step out up to a second before t, when the expert brakes already.
+        assert!(
+            unrevealed * 3 >= tagged,
+            "{unrevealed} of {tagged} show no braking at t"
+        );
+        assert!(
+            brakes * 3 >= tagged * 2,
+            "the expert slowed for them in {brakes} of {tagged}"
         );
     }
 

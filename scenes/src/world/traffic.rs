@@ -116,6 +116,10 @@ pub struct Walker {
     pub start_step: usize,
     /// Waiting at the kerb for a vehicle that cannot stop.
     pub waiting: bool,
+    /// Waits at the kerb for a vehicle that cannot stop comfortably; without it the pedestrian
+    /// steps out regardless (a sudden pedestrian, world version 5), and drivers must brake as
+    /// hard as it takes.
+    pub heeds_vehicles: bool,
 }
 
 impl Walker {
@@ -941,14 +945,13 @@ impl Simulation {
             if !(-0.5..=60.0).contains(&d) {
                 continue;
             }
-            // Cannot stop comfortably any more: go on (pedestrians wait for such vehicles).
-            if me.v > 1.0 && d - 1.0 < me.v * me.v / (2.0 * PED_YIELD_DECEL) {
-                continue;
-            }
+            // Cannot stop comfortably any more: go on, as pedestrians wait for such vehicles,
+            // except for one who does not.
+            let too_late = me.v > 1.0 && d - 1.0 < me.v * me.v / (2.0 * PED_YIELD_DECEL);
             let corridor = 0.5 * me.width + 1.0;
             for (j, o) in self.vehicles.iter().enumerate() {
                 let Some(w) = &o.walker else { continue };
-                if !self.perceives(i, j) {
+                if (too_late && w.heeds_vehicles) || !self.perceives(i, j) {
                     continue;
                 }
                 if w.crossing != Some(crossing) || o.s >= w.kerbs.1 {
@@ -1314,7 +1317,7 @@ impl Simulation {
         }
         let to_kerb = w.kerbs.0 - me.s;
         if w.crossing.is_some() && to_kerb > -0.05 && to_kerb < 0.6 + me.v * SCENE_DT {
-            waiting = self.walker_waits(i);
+            waiting = w.heeds_vehicles && self.walker_waits(i);
             if waiting {
                 want = 0.0;
             }
@@ -1699,6 +1702,7 @@ mod tests {
             speed: 1.3,
             start_step: 0,
             waiting: false,
+            heeds_vehicles: true,
         };
         Vehicle::walking(9, (0.6, 0.6, 1.7), walker, start_s)
     }

@@ -291,16 +291,8 @@ async fn render_request(
         let cancelled = || cancel.load(Ordering::Relaxed);
         let req = request::parse(&body, &app.shapes, &app.config.limits)?;
         drop(body);
-        let rendered = match &req.input {
-            Input::Scene(scene) => render_scene_until(scene, &app.model, &cancelled),
-            other => Some(encoder_input(other, req.ego, &app.model, &app.shapes)?),
-        };
-        let Some((input, _)) = rendered else {
-            return Err(ApiError::new(
-                StatusCode::GATEWAY_TIMEOUT,
-                "request",
-                "given up at the deadline",
-            ));
+        let Some((input, _)) = inputs_until(&req.input, req.ego, &app.model, &app.shapes, &cancelled)? else {
+            return Err(given_up());
         };
         super::render::input_png(&input)
     })
@@ -352,6 +344,26 @@ where
     }
 }
 
+/// The 504 of work that stopped at a look at its cancel flag.
+fn given_up() -> ApiError {
+    ApiError::new(StatusCode::GATEWAY_TIMEOUT, "request", "given up at the deadline")
+}
+
+/// The encoder inputs and the ego status of a request's input (`None` once `cancelled`, which
+/// a scene's rendering looks at).
+fn inputs_until(
+    input: &Input,
+    ego: Option<StatusVector>,
+    model: &ModelFiles,
+    shapes: &InputShapes,
+    cancelled: &dyn Fn() -> bool,
+) -> Result<Option<(EncoderInput, StatusVector)>, ApiError> {
+    Ok(match input {
+        Input::Scene(scene) => render_scene_until(scene, model, cancelled),
+        other => Some(encoder_input(other, ego, model, shapes)?),
+    })
+}
+
 /// What a parsed request asks besides its input.
 struct Asked {
     kind: &'static str,
@@ -378,17 +390,13 @@ fn prepare(
         seed: req.seed,
         select: req.select,
     };
-    let (rendered, scored) = match (req.input, req.select, req.scene_beside) {
-        (Input::Scene(scene), select, _) => {
-            let Some(rendered) = render_scene_until(&scene, model, cancelled) else {
-                return Ok(None);
-            };
-            (rendered, (select == SelectRule::Score).then_some(scene))
-        }
-        (other, select, beside) => (
-            encoder_input(&other, req.ego, model, shapes)?,
-            beside.filter(|_| select == SelectRule::Score),
-        ),
+    let Some(rendered) = inputs_until(&req.input, req.ego, model, shapes, cancelled)? else {
+        return Ok(None);
+    };
+    // The scene scored is the input itself, or the one beside the input.
+    let scored = match (req.input, req.scene_beside) {
+        (Input::Scene(scene), _) => Some(scene),
+        (_, beside) => beside,
     };
     let selection = match (asked.select, scored) {
         (SelectRule::Likelihood, _) => Selection::Likelihood,
@@ -410,7 +418,6 @@ async fn compute(
 ) -> Result<PlanReply, ApiError> {
     let a = app.clone();
     let c = cancel.clone();
-    let gave_up = || ApiError::new(StatusCode::GATEWAY_TIMEOUT, "request", "given up at the deadline");
     let prepared = tokio::task::spawn_blocking(move || {
         let cancelled = || c.load(Ordering::Relaxed);
         let t = Instant::now();
@@ -428,7 +435,7 @@ async fn compute(
     .await
     .map_err(join_error)??;
     let Some(((input, status, selection, asked), decode_ms, features_ms)) = prepared else {
-        return Err(gave_up());
+        return Err(given_up());
     };
     app.metrics.observe(Stage::Decode, decode_ms / 1e3);
     app.metrics.observe(Stage::Features, features_ms / 1e3);
