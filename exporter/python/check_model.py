@@ -16,7 +16,6 @@ Exit status 0 when everything agrees; one line per check on stdout, the last a J
 import argparse
 import hashlib
 import json
-import math
 import os
 import subprocess
 import sys
@@ -26,6 +25,8 @@ import numpy as np
 import onnx
 import onnxruntime as ort
 
+from kinematics import kinematic_step
+
 ELEM = {1: "float32", 7: "int64", 9: "bool"}
 
 
@@ -33,28 +34,6 @@ def fail(msg):
     print(f"FAIL {msg}")
     print(json.dumps({"ok": False, "error": msg}))
     sys.exit(1)
-
-
-def sinc(u):
-    return 1.0 - u * u / 6.0 if abs(u) < 1e-4 else math.sin(u) / u
-
-
-def kinematic_step(state, accel, yaw_rate, dt):
-    """tisa_core::kinematics::step (model tisa-arc-v1), float64."""
-    x, y, v, heading = state
-    v = max(v, 0.0)
-    v_end = v + accel * dt
-    if v_end >= 0.0:
-        moving, dist, v_next = dt, v * dt + 0.5 * accel * dt * dt, v_end
-    else:
-        tau = v / -accel
-        moving, dist, v_next = tau, 0.5 * v * tau, 0.0
-    dtheta = yaw_rate * moving
-    half = 0.5 * dtheta
-    chord = dist * sinc(half)
-    dx, dy = chord * math.cos(half), chord * math.sin(half)
-    s, c = math.sin(heading), math.cos(heading)
-    return (x + c * dx - s * dy, y + s * dx + c * dy, max(v + (v_next - v), 0.0), heading + dtheta)
 
 
 def shape_of(value_info):

@@ -505,9 +505,9 @@ fn braking_lead(routes: &[RoutePath], ego: &Vehicle, rng: &mut ChaCha8Rng, next_
     Some(lead)
 }
 
-/// A pedestrian standing at a kerb of a zebra on the ego's route, who steps out around t
-/// without waiting for the ego: the expert notices them only when they start, and must brake
-/// as hard as it takes. Only at a zebra that `ego` (as it is at t) reaches within 3.5 s at its
+/// A pedestrian standing at a kerb of a zebra on the ego's route, who steps out between 1 s
+/// before t and 0.5 s after without waiting for the ego: the expert notices them only when they
+/// start, and must brake as hard as it takes. Only at a zebra that `ego` (as it is at t) reaches within 3.5 s at its
 /// speed and can still stop before at 6 m/s².
 fn sudden_pedestrian(built: &BuiltMap, ego: &Vehicle, rng: &mut ChaCha8Rng, next_id: &mut u32) -> Option<Vehicle> {
     let (gap, crossing) = ego
