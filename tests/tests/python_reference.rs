@@ -48,7 +48,14 @@ fn the_python_reference_server_answers_the_plans_of_tisa_server_in_tract_and_ort
             String::from_utf8_lossy(&out.stderr)
         );
         println!("{}:\n{text}", kind.name());
-        assert!(out.status.success(), "{}: the reference disagrees:\n{text}", kind.name());
-        assert!(text.contains("ok: the reference server answers tisa-server's plans"), "{text}");
+        assert!(
+            out.status.success(),
+            "{}: the reference disagrees:\n{text}",
+            kind.name()
+        );
+        assert!(
+            text.contains("ok: the reference server answers tisa-server's plans"),
+            "{text}"
+        );
     }
 }
