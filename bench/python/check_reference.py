@@ -21,17 +21,15 @@ import base64
 import copy
 import json
 import os
-import re
-import subprocess
 import sys
-import threading
 import time
 import urllib.error
 import urllib.request
 
 import numpy as np
 
-ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
+from serving import ROOT, Failure, Server
+
 TOLERANCE = 1e-4
 COMPARED_EXACTLY = ("model_id", "input", "horizon", "action_indices", "best", "sampling", "selection")
 COMPARED_WITHIN = ("poses", "speeds", "actions", "log_prob")
@@ -39,50 +37,6 @@ COMPARED_WITHIN = ("poses", "speeds", "actions", "log_prob")
 
 class Mismatch(Exception):
     pass
-
-
-# --- the servers ----------------------------------------------------------------------------
-
-
-class Server:
-    """A server process whose stdout is read for its `listening on http://HOST:PORT` line."""
-
-    def __init__(self, name, cmd):
-        self.name, self.url, self.lines = name, None, []
-        env = {**os.environ, "RUST_BACKTRACE": "0", "RUST_LIB_BACKTRACE": "0"}  # the error, not a backtrace
-        self.proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        self.ready = threading.Event()
-        threading.Thread(target=self.read_output, daemon=True).start()
-
-    def read_output(self):
-        for line in self.proc.stdout:
-            line = re.sub(r"\x1b\[[0-9;]*m", "", line.rstrip())
-            self.lines.append(line)
-            found = re.search(r"listening on (http://[0-9.]+:[0-9]+)", line)
-            if found and self.url is None:
-                self.url = found.group(1)
-                self.ready.set()
-        self.ready.set()
-
-    def wait_ready(self, timeout):
-        if not self.ready.wait(timeout) or self.url is None:
-            try:
-                self.proc.wait(1)
-            except subprocess.TimeoutExpired:
-                pass
-            tail = "\n  ".join(self.lines[-10:])
-            code = self.proc.poll()
-            why = f"exited with {code} before listening" if code is not None else f"did not listen within {timeout} s"
-            raise Mismatch(f"{self.name} {why}:\n  {tail}")
-
-    def stop(self):
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
 
 
 def post(url, body):
@@ -261,7 +215,7 @@ def main():
         reference_url = servers[-1].url
         print(f"tisa-server {tisa_url}, reference {reference_url}, model {args.model}\n")
         latencies = run_checks(tisa_url, reference_url, example, shape, args.repeat)
-    except Mismatch as e:
+    except (Mismatch, Failure) as e:
         print(f"\nFAIL {e}")
         return 1
     finally:
