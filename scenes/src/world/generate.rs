@@ -40,11 +40,12 @@ pub struct Scenarios {
     /// The vehicle ahead of the ego in its lane brakes hard to a stop around t (version 4).
     pub braking_lead: f64,
     /// Of the stopped leads, the share the expert noticed 1.5–3 s before t instead (version
-    /// 5): at t it is slow or standing close behind the car, and stays there.
+    /// 5): at t it is braking, slow or standing behind the car, and it closes the last metres
+    /// at a crawl.
     pub stopped_lead_early: f64,
     /// Of the scenes with a zebra on the ego's route, the share where a pedestrian standing at
-    /// its kerb steps out around t without waiting for the ego, and the expert notices them
-    /// only then (version 5).
+    /// its kerb steps out around t (1 s before to 0.5 s after) without waiting for the ego,
+    /// and the expert notices them only then (version 5).
     pub sudden_pedestrian: f64,
 }
 
@@ -507,8 +508,8 @@ fn braking_lead(routes: &[RoutePath], ego: &Vehicle, rng: &mut ChaCha8Rng, next_
 
 /// A pedestrian standing at a kerb of a zebra on the ego's route, who steps out between 1 s
 /// before t and 0.5 s after without waiting for the ego: the expert notices them only when they
-/// start, and must brake as hard as it takes. Only at a zebra that `ego` (as it is at t) reaches within 3.5 s at its
-/// speed and can still stop before at 6 m/s².
+/// start, and must brake as hard as it takes. Only at a zebra that `ego` (as it is at t)
+/// reaches within 3.5 s at its speed and can still stop before at 6 m/s².
 fn sudden_pedestrian(built: &BuiltMap, ego: &Vehicle, rng: &mut ChaCha8Rng, next_id: &mut u32) -> Option<Vehicle> {
     let (gap, crossing) = ego
         .crosswalks
