@@ -44,7 +44,7 @@ use crate::data::{DataError, ExampleSource};
 use crate::eval::{evaluate_model, EvalError, EvalOptions};
 use crate::metrics::{read_records, MetricsWriter, StepRecord};
 use crate::model::TisaPlanner;
-use crate::prefs::store::{read_prefs, StoreError};
+use crate::prefs::store::{read_prefs, PrefsMeta, SceneCandidates, StoreError};
 use crate::schedule::CosineSchedule;
 use crate::train::{progress_bar, STEPS_TEMPLATE};
 use burn::module::Module;
@@ -113,6 +113,48 @@ pub struct DpoRecord {
     pub val: Option<PdmSummary>,
 }
 
+impl DpoRecord {
+    /// The validation of the reference itself, before any step.
+    fn at_start(elapsed_s: f64, val: PdmSummary) -> DpoRecord {
+        DpoRecord {
+            step: 0,
+            epoch: 0,
+            lr: 0.0,
+            loss: None,
+            winner_nll: None,
+            margin: None,
+            accuracy: None,
+            winner_log_ratio: None,
+            loser_log_ratio: None,
+            scenes_per_s: None,
+            elapsed_s,
+            val: Some(val),
+        }
+    }
+
+    /// The means over the `steps` steps of `window` (none when it holds no step); the step,
+    /// time and validation are the caller's.
+    fn of_window(window: &StepStats, steps: usize) -> DpoRecord {
+        let has = steps > 0;
+        let per_step = |sum: f64| has.then(|| sum / steps as f64);
+        let per = |sum: f64, n: usize| has.then(|| sum / n.max(1) as f64);
+        DpoRecord {
+            step: 0,
+            epoch: 0,
+            lr: 0.0,
+            loss: per_step(window.loss),
+            winner_nll: per_step(window.winner_nll),
+            margin: per(window.margin_sum, window.scenes),
+            accuracy: per(window.positive as f64, window.scenes),
+            winner_log_ratio: per(window.winner_ratio_sum, window.winners),
+            loser_log_ratio: per(window.loser_ratio_sum, window.losers),
+            scenes_per_s: None,
+            elapsed_s: 0.0,
+            val: None,
+        }
+    }
+}
+
 impl StepRecord for DpoRecord {
     fn step(&self) -> usize {
         self.step
@@ -176,31 +218,12 @@ pub fn train_dpo(
     opts: &DpoOptions,
 ) -> Result<DpoReport, DpoError> {
     cfg.validate().map_err(DpoError::Config)?;
-    let base = read_run_config(from)?;
-    let base_ckpt =
-        latest_checkpoint(from)?.ok_or_else(|| CheckpointError::NoCheckpoint(from.display().to_string()))?;
-    let base_state = read_state(&base_ckpt)?;
-    let base_sha = base_state.files.get(MODEL_FILE).cloned().unwrap_or_default();
     let (meta, records) = read_prefs(prefs_dir)?;
-    if meta.reference.weights_sha256 != base_sha || meta.reference.config_hash != base.config_hash {
-        return Err(DpoError::Config(format!(
-            "{} was sampled from {} ({}, weights {}), not from {}'s latest checkpoint {} (weights {base_sha}): the reference policy must be the one that drew the candidates",
-            prefs_dir.display(),
-            meta.reference.run,
-            meta.reference.checkpoint,
-            meta.reference.weights_sha256,
-            from.display(),
-            base_ckpt.display()
-        )));
-    }
-    if meta.data.scenes > train_source.len() {
-        return Err(DpoError::Config(format!(
-            "{} indexes {} scenes but the data has {}",
-            prefs_dir.display(),
-            meta.data.scenes,
-            train_source.len()
-        )));
-    }
+    let Reference {
+        base,
+        checkpoint: base_ckpt,
+        weights_sha256: base_sha,
+    } = reference_of(from, prefs_dir, &meta, train_source.len())?;
     let run = DpoRun {
         format_version: DPO_FORMAT_VERSION,
         from: from.display().to_string(),
@@ -212,57 +235,15 @@ pub fn train_dpo(
     };
     open_dpo_run(run_dir, &run, &base)?;
 
-    let dt = base.model.horizon.dt;
     let expert = meta.sampling.expert_index();
-    if cfg.pairing.needs_expert() && expert.is_none() {
-        return Err(DpoError::Config(format!(
-            "the pairing makes the expert a winner, but {} stores no expert plan (`trainer prefs --include-expert`)",
-            prefs_dir.display()
-        )));
-    }
-    let (items, pairing) = preference_items(&records, &cfg.pairing, expert, dt);
-    if items.is_empty() {
-        return Err(DpoError::Config(format!(
-            "no scene of {} gives a {} preference (are the candidates all alike?)",
-            prefs_dir.display(),
-            cfg.pairing.name()
-        )));
-    }
+    let (items, pairing) = preference_sets(&records, cfg, expert, base.model.horizon.dt, prefs_dir)?;
     let device = Device::flex().autodiff();
-    let hash = base.config_hash.clone();
-    let (model, mut optimizer, mut state, resumed_from) = match latest_checkpoint(run_dir)? {
-        Some(ckpt) => {
-            let state = read_state(&ckpt)?;
-            let model = checkpoint::load_weights(&ckpt, &base.model, &device)?;
-            let optimizer = checkpoint::load_optimizer(&ckpt, &state, adamw(cfg))?;
-            let step = state.step;
-            (model, optimizer, state, Some(step))
-        }
-        None => {
-            let steps_per_epoch = items.len() as f64 / cfg.batch_scenes as f64;
-            let schedule = CosineSchedule::new(
-                cfg.lr,
-                cfg.lr_floor,
-                cfg.steps,
-                cfg.warmup_epochs,
-                steps_per_epoch,
-                cfg.max_warmup_fraction,
-            );
-            let state = TrainState {
-                step: 0,
-                schedule,
-                data: DataPosition::default(),
-                seed: cfg.seed,
-                config_hash: hash.clone(),
-                examples_seen: 0,
-                filtered_skipped: 0,
-                elapsed_s: 0.0,
-                files: Default::default(),
-            };
-            let model = checkpoint::load_weights(&base_ckpt, &base.model, &device)?;
-            (model, adamw(cfg), state, None)
-        }
-    };
+    let Started {
+        model,
+        mut optimizer,
+        mut state,
+        resumed_from,
+    } = start_or_resume(run_dir, &base, &base_ckpt, cfg, items.len(), &device)?;
     let mut model = if cfg.freeze_backbone {
         freeze_backbones(model)
     } else {
@@ -281,20 +262,7 @@ pub fn train_dpo(
         if let Some((_, val)) = &opts.val {
             let summary = validate(&model, val.as_ref(), cfg, 0)?;
             last_val = Some(summary);
-            metrics.write(&DpoRecord {
-                step: 0,
-                epoch: 0,
-                lr: 0.0,
-                loss: None,
-                winner_nll: None,
-                margin: None,
-                accuracy: None,
-                winner_log_ratio: None,
-                loser_log_ratio: None,
-                scenes_per_s: None,
-                elapsed_s: elapsed_before,
-                val: Some(summary),
-            })?;
+            metrics.write(&DpoRecord::at_start(elapsed_before, summary))?;
         }
     }
     let stream = StepStream {
@@ -351,21 +319,14 @@ pub fn train_dpo(
             if val.is_some() {
                 last_val = val;
             }
-            let w = window_steps.max(1) as f64;
-            let has = window_steps > 0;
             metrics.write(&DpoRecord {
                 step: state.step,
                 epoch: state.data.epoch,
                 lr,
-                loss: has.then(|| window.loss / w),
-                winner_nll: has.then(|| window.winner_nll / w),
-                margin: has.then(|| window.margin_sum / window.scenes.max(1) as f64),
-                accuracy: has.then(|| window.positive as f64 / window.scenes.max(1) as f64),
-                winner_log_ratio: has.then(|| window.winner_ratio_sum / window.winners.max(1) as f64),
-                loser_log_ratio: has.then(|| window.loser_ratio_sum / window.losers.max(1) as f64),
                 scenes_per_s: Some(rate),
                 elapsed_s: elapsed_before + started.elapsed().as_secs_f64(),
                 val,
+                ..DpoRecord::of_window(&window, window_steps)
             })?;
             window = StepStats::default();
             window_steps = 0;
@@ -389,6 +350,131 @@ pub fn train_dpo(
         elapsed_s: elapsed,
         scenes_per_s: scenes_done as f64 / elapsed.max(1e-9),
         last_val,
+    })
+}
+
+/// The reference policy: the imitation run's config and latest checkpoint, checked to be the
+/// weights the preferences were sampled from, over data that holds every scene they index.
+struct Reference {
+    base: RunConfig,
+    checkpoint: std::path::PathBuf,
+    weights_sha256: String,
+}
+
+fn reference_of(from: &Path, prefs_dir: &Path, meta: &PrefsMeta, scenes: usize) -> Result<Reference, DpoError> {
+    let base = read_run_config(from)?;
+    let checkpoint =
+        latest_checkpoint(from)?.ok_or_else(|| CheckpointError::NoCheckpoint(from.display().to_string()))?;
+    let weights_sha256 = read_state(&checkpoint)?
+        .files
+        .get(MODEL_FILE)
+        .cloned()
+        .unwrap_or_default();
+    if meta.reference.weights_sha256 != weights_sha256 || meta.reference.config_hash != base.config_hash {
+        return Err(DpoError::Config(format!(
+            "{} was sampled from {} ({}, weights {}), not from {}'s latest checkpoint {} (weights {weights_sha256}): the reference policy must be the one that drew the candidates",
+            prefs_dir.display(),
+            meta.reference.run,
+            meta.reference.checkpoint,
+            meta.reference.weights_sha256,
+            from.display(),
+            checkpoint.display()
+        )));
+    }
+    if meta.data.scenes > scenes {
+        return Err(DpoError::Config(format!(
+            "{} indexes {} scenes but the data has {scenes}",
+            prefs_dir.display(),
+            meta.data.scenes,
+        )));
+    }
+    Ok(Reference {
+        base,
+        checkpoint,
+        weights_sha256,
+    })
+}
+
+/// The preference sets of the pairing rule, and what the pairing found; an error where the
+/// rule needs the expert's plan and the file has none, or no scene gives a preference.
+fn preference_sets(
+    records: &[SceneCandidates],
+    cfg: &DpoConfig,
+    expert: Option<usize>,
+    dt: f64,
+    prefs_dir: &Path,
+) -> Result<(Vec<pairs::PreferenceItem>, PairingStats), DpoError> {
+    if cfg.pairing.needs_expert() && expert.is_none() {
+        return Err(DpoError::Config(format!(
+            "the pairing makes the expert a winner, but {} stores no expert plan (`trainer prefs --include-expert`)",
+            prefs_dir.display()
+        )));
+    }
+    let (items, pairing) = preference_items(records, &cfg.pairing, expert, dt);
+    if items.is_empty() {
+        return Err(DpoError::Config(format!(
+            "no scene of {} gives a {} preference (are the candidates all alike?)",
+            prefs_dir.display(),
+            cfg.pairing.name()
+        )));
+    }
+    Ok((items, pairing))
+}
+
+/// The policy, its optimiser and the run's state, from the run's latest checkpoint, or fresh from
+/// the reference with the cosine schedule over `items` preference scenes.
+struct Started {
+    model: TisaPlanner,
+    optimizer: burn::optim::ModuleOptimizer,
+    state: TrainState,
+    resumed_from: Option<usize>,
+}
+
+fn start_or_resume(
+    run_dir: &Path,
+    base: &RunConfig,
+    reference: &Path,
+    cfg: &DpoConfig,
+    items: usize,
+    device: &Device,
+) -> Result<Started, DpoError> {
+    if let Some(ckpt) = latest_checkpoint(run_dir)? {
+        let state = read_state(&ckpt)?;
+        let model = checkpoint::load_weights(&ckpt, &base.model, device)?;
+        let optimizer = checkpoint::load_optimizer(&ckpt, &state, adamw(cfg))?;
+        let resumed_from = Some(state.step);
+        return Ok(Started {
+            model,
+            optimizer,
+            state,
+            resumed_from,
+        });
+    }
+    let steps_per_epoch = items as f64 / cfg.batch_scenes as f64;
+    let schedule = CosineSchedule::new(
+        cfg.lr,
+        cfg.lr_floor,
+        cfg.steps,
+        cfg.warmup_epochs,
+        steps_per_epoch,
+        cfg.max_warmup_fraction,
+    );
+    let state = TrainState {
+        step: 0,
+        schedule,
+        data: DataPosition::default(),
+        seed: cfg.seed,
+        config_hash: base.config_hash.clone(),
+        examples_seen: 0,
+        filtered_skipped: 0,
+        elapsed_s: 0.0,
+        files: Default::default(),
+    };
+    Ok(Started {
+        model: checkpoint::load_weights(reference, &base.model, device)?,
+        optimizer: adamw(cfg),
+        state,
+        resumed_from: None,
     })
 }
 
