@@ -3,15 +3,11 @@
 //! project's own PDM scorer.
 
 use serde_json::Value;
-use std::path::PathBuf;
 use tisa_e2e::harness::{test_config, TestServer};
+use tisa_e2e::repo::root as repo;
 use tisa_runtime::RuntimeKind;
 use tisa_scenes::{PdmScorer, Scene};
 use tisa_server::http::response::PlanReply;
-
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
-}
 
 #[test]
 fn default_model_plans_the_example_scene_on_the_road_without_collision() {

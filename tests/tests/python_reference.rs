@@ -3,33 +3,14 @@
 //! the features example and variants of it to both and fails on the first difference, here
 //! against the server as the test suite runs it, in tract and in ONNX Runtime.
 
-use std::path::PathBuf;
 use std::process::Command;
 use tisa_e2e::harness::{test_config, TestServer};
+use tisa_e2e::repo::{root as repo, venv_tool};
 use tisa_runtime::RuntimeKind;
-
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-/// `.venv/bin/python` with the pinned onnxruntime; without it the test is skipped, loudly,
-/// except in CI (`CI` set), where it fails.
-fn python() -> Option<PathBuf> {
-    let exe = repo().join(".venv/bin/python");
-    if exe.is_file() {
-        return Some(exe);
-    }
-    let why = format!("{} is missing: run scripts/python-env", exe.display());
-    if std::env::var_os("CI").is_some() {
-        panic!("{why}");
-    }
-    eprintln!("\n*** SKIPPED the Python reference check: {why} ***\n");
-    None
-}
 
 #[test]
 fn the_python_reference_server_answers_the_plans_of_tisa_server_in_tract_and_ort() {
-    let Some(python) = python() else {
+    let Some(python) = venv_tool("python") else {
         return;
     };
     let model = repo().join("models/default");

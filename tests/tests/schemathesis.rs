@@ -4,10 +4,11 @@
 //! in tract and in ONNX Runtime. The server's own request counts confirm it: no 5xx, and some
 //! plans answered 200 (the generated requests reached the planner).
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 use tisa_e2e::harness::{test_config, TestServer};
+use tisa_e2e::repo::{root as repo, venv_tool};
 use tisa_runtime::RuntimeKind;
 
 /// Examples per operation and phase, the seed, and the time budget of one run (schemathesis
@@ -15,28 +16,6 @@ use tisa_runtime::RuntimeKind;
 const MAX_EXAMPLES: u32 = 40;
 const SEED: u32 = 20;
 const MAX_TIME_S: u64 = 50;
-
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-/// `.venv/bin/schemathesis`; without it the test is skipped, loudly, except in CI (`CI` set),
-/// where it fails.
-fn schemathesis() -> Option<PathBuf> {
-    let exe = repo().join(".venv/bin/schemathesis");
-    if exe.is_file() {
-        return Some(exe);
-    }
-    let why = format!(
-        "{} is missing: run scripts/python-env (it installs schemathesis==4.32.5)",
-        exe.display()
-    );
-    if std::env::var_os("CI").is_some() {
-        panic!("{why}");
-    }
-    eprintln!("\n*** SKIPPED the schemathesis run: {why} ***\n");
-    None
-}
 
 /// What one run of schemathesis printed and how it ended.
 struct Run {
@@ -131,7 +110,7 @@ fn the_summary_and_the_metrics_are_read() {
 
 #[test]
 fn schemathesis_finds_no_server_error_and_no_answer_off_the_document_in_tract_and_ort() {
-    let Some(exe) = schemathesis() else {
+    let Some(exe) = venv_tool("schemathesis") else {
         return;
     };
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("schemathesis-{}", std::process::id()));

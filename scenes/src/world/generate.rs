@@ -1401,6 +1401,21 @@ mod tests {
         None
     }
 
+    /// The scenes of seeds `0..seeds` that carry `tag`, each checked to be free of collisions.
+    fn tagged(cfg: &GenConfig, seeds: u64, tag: SceneTag) -> Vec<Scene> {
+        (0..seeds)
+            .map(|seed| (seed, generate_with(seed, cfg)))
+            .filter(|(_, s)| s.has_tag(tag))
+            .inspect(|(seed, s)| assert!(first_collision(s).is_none(), "seed {seed}: {:?}", first_collision(s)))
+            .map(|(_, s)| s)
+            .collect()
+    }
+
+    /// The lowest speed of the expert's future.
+    fn min_future_speed(s: &Scene) -> f64 {
+        s.ego.future.iter().map(|f| f.speed()).fold(f64::INFINITY, f64::min)
+    }
+
     fn only(layout: Layout, f: impl Fn(&mut Scenarios)) -> GenConfig {
         let mut sc = Scenarios {
             cut_in: 0.0,
@@ -1638,24 +1653,14 @@ mod tests {
     #[test]
     fn a_stopped_lead_is_noticed_at_t_and_the_expert_stops_behind_it() {
         let cfg = only(Layout::Straight, |s| s.stopped_lead = 1.0);
-        let (mut tagged, mut unrevealed, mut brakes) = (0, 0, 0);
-        for seed in 0..100 {
-            let s = generate_with(seed, &cfg);
-            if !s.has_tag(SceneTag::StoppedLead) {
-                continue;
-            }
-            tagged += 1;
-            assert!(first_collision(&s).is_none(), "seed {seed}: {:?}", first_collision(&s));
-            // The ego's state at t does not give the stop away: it has not braked hard yet.
-            if s.ego.acceleration[0] > -1.0 {
-                unrevealed += 1;
-            }
-            let v0 = s.ego.velocity[0];
-            let v_min = s.ego.future.iter().map(|f| f.speed()).fold(f64::INFINITY, f64::min);
-            if v_min < 0.5 || v_min < 0.6 * v0 {
-                brakes += 1;
-            }
-        }
+        let scenes = tagged(&cfg, 100, SceneTag::StoppedLead);
+        let tagged = scenes.len();
+        // The ego's state at t does not give the stop away: it has not braked hard yet.
+        let unrevealed = scenes.iter().filter(|s| s.ego.acceleration[0] > -1.0).count();
+        let brakes = scenes
+            .iter()
+            .filter(|s| min_future_speed(s) < 0.5 || min_future_speed(s) < 0.6 * s.ego.velocity[0])
+            .count();
         assert!(tagged >= 50, "only {tagged} of 100 scenes have a stopped lead");
         assert!(
             unrevealed * 2 >= tagged,
@@ -1673,23 +1678,18 @@ mod tests {
             s.stopped_lead = 1.0;
             s.stopped_lead_early = 1.0;
         });
-        let (mut tagged, mut slow, mut stays) = (0, 0, 0);
-        for seed in 0..100 {
-            let s = generate_with(seed, &cfg);
-            if !s.has_tag(SceneTag::StoppedLead) {
-                continue;
-            }
-            tagged += 1;
-            assert!(first_collision(&s).is_none(), "seed {seed}: {:?}", first_collision(&s));
-            // Braking at t already, or standing: the scenes of a queue, not of a surprise.
-            if s.ego.velocity[0] < 3.0 || s.ego.acceleration[0] < -1.0 {
-                slow += 1;
-            }
-            // Standing, or closing the last metres at a crawl as the traffic model does.
-            if s.ego.future.last().is_some_and(|f| f.speed() < 1.5) {
-                stays += 1;
-            }
-        }
+        let scenes = tagged(&cfg, 100, SceneTag::StoppedLead);
+        let tagged = scenes.len();
+        // Braking at t already, or standing: the scenes of a queue, not of a surprise.
+        let slow = scenes
+            .iter()
+            .filter(|s| s.ego.velocity[0] < 3.0 || s.ego.acceleration[0] < -1.0)
+            .count();
+        // Standing, or closing the last metres at a crawl as the traffic model does.
+        let stays = scenes
+            .iter()
+            .filter(|s| s.ego.future.last().is_some_and(|f| f.speed() < 1.5))
+            .count();
         assert!(tagged >= 50, "only {tagged} of 100 scenes have a stopped lead");
         assert!(slow * 4 >= tagged * 3, "{slow} of {tagged} are slow or braking at t");
         assert!(
@@ -1704,23 +1704,13 @@ mod tests {
             s.road_crossing = 1.0;
             s.sudden_pedestrian = 1.0;
         });
-        let (mut tagged, mut unrevealed, mut brakes) = (0, 0, 0);
-        for seed in 0..150 {
-            let s = generate_with(seed, &cfg);
-            if !s.has_tag(SceneTag::SuddenPedestrian) {
-                continue;
-            }
-            tagged += 1;
-            assert!(first_collision(&s).is_none(), "seed {seed}: {:?}", first_collision(&s));
-            if s.ego.acceleration[0] > -1.0 {
-                unrevealed += 1;
-            }
-            let v0 = s.ego.velocity[0];
-            let v_min = s.ego.future.iter().map(|f| f.speed()).fold(f64::INFINITY, f64::min);
-            if v_min < 0.5 || v_min < 0.5 * v0 {
-                brakes += 1;
-            }
-        }
+        let scenes = tagged(&cfg, 150, SceneTag::SuddenPedestrian);
+        let tagged = scenes.len();
+        let unrevealed = scenes.iter().filter(|s| s.ego.acceleration[0] > -1.0).count();
+        let brakes = scenes
+            .iter()
+            .filter(|s| min_future_speed(s) < 0.5 || min_future_speed(s) < 0.5 * s.ego.velocity[0])
+            .count();
         assert!(tagged >= 40, "only {tagged} of 150 scenes have a sudden pedestrian");
         // Some step out up to a second before t, when the expert brakes already.
         assert!(
