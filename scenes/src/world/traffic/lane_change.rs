@@ -1,0 +1,263 @@
+//! MOBIL lane changes and scripted cut-ins: the route beside its own a vehicle changes onto now,
+//! and who becomes its new follower there.
+
+use super::perception::Neighbour;
+use super::simulation::Simulation;
+use tisa_core::se2::wrap_angle;
+
+/// Steps between two lane changes of one vehicle.
+const LANE_CHANGE_COOLDOWN: usize = 60;
+
+impl Simulation {
+    /// MOBIL: the route to change onto now, the new follower's id, and whether it is a
+    /// scripted change.
+    pub(super) fn lane_change(&self, i: usize, leader: Option<Neighbour>) -> Option<(usize, Option<u32>, bool)> {
+        let me = &self.vehicles[i];
+        let route = me.route?;
+        let forced = me
+            .forced_change
+            .filter(|f| (f.from_step..=f.until_step).contains(&self.steps));
+        let lc = me.lane_change;
+        if lc.is_none() && forced.is_none() {
+            return None;
+        }
+        if me.v < 2.0 || me.nudge.is_some() || (me.offset - me.base_offset).abs() > 0.3 {
+            return None;
+        }
+        if forced.is_none() && !(self.steps + me.id as usize).is_multiple_of(5) {
+            return None;
+        }
+        if me.last_change.is_some_and(|l| self.steps < l + LANE_CHANGE_COOLDOWN) {
+            return None;
+        }
+        let in_junction_soon = |spans: &[(f64, f64, u32)], s: f64| {
+            spans
+                .iter()
+                .any(|&(a, b, lane)| !self.merges.iter().any(|m| m.0 == lane || m.1 == lane) && s > a - 40.0 && s < b)
+        };
+        if in_junction_soon(&me.junction_spans, me.s) {
+            return None;
+        }
+        let v0 = me.desired_speed().max(0.0);
+        let here = leader.map(|l| vec![(l.gap, l.v)]).unwrap_or_default();
+        let a_here = me.idm.accel(me.v, v0, &here);
+        // The lane ends ahead: the closer, the stronger the urge to leave it.
+        let urge = self.routes.get(route).and_then(|r| r.lane_end).map_or(0.0, |end| {
+            let d = end - me.s;
+            if d < 250.0 {
+                0.6 + 4.0 * (1.0 - d.max(0.0) / 250.0)
+            } else {
+                0.0
+            }
+        });
+        let candidates: Vec<usize> = match forced {
+            Some(f) => vec![f.target],
+            None => self.neighbours.get(route).cloned().unwrap_or_default(),
+        };
+        let mut best: Option<(f64, usize, Option<u32>)> = None;
+        for cand in candidates {
+            let Some(rp) = self.routes.get(cand) else { continue };
+            let (st, lat) = rp.path.project([me.pose.x, me.pose.y]);
+            let dh = wrap_angle(me.pose.heading - rp.path.pose_at(st).heading);
+            if !(2.0..=5.5).contains(&lat.abs()) || dh.abs() > 0.3 {
+                continue;
+            }
+            if rp.lane_end.is_some_and(|e| st > e - 80.0) || in_junction_soon(&rp.spans, st) {
+                continue;
+            }
+            let (ahead, behind) = self.neighbours_on(i, cand, &rp.path, st, rp.lane_width);
+            let strict = forced.is_none();
+            if let Some(a) = ahead {
+                if a.gap < if strict { 2.0 + 0.4 * me.v } else { 1.5 + 0.2 * me.v } {
+                    continue;
+                }
+            }
+            let there = ahead.map(|a| vec![(a.gap, a.v)]).unwrap_or_default();
+            let a_there = me.idm.accel(me.v, v0, &there);
+            // Not into a gap it would have to brake hard in itself.
+            let own_safe = forced.map_or(lc.map_or(2.0, |l| l.safe_decel), |fc| fc.safe_decel);
+            if a_there < -own_safe {
+                continue;
+            }
+            let mut follower_loss = 0.0;
+            let mut follower_id = None;
+            if let Some(b) = behind {
+                let f = &self.vehicles[b.index];
+                let min_gap = if strict { 2.5 + 0.4 * f.v } else { 1.5 + 0.2 * f.v };
+                if b.gap < min_gap {
+                    continue;
+                }
+                let fv0 = if f.drives() { f.desired_speed() } else { f.v };
+                let f_new = f.idm.accel(f.v, fv0, &[(b.gap, me.v)]);
+                let safe = forced.map_or(lc.map_or(2.0, |l| l.safe_decel), |fc| fc.safe_decel);
+                if f_new < -safe {
+                    continue;
+                }
+                let f_old = match self.leader_of(b.index) {
+                    Some(l) => f.idm.accel(f.v, fv0, &[(l.gap, l.v)]),
+                    None => f.idm.accel(f.v, fv0, &[]),
+                };
+                follower_loss = f_old - f_new;
+                follower_id = Some(f.id);
+            }
+            if let Some(fc) = forced {
+                if follower_id != Some(fc.ahead_of) {
+                    continue;
+                }
+                return Some((cand, follower_id, true));
+            }
+            let Some(lc) = lc else { continue };
+            let gain = a_there - a_here - lc.politeness * follower_loss + urge;
+            if gain > lc.threshold && best.is_none_or(|(g, ..)| gain > g) {
+                best = Some((gain, cand, follower_id));
+            }
+        }
+        best.map(|(_, c, f)| (c, f, false))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::{quads_overlap, Path};
+    use crate::scene::AgentClass;
+    use crate::world::traffic::{Event, ForcedChange, Idm, LaneChange, RoutePath, Vehicle};
+
+    /// Two parallel lanes along +x (route 0 at y = 0, route 1 at y = 3.5), 3.5 m wide.
+    fn two_lanes() -> Vec<RoutePath> {
+        [0.0, 3.5]
+            .iter()
+            .map(|&y| RoutePath {
+                path: Path::new(&[[-100.0, y], [1000.0, y]]),
+                limits: vec![15.0; 2],
+                spans: vec![],
+                crosswalks: vec![],
+                lane_end: None,
+                lane_width: 3.5,
+            })
+            .collect()
+    }
+
+    fn min_distance_gap(a: &Vehicle, b: &Vehicle) -> bool {
+        quads_overlap(&a.corners(), &b.corners())
+    }
+
+    #[test]
+    fn mobil_overtakes_a_slow_leader_smoothly() {
+        let routes = two_lanes();
+        let slow = Vehicle::on_route(
+            1,
+            AgentClass::Vehicle,
+            (4.5, 1.9, 1.5),
+            0,
+            &routes[0],
+            60.0,
+            0.0,
+            5.0,
+            Idm {
+                speed_factor: 0.33,
+                ..Idm::default()
+            },
+        );
+        let mut fast = Vehicle::on_route(
+            2,
+            AgentClass::Vehicle,
+            (4.5, 1.9, 1.5),
+            0,
+            &routes[0],
+            10.0,
+            0.0,
+            12.0,
+            Idm::default(),
+        );
+        fast.lane_change = Some(LaneChange::default());
+        let mut sim = Simulation::with_world(vec![slow, fast], routes, vec![vec![1], vec![0]], vec![], vec![]);
+        let mut max_lat_acc: f64 = 0.0;
+        for _ in 0..200 {
+            sim.step();
+            assert!(!min_distance_gap(&sim.vehicles[0], &sim.vehicles[1]), "collision");
+            let f = &sim.vehicles[1];
+            max_lat_acc = max_lat_acc.max((f.v * f.yaw_rate).abs());
+        }
+        let f = &sim.vehicles[1];
+        assert_eq!(f.route, Some(1), "never changed lanes");
+        assert!(matches!(sim.events[0], Event::LaneChange { from: 0, to: 1, .. }));
+        assert!((f.pose.y - 3.5).abs() < 0.2, "ends at y = {}", f.pose.y);
+        assert!(f.s > sim.vehicles[0].s + 10.0, "did not pass the slow car");
+        assert!(max_lat_acc < 1.5, "lateral acceleration {max_lat_acc} m/s²");
+        // The heading never swings more than a lane change needs.
+        assert!(f.pose.heading.abs() < 0.2);
+    }
+
+    #[test]
+    fn a_scripted_cut_in_takes_a_safe_gap_and_the_follower_brakes_without_collision() {
+        let routes = two_lanes();
+        // The follower (id 0) in lane 0; the cutter beside it in lane 1, slightly ahead, slower.
+        let mut follower = Vehicle::on_route(
+            0,
+            AgentClass::Vehicle,
+            (4.9, 2.3, 1.8),
+            0,
+            &routes[0],
+            0.0,
+            0.0,
+            12.0,
+            Idm {
+                speed_factor: 0.8,
+                ..Idm::default()
+            },
+        );
+        follower.is_ego = true;
+        let mut cutter = Vehicle::on_route(
+            1,
+            AgentClass::Vehicle,
+            (4.5, 1.9, 1.5),
+            1,
+            &routes[1],
+            20.0,
+            0.0,
+            13.0,
+            Idm {
+                speed_factor: 0.7,
+                ..Idm::default()
+            },
+        );
+        cutter.forced_change = Some(ForcedChange {
+            target: 0,
+            from_step: 5,
+            until_step: 80,
+            ahead_of: 0,
+            safe_decel: 3.0,
+        });
+        let mut sim = Simulation::with_world(vec![follower, cutter], routes, vec![vec![1], vec![0]], vec![], vec![]);
+        let mut min_accel: f64 = 0.0;
+        let mut changed_at = None;
+        for _ in 0..120 {
+            sim.step();
+            let (f, c) = (&sim.vehicles[0], &sim.vehicles[1]);
+            assert!(!min_distance_gap(f, c), "collision at step {}", sim.steps);
+            if changed_at.is_none() && c.route == Some(0) {
+                changed_at = Some(sim.steps);
+                let gap = c.s - c.rear - (f.s + f.front);
+                assert!(gap > 5.0, "cut in with a gap of {gap} m");
+            }
+            if changed_at.is_some() {
+                min_accel = min_accel.min(sim.vehicles[0].a);
+            }
+        }
+        changed_at.expect("the cut-in happened");
+        assert!(sim.events.iter().any(|e| matches!(
+            e,
+            Event::LaneChange {
+                follower: Some(0),
+                forced: true,
+                ..
+            }
+        )));
+        assert!(
+            min_accel < -0.5,
+            "the follower did not brake for the cut-in ({min_accel})"
+        );
+        assert!(sim.vehicles[1].s > sim.vehicles[0].s, "the cutter ended behind");
+    }
+}
