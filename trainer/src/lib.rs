@@ -21,10 +21,12 @@ pub mod model;
 pub mod pictures;
 pub mod prefs;
 pub mod probe;
+pub mod reaction_paths;
 pub mod reaction_probes;
 pub mod scenes_source;
 pub mod schedule;
 pub mod set_loss;
+pub mod signal_chain;
 pub mod synthetic;
 #[cfg(test)]
 mod test_scenes;

@@ -243,6 +243,14 @@ struct ProbeArgs {
     /// with the thing in cyan, without it in magenta.
     #[arg(long)]
     pictures: Option<PathBuf>,
+    /// Also follow each thing through the encoder (raster, tokens, segmentation head) to see
+    /// where it is lost; with `--out`, every case's figures go to `<out>.signal.json`.
+    #[arg(long)]
+    signal: bool,
+    /// Also plan each case from only Ego_t, or only Env_t, of the scene with the thing (the other
+    /// from the scene without it): which of the decoder's two inputs carries the reaction.
+    #[arg(long)]
+    paths: bool,
     /// Print the report as one JSON object as the last line.
     #[arg(long)]
     json: bool,
@@ -531,6 +539,8 @@ fn run_probe(
         full,
         out,
         pictures,
+        signal,
+        paths,
         json,
     }: ProbeArgs,
 ) -> Result<()> {
@@ -557,9 +567,60 @@ fn run_probe(
         std::fs::write(path, serde_json::to_string_pretty(&report)?)
             .with_context(|| format!("writing {}", path.display()))?;
     }
+    if signal {
+        probe_signal(&model, &cases, &report, out.as_deref())?;
+    }
+    if paths {
+        probe_paths(&model, &cases, &report, &plans.without)?;
+    }
     if json {
         println!("{}", serde_json::to_string(&report.families)?);
     }
+    Ok(())
+}
+
+/// `trainer probe --signal`: each thing followed through the encoder.
+fn probe_signal(
+    model: &tisa_trainer::model::TisaPlanner,
+    cases: &[tisa_scenes::probe::ProbeCase],
+    report: &tisa_scenes::probe::ProbeReport,
+    out: Option<&std::path::Path>,
+) -> Result<()> {
+    use tisa_trainer::signal_chain::{signal_chain, table};
+    let start = std::time::Instant::now();
+    let signals = signal_chain(model, cases, 32)?;
+    eprintln!(
+        "where the thing is lost ({} comparable cases, {:.1} s):\n\n{}",
+        signals.len(),
+        start.elapsed().as_secs_f64(),
+        table(&signals, report)
+    );
+    if let Some(path) = out {
+        let path = path.with_extension("signal.json");
+        let cases: Vec<_> = signals.iter().map(|(_, s)| s).collect();
+        std::fs::write(&path, serde_json::to_string_pretty(&cases)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(())
+}
+
+/// `trainer probe --paths`: each case planned again from only Ego_t, or only Env_t, of the scene
+/// with the thing.
+fn probe_paths(
+    model: &tisa_trainer::model::TisaPlanner,
+    cases: &[tisa_scenes::probe::ProbeCase],
+    report: &tisa_scenes::probe::ProbeReport,
+    without: &[tisa_core::Trajectory],
+) -> Result<()> {
+    use tisa_trainer::reaction_paths::{reaction_paths, table};
+    let start = std::time::Instant::now();
+    let paths = reaction_paths(model, cases, without, 32)?;
+    eprintln!(
+        "which path carries the reaction ({} cases, {:.1} s):\n\n{}",
+        cases.len(),
+        start.elapsed().as_secs_f64(),
+        table(report, &paths)
+    );
     Ok(())
 }
 

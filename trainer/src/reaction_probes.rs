@@ -11,7 +11,7 @@ use tisa_scenes::probe::{evaluate, ProbeCase, ProbeReport};
 use tisa_scenes::{ExampleConfig, Scene};
 
 /// The model's inputs for `scenes` (sensors as the model was trained with, the status).
-fn inputs(model: &TisaPlanner, scenes: &[&Scene]) -> Result<EncoderInput, EvalError> {
+pub(crate) fn inputs(model: &TisaPlanner, scenes: &[&Scene]) -> Result<EncoderInput, EvalError> {
     let cfg = ExampleConfig::for_model(model.config());
     let b = scenes.len();
     let mut bev = vec![];
