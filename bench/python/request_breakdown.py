@@ -48,7 +48,10 @@ CHECK_SCENE = "tisa_server::inputs::scene::check_scene"
 JSON_SYNTAX = "serde_json::de::from_trait"  # serde_json::from_slice::<IgnoredAny>: the syntax pass
 JSON_TYPED = "serde_path_to_error::de::deserialize"  # the typed pass into request::Body
 B64_F32 = "tisa_server::http::json_fields::base64_f32"
-B64_BYTES = "tisa_server::http::json_fields::base64_bytes"
+B64_BYTES = "tisa_server::http::json_fields::base64_bytes"  # a camera image's bytes
+# The base64 crate's decoder (its SIMD engine, or the scalar one), which `base64_f32` calls
+# straight into the tensor's buffer.
+B64_DECODE = re.compile(r"^<base64::engine::[\w:]+ as base64::engine::Engine>::internal_decode$")
 PREPARE = "tisa_server::http::app::prepare"
 RENDER = ("tisa_server::inputs::scene::render_scene_until", "tisa_server::inputs::scene::render_scene")
 PLAN_REQUESTS = "tisa_server::planning::requests::plan_requests"
@@ -76,12 +79,14 @@ CATEGORIES = [
      "async glue, writing the reply, tokio's scheduling"),
     ("json", "JSON parse of the request (serde_json)",
      "`request::parse` less the calls it makes for tensors (`parse_tensor`), sensors, scene checks "
-     "and `parse_ego`: its two serde passes (`serde_json::from_slice::<IgnoredAny>`, then "
-     "`serde_path_to_error` over serde_json into `request::Body`; `deserialize` is inlined into it)"),
+     "and `parse_ego`: its typed serde pass (`serde_path_to_error` over serde_json into "
+     "`request::Body`; `deserialize` is inlined into it) and, where a request fails it, the "
+     "syntax-only pass `serde_json::from_slice::<IgnoredAny>` that tells 400 from 422"),
     ("base64", "base64 decode",
-     "`json_fields::base64_bytes` (the `base64` crate's `decode`)"),
+     "the `base64` crate's decoder (`internal_decode` of its SIMD engine) as `json_fields::base64_f32` calls it "
+     "into the tensor's buffer, and `json_fields::base64_bytes` for a camera image"),
     ("tensors", "tensor building and input checks",
-     "`parse_tensor` and `base64_f32` less `base64_bytes` (bytes to f32, the finite and range "
+     "`parse_tensor` and `base64_f32` less the decoder (the values' buffer, the finite and range "
      "checks), `check_scene`, `parse_ego`; `app::prepare` less rendering (`encoder_input`: the "
      "request's encoder input); `EncoderInput::stack` in `plan_requests`; the runtime's `encode` "
      "less its graph run, its `decoder` (the encoding into the step graph's inputs) and each "
@@ -231,7 +236,7 @@ def breakdown(p, inp, requests):
         p.require(pattern, why)
     if inp == "features":
         for pattern, why in [(PARSE_TENSOR, "the tensor checks"), (B64_F32, "the f32 decode"),
-                             (B64_BYTES, "the base64 decode")]:
+                             (B64_DECODE, "the base64 decode")]:
             p.require(pattern, why)
     if inp == "scene":
         p.require(RENDER, "the scene's rendering")
@@ -252,8 +257,8 @@ def breakdown(p, inp, requests):
     d["json_typed"] = p.arc(PARSE, JSON_TYPED)
     json_ir = parse - d["parse_tensor"] - d["parse_sensors"] - d["check_scene"] - d["parse_ego"]
     d["json_glue"] = json_ir - d["json_syntax"] - d["json_typed"]
-    b64 = p.inclusive(B64_BYTES)
-    d["b64_f32"] = p.arc(PARSE_TENSOR, B64_F32) - p.arc(B64_F32, B64_BYTES)
+    b64 = p.arc(B64_F32, B64_DECODE) + p.inclusive(B64_BYTES)
+    d["b64_f32"] = p.arc(PARSE_TENSOR, B64_F32) - p.arc(B64_F32, B64_DECODE)
     d["tensor_checks"] = d["parse_tensor"] - p.arc(PARSE_TENSOR, B64_F32)
     render = p.arc(PREPARE, RENDER)
     d["encoder_input"] = p.inclusive(PREPARE) - render
@@ -294,7 +299,7 @@ DETAILS = [
     ("json", "json_syntax", "syntax pass: `serde_json::from_slice::<IgnoredAny>` (only to tell 400 from 422)"),
     ("json", "json_typed", "typed pass: `serde_path_to_error` over serde_json into `request::Body`"),
     ("json", "json_glue", "the rest of `request::parse`"),
-    ("tensors", "b64_f32", "bytes to f32 and the finite check (`base64_f32`)"),
+    ("tensors", "b64_f32", "the values' buffer and the finite check (`base64_f32` less its decode)"),
     ("tensors", "tensor_checks", "shape and [0, 1] range check (`parse_tensor`)"),
     ("tensors", "check_scene", "the scene's checks (`check_scene`)"),
     ("tensors", "encoder_input", "the request's encoder input (`prepare` → `encoder_input`: a copy of the BEV)"),
@@ -344,15 +349,18 @@ def cut_for(key, run):
     c, d, n, body = run["per"], run["per_details"], run["requests"], run["body_bytes"]
     if key == "base64":
         return (f"base64 decoding costs {c['base64'] / body:.1f} instructions per request byte (the "
-                f"`base64` crate's scalar `decode` into a byte Vec, then a second pass turns the bytes "
-                f"into f32 ({mir(d['b64_f32'])})): decoding straight into the f32 buffer (`decode_slice` "
-                f"into the tensor's bytes) removes the second pass, a SIMD base64 decoder cuts the "
-                f"first, and a binary body (raw little-endian f32) would remove both")
+                f"`base64` crate's SIMD engine, straight into the tensor's f32 buffer; the buffer "
+                f"and the finite check are {mir(d['b64_f32'])} more): a binary body (raw "
+                f"little-endian f32) would remove it")
     if key == "json":
-        return (f"the body is parsed twice: the syntax pass `serde_json::from_slice::<IgnoredAny>` "
-                f"({mir(d['json_syntax'])}) exists only to answer 400 rather than 422 for what is not "
-                f"JSON; running it only after the typed pass ({mir(d['json_typed'])}) has failed removes "
-                f"it from every good request")
+        syntax = (f"the syntax-only pass `serde_json::from_slice::<IgnoredAny>` ({mir(d['json_syntax'])}) "
+                  f"runs on every request to tell 400 from 422; running it only after the typed pass "
+                  f"has failed removes it from every good request"
+                  if d["json_syntax"] else
+                  "it is read once (the syntax-only pass runs only for a request the typed pass refuses)")
+        further = ("; a body without base64 text (binary tensors) is what would shrink it further"
+                   if c["base64"] else "")
+        return f"the typed pass over serde_json ({mir(d['json_typed'])}) is most of it; {syntax}{further}"
     if key == "tensors":
         copies = d["encoder_input"] + d["stack"] + d["encode_io"]
         return (f"the BEV is copied three times after its decode ({mir(copies)}: `encoder_input` "

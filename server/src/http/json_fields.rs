@@ -3,9 +3,15 @@
 //! encoded for the clients.
 
 use super::error::ApiError;
+use base64::engine::{general_purpose, Simd};
 use base64::Engine;
 use serde_json::Value;
+use std::sync::LazyLock;
 use tisa_core::bev::LidarPoint;
+
+/// Standard base64 with canonical padding, decoded with AVX2 or NEON where the CPU has it (found
+/// once) and the scalar decoder elsewhere: a request's tensors are most of its bytes.
+static STANDARD: LazyLock<Simd> = LazyLock::new(|| Simd::standard(general_purpose::PAD));
 
 /// Standard base64 (with padding) → bytes; `max_bytes` bounds the decoded size.
 pub fn base64_bytes(s: &str, field: &str, max_bytes: usize) -> Result<Vec<u8>, ApiError> {
@@ -15,38 +21,61 @@ pub fn base64_bytes(s: &str, field: &str, max_bytes: usize) -> Result<Vec<u8>, A
             format!("decodes to more than {max_bytes} bytes"),
         ));
     }
-    base64::engine::general_purpose::STANDARD
+    STANDARD
         .decode(s)
         .map_err(|e| ApiError::invalid(field, format!("is not standard base64: {e}")))
 }
 
-/// Base64 of little-endian f32 → exactly `count` finite values.
+/// Base64 of little-endian f32 → exactly `count` finite values, decoded straight into the
+/// values' buffer (one pass over the text, one over the values for the finite check).
 pub fn base64_f32(s: &str, field: &str, count: usize) -> Result<Vec<f32>, ApiError> {
-    let bytes = base64_bytes(s, field, count.saturating_mul(4))?;
-    if bytes.len() != count * 4 {
+    let want = count.saturating_mul(4);
+    if s.len() / 4 * 3 > want + 3 {
+        return Err(ApiError::invalid(field, format!("decodes to more than {want} bytes")));
+    }
+    // Two values more than asked: the decoder wants room for its estimate of the length (up to
+    // six bytes past what the check above lets through); the length check below refuses anything
+    // but `count` values.
+    let mut values = vec![0f32; count + 2];
+    let got = STANDARD
+        .decode_slice(s, bytemuck::cast_slice_mut::<f32, u8>(&mut values))
+        .map_err(|e| ApiError::invalid(field, format!("is not standard base64: {e}")))?;
+    if got != want {
         return Err(ApiError::invalid(
             field,
-            format!(
-                "must hold {count} f32 values ({} bytes), got {} bytes",
-                count * 4,
-                bytes.len()
-            ),
+            format!("must hold {count} f32 values ({want} bytes), got {got} bytes"),
         ));
     }
-    let values: Vec<f32> = bytes
-        .chunks_exact(4)
-        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-        .collect();
-    if let Some(i) = values.iter().position(|x| !x.is_finite()) {
+    values.truncate(count);
+    if cfg!(target_endian = "big") {
+        for v in &mut values {
+            *v = f32::from_bits(u32::from_le(v.to_bits()));
+        }
+    }
+    if let Some(i) = first_failing(&values, f32::is_finite) {
         return Err(ApiError::invalid(field, format!("value {i} is not finite")));
     }
     Ok(values)
 }
 
+/// The index of the first value for which `ok` is false. Whole chunks are checked without a
+/// branch per value (which the compiler vectorises; a tensor is checked on every request), and
+/// only a failing chunk is searched value by value.
+pub fn first_failing(values: &[f32], ok: impl Fn(f32) -> bool) -> Option<usize> {
+    const CHUNK: usize = 64;
+    values.chunks(CHUNK).enumerate().find_map(|(c, chunk)| {
+        if chunk.iter().fold(true, |all, &x| all & ok(x)) {
+            None
+        } else {
+            chunk.iter().position(|&x| !ok(x)).map(|i| c * CHUNK + i)
+        }
+    })
+}
+
 /// Bytes of little-endian f32, base64: the inverse of [`base64_f32`], for clients and tests.
 pub fn encode_f32(values: &[f32]) -> String {
     let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
-    base64::engine::general_purpose::STANDARD.encode(bytes)
+    STANDARD.encode(bytes)
 }
 
 /// A sweep as a request carries it (`sensors.lidar`, `sensors.past_lidar`): `{shape: [N, 4],
@@ -66,9 +95,48 @@ mod tests {
         let enc = encode_f32(&vals);
         assert_eq!(base64_f32(&enc, "d", 3).unwrap(), vals);
         assert!(base64_f32(&enc, "d", 4).unwrap_err().message.contains("16 bytes"));
+        assert!(base64_f32(&enc, "d", 2)
+            .unwrap_err()
+            .message
+            .contains("more than 8 bytes"));
+        assert!(base64_f32(&encode_f32(&[1.0]), "d", 2)
+            .unwrap_err()
+            .message
+            .contains("got 4 bytes"));
+        // Every length the size check lets through, padded or not, into a buffer of `count`.
+        for n in 0..12 {
+            let e = base64::engine::general_purpose::STANDARD.encode(vec![7u8; n]);
+            let r = base64_f32(&e, "d", 2);
+            assert_eq!(r.is_ok(), n == 8, "{n} bytes: {r:?}");
+        }
         assert!(base64_f32("!!!", "d", 1).unwrap_err().message.contains("base64"));
         let nan = encode_f32(&[f32::NAN]);
         assert!(base64_f32(&nan, "d", 1).unwrap_err().message.contains("not finite"));
+        assert_eq!(first_failing(&[0.5; 200], f32::is_finite), None);
+        for i in [0, 63, 64, 199] {
+            let mut many = vec![0.5f32; 200];
+            many[i] = f32::INFINITY;
+            many[199] = f32::NAN;
+            assert_eq!(first_failing(&many, f32::is_finite), Some(i), "the first of two");
+            let e = base64_f32(&encode_f32(&many), "d", 200).unwrap_err();
+            assert!(e.message.contains(&format!("value {i} is not finite")), "{e}");
+        }
+        // Long enough for the SIMD decoder's blocks: the scalar engine's text decodes the same,
+        // and a bad symbol inside a block is refused.
+        let long: Vec<f32> = (0..1000).map(|i| i as f32 * 0.37 - 50.0).collect();
+        let bytes: Vec<u8> = long.iter().flat_map(|v| v.to_le_bytes()).collect();
+        let text = base64::engine::general_purpose::STANDARD.encode(bytes);
+        assert_eq!(text, encode_f32(&long));
+        assert_eq!(base64_f32(&text, "d", 1000).unwrap(), long);
+        for at in [0, 31, 500, text.len() - 3] {
+            let mut bad = text.clone().into_bytes();
+            bad[at] = b'*';
+            let bad = String::from_utf8(bad).unwrap();
+            assert!(
+                base64_f32(&bad, "d", 1000).unwrap_err().message.contains("base64"),
+                "{at}"
+            );
+        }
         let big = encode_f32(&[0.0; 100]);
         assert!(base64_bytes(&big, "d", 16).unwrap_err().message.contains("more than"));
     }

@@ -6,7 +6,7 @@
 //! refusal names its field.
 
 use super::error::ApiError;
-use super::json_fields::{base64_bytes, base64_f32};
+use super::json_fields::{base64_bytes, base64_f32, first_failing};
 use crate::inputs::scene::check_scene;
 use crate::inputs::Input;
 pub use crate::limits::RequestLimits;
@@ -238,27 +238,34 @@ fn present_integer<'de, D: Deserializer<'de>>(d: D) -> Result<Option<u64>, D::Er
     integer::one(d).map(Some)
 }
 
-/// The body deserialised, or the error with its field's path: 400 for what is not JSON (a
-/// first pass that only reads it, without keeping anything), 422 for JSON that is not a request
-/// (not an object, a wrong type, a missing or unknown field, named by its path).
+/// The body deserialised, or the error with its field's path: 400 for what is not JSON, 422 for
+/// JSON that is not a request (not an object, a wrong type, a missing or unknown field, named by
+/// its path). The typed pass runs first; only when it fails does a second pass, that only reads
+/// the body, tell which of the two it is, so a good request is read once.
 fn deserialize(body: &[u8]) -> Result<Body<'_>, ApiError> {
-    serde_json::from_slice::<IgnoredAny>(body)
-        .map_err(|e| ApiError::bad_request("body", format!("is not valid JSON: {e}")))?;
+    let not_json = |e: serde_json::Error| ApiError::bad_request("body", format!("is not valid JSON: {e}"));
+    let syntax = || serde_json::from_slice::<IgnoredAny>(body).map_err(not_json);
     // serde's derive would take an array as a struct's fields in order.
     if body.iter().find(|b| !b.is_ascii_whitespace()) != Some(&b'{') {
+        syntax()?;
         return Err(ApiError::invalid("body", "must be a JSON object"));
     }
     let mut de = serde_json::Deserializer::from_slice(body);
-    serde_path_to_error::deserialize(&mut de).map_err(|e| {
-        let path = e.path().to_string();
-        let message = e.into_inner().to_string();
-        // serde_json ends its messages with the position; the path says more.
-        let message = match message.rfind(" at line ") {
-            Some(i) => message[..i].to_string(),
-            None => message,
-        };
-        ApiError::invalid(field_of(&path, &message), message)
-    })
+    match serde_path_to_error::deserialize(&mut de) {
+        // Anything but whitespace after the object is not JSON.
+        Ok(b) => de.end().map(|()| b).map_err(not_json),
+        Err(e) => {
+            syntax()?;
+            let path = e.path().to_string();
+            let message = e.into_inner().to_string();
+            // serde_json ends its messages with the position; the path says more.
+            let message = match message.rfind(" at line ") {
+                Some(i) => message[..i].to_string(),
+                None => message,
+            };
+            Err(ApiError::invalid(field_of(&path, &message), message))
+        }
+    }
 }
 
 /// The path of the field an error is about: the path where it arose (an unknown field's path
@@ -451,7 +458,7 @@ fn parse_tensor(
     }
     let data_field = format!("{field}.data");
     let data = base64_f32(&t.data, &data_field, want.iter().product())?;
-    if let Some(i) = data.iter().position(|x| !range.contains(x)) {
+    if let Some(i) = first_failing(&data, |x| range.contains(&x)) {
         return Err(ApiError::invalid(
             data_field,
             format!(
@@ -1019,9 +1026,25 @@ mod tests {
             let e = err(body.clone());
             assert_eq!((e.field.as_str(), e.status.as_u16()), (field, status), "{body}: {e}");
         }
-        for body in [&b"{not json"[..], b"{\"seed\": 1} trailing", b""] {
+        // A good request followed by more than whitespace is not JSON either (the typed pass
+        // reads only the object; what follows it is checked apart).
+        let good = json!({"features": features(), "ego": ego()}).to_string();
+        let good_then_more = format!("{good} {{}}");
+        for body in [
+            &b"{not json"[..],
+            b"{\"seed\": 1} trailing",
+            b"",
+            good_then_more.as_bytes(),
+        ] {
             let e = parse(body, &shapes(), &RequestLimits::default()).unwrap_err();
             assert_eq!((e.field.as_str(), e.status.as_u16()), ("body", 400), "{e}");
         }
+        assert!(parse(format!(" {good}\n").as_bytes(), &shapes(), &RequestLimits::default()).is_ok());
+        for body in ["[1, 2]", "3"] {
+            let e = parse(body.as_bytes(), &shapes(), &RequestLimits::default()).unwrap_err();
+            assert_eq!((e.field.as_str(), e.status.as_u16()), ("body", 422), "{body}: {e}");
+        }
+        let e = parse(b"[1, 2", &shapes(), &RequestLimits::default()).unwrap_err();
+        assert_eq!(e.status.as_u16(), 400, "{e}");
     }
 }
