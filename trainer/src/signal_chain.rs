@@ -12,8 +12,8 @@ use crate::model::TisaPlanner;
 use crate::reaction_probes::inputs;
 use burn::tensor::activation::softmax;
 use serde::Serialize;
-use tisa_core::example::{SEG_AGENT, SEG_CLASSES_WITH_MOTION};
-use tisa_scenes::probe::{Family, ProbeCase, ProbeReport};
+use tisa_core::example::{MOVING_SPEED, SEG_AGENT, SEG_CLASSES_WITH_MOTION};
+use tisa_scenes::probe::{Family, Hazard, ProbeCase, ProbeReport};
 use tisa_scenes::{ExampleConfig, Scene};
 
 /// One case's comparison, stage by stage (`None` where the stage does not apply).
@@ -40,6 +40,9 @@ pub struct CaseSignal {
     /// standing still (heads that tell moving from standing ones): a standing car read as a
     /// moving one is a lead to follow, not an obstacle to stop behind.
     pub seg_standing: Option<f64>,
+    /// The thing's speed at t, m/s (a road user; `None` for the lane end): what the head's
+    /// standing share is to be read against.
+    pub thing_speed: Option<f64>,
 }
 
 /// The encoder-side comparison of every comparable case (non-comparable cases are left out).
@@ -191,15 +194,44 @@ fn compare(model: &TisaPlanner, case: &ProbeCase, a: &Encoded, b: &Encoded, j: u
         seg_standing: at_thing(&a.standing)
             .zip(seg_with)
             .map(|(standing, road_user)| standing / road_user.max(1e-12)),
+        thing_speed: thing_speed(case),
     }
+}
+
+fn thing_speed(case: &ProbeCase) -> Option<f64> {
+    let id = match case.hazard {
+        Hazard::RoadUser { id, .. } | Hazard::Crossing { id, .. } => id,
+        Hazard::Drivable => return None,
+    };
+    case.with.agents.iter().find(|a| a.id == id).map(|a| a.state.speed())
+}
+
+/// Of the decisive cases whose thing moves at t, those passed and all, split by whether the
+/// head reads the thing as standing (more than half its road-user probability) or as moving:
+/// "passed/all · passed/all", or "–" without such cases (or a head without the moving class).
+fn moving_split<'a>(cases: impl Iterator<Item = (bool, &'a CaseSignal)>) -> String {
+    let (mut standing, mut moving) = ((0, 0), (0, 0));
+    for (passed, c) in cases {
+        let (Some(share), Some(speed)) = (c.seg_standing, c.thing_speed) else {
+            continue;
+        };
+        if speed > MOVING_SPEED {
+            let n = if share > 0.5 { &mut standing } else { &mut moving };
+            *n = (n.0 + usize::from(passed), n.1 + 1);
+        }
+    }
+    if standing.1 + moving.1 == 0 {
+        return "–".into();
+    }
+    format!("{}/{} · {}/{}", standing.0, standing.1, moving.0, moving.1)
 }
 
 /// Each family's means over its comparable cases whose thing is in the raster, and the
 /// segmentation head's belief split by whether the decisive cases were passed (a Markdown table).
 pub fn table(signals: &[(usize, CaseSignal)], report: &ProbeReport) -> String {
     let mut s = String::from(
-        "| family | cases in the raster (of comparable) | raster pixels changed | Δ tokens at the thing · elsewhere | Δ Ego_t | seg head: road user at the thing, with · without | … in decisive cases passed · failed | … of it standing, passed · failed | plan moved (m) |\n\
-         | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n",
+        "| family | cases in the raster (of comparable) | raster pixels changed | Δ tokens at the thing · elsewhere | Δ Ego_t | seg head: road user at the thing, with · without | … in decisive cases passed · failed | … of it standing, passed · failed | moving at t, passed: read standing · read moving | plan moved (m) |\n\
+         | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n",
     );
     let fmt = |v: Option<f64>, digits: usize| v.map_or("–".to_string(), |v| format!("{v:.digits$}"));
     for family in Family::ALL {
@@ -216,8 +248,12 @@ pub fn table(signals: &[(usize, CaseSignal)], report: &ProbeReport) -> String {
             }))
         };
         let moved = mean(seen.iter().filter_map(|(i, _)| report.cases[*i].moved));
+        let split = moving_split(seen.iter().filter_map(|(i, c)| {
+            let r = &report.cases[*i];
+            r.decisive.then_some((r.safe, c))
+        }));
         s.push_str(&format!(
-            "| {} | {} of {} | {} | {} · {} | {} | {} · {} | {} · {} | {} · {} | {} |\n",
+            "| {} | {} of {} | {} | {} · {} | {} | {} · {} | {} · {} | {} · {} | {} | {} |\n",
             family.name(),
             seen.len(),
             of.len(),
@@ -231,6 +267,7 @@ pub fn table(signals: &[(usize, CaseSignal)], report: &ProbeReport) -> String {
             fmt(decisive(false, &|c| c.seg_with), 2),
             fmt(decisive(true, &|c| c.seg_standing), 2),
             fmt(decisive(false, &|c| c.seg_standing), 2),
+            split,
             fmt(moved, 2),
         ));
     }
@@ -268,6 +305,11 @@ mod tests {
             let (with, without) = (s.seg_with.unwrap(), s.seg_without.unwrap());
             assert!((0.0..=1.0).contains(&with) && (0.0..=1.0).contains(&without));
             assert_eq!(s.seg_standing, None, "tiny's head has no moving class");
+            assert!(
+                s.thing_speed.is_some_and(|v| v <= MOVING_SPEED),
+                "{}: a stopped car",
+                s.label
+            );
         }
         let (report, _) = probe_model(&model, &cases, 4).unwrap();
         let table = table(&signals, &report);
@@ -299,5 +341,49 @@ mod tests {
         let s = &signals[0].1;
         assert_eq!((s.raster_pixels, s.thing_cells, s.tokens_at_thing), (0, 0, None));
         assert_eq!(s.ego_token, 0.0);
+    }
+
+    #[test]
+    fn moving_things_are_split_by_how_the_head_reads_them() {
+        let case = |standing: Option<f64>, speed: f64| CaseSignal {
+            family: Family::BrakingLead,
+            label: String::new(),
+            raster_pixels: 1,
+            thing_cells: 1,
+            tokens_at_thing: None,
+            tokens_elsewhere: None,
+            ego_token: 0.0,
+            seg_with: Some(0.9),
+            seg_without: Some(0.0),
+            seg_standing: standing,
+            thing_speed: Some(speed),
+        };
+        let (a, b, c, d) = (
+            case(Some(0.8), 5.0),
+            case(Some(0.1), 5.0),
+            case(Some(0.2), 3.0),
+            case(Some(0.9), 0.0),
+        );
+        // d stands: it is not counted; c is read as moving and failed.
+        let cases = [(true, &a), (true, &b), (false, &c), (true, &d)];
+        assert_eq!(moving_split(cases.into_iter()), "1/1 · 1/2");
+        assert_eq!(moving_split([(true, &d)].into_iter()), "–");
+        let no_class = case(None, 5.0);
+        assert_eq!(moving_split([(true, &no_class)].into_iter()), "–");
+    }
+
+    #[test]
+    fn a_braking_lead_moves_at_t() {
+        let case = probe_set(Size::Small)
+            .into_iter()
+            .find(|c| c.family == Family::BrakingLead && c.ego_speed >= 8.0)
+            .unwrap();
+        // From the ego's speed, braking at 6 m/s² for a second: 2 m/s left at 8 m/s.
+        let speed = thing_speed(&case).unwrap();
+        assert!(
+            speed > MOVING_SPEED && speed < case.ego_speed,
+            "{}: {speed}",
+            case.label
+        );
     }
 }
