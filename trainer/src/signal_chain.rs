@@ -281,14 +281,18 @@ mod tests {
     use crate::reaction_probes::probe_model;
     use tisa_scenes::probe::{probe_set, Size};
 
-    #[test]
-    fn a_stopped_car_changes_the_raster_and_the_tokens_where_it_stands_more_than_elsewhere() {
-        let model = TisaPlanner::new(
+    fn tiny() -> TisaPlanner {
+        TisaPlanner::new(
             &Preset::builtin("tiny").unwrap().model,
             &crate::infer::inference_device(),
             3,
         )
-        .unwrap();
+        .unwrap()
+    }
+
+    #[test]
+    fn a_stopped_car_changes_the_raster_and_the_tokens_where_it_stands_more_than_elsewhere() {
+        let model = tiny();
         let cases: Vec<ProbeCase> = probe_set(Size::Small)
             .into_iter()
             .filter(|c| c.family == Family::StoppedVehicle && c.distance <= 12.0)
@@ -326,12 +330,7 @@ mod tests {
 
     #[test]
     fn the_same_scene_twice_changes_nothing() {
-        let model = TisaPlanner::new(
-            &Preset::builtin("tiny").unwrap().model,
-            &crate::infer::inference_device(),
-            3,
-        )
-        .unwrap();
+        let model = tiny();
         let mut case = probe_set(Size::Small)
             .into_iter()
             .find(|c| c.family == Family::StoppedVehicle)

@@ -13,14 +13,20 @@ use tisa_core::bev::LidarPoint;
 /// once) and the scalar decoder elsewhere: a request's tensors are most of its bytes.
 static STANDARD: LazyLock<Simd> = LazyLock::new(|| Simd::standard(general_purpose::PAD));
 
-/// Standard base64 (with padding) → bytes; `max_bytes` bounds the decoded size.
-pub fn base64_bytes(s: &str, field: &str, max_bytes: usize) -> Result<Vec<u8>, ApiError> {
+/// Refuses, before decoding it, base64 text that would decode to more than `max_bytes`.
+fn check_decoded_size(s: &str, field: &str, max_bytes: usize) -> Result<(), ApiError> {
     if s.len() / 4 * 3 > max_bytes + 3 {
         return Err(ApiError::invalid(
             field,
             format!("decodes to more than {max_bytes} bytes"),
         ));
     }
+    Ok(())
+}
+
+/// Standard base64 (with padding) → bytes; `max_bytes` bounds the decoded size.
+pub fn base64_bytes(s: &str, field: &str, max_bytes: usize) -> Result<Vec<u8>, ApiError> {
+    check_decoded_size(s, field, max_bytes)?;
     STANDARD
         .decode(s)
         .map_err(|e| ApiError::invalid(field, format!("is not standard base64: {e}")))
@@ -30,9 +36,7 @@ pub fn base64_bytes(s: &str, field: &str, max_bytes: usize) -> Result<Vec<u8>, A
 /// values' buffer (one pass over the text, one over the values for the finite check).
 pub fn base64_f32(s: &str, field: &str, count: usize) -> Result<Vec<f32>, ApiError> {
     let want = count.saturating_mul(4);
-    if s.len() / 4 * 3 > want + 3 {
-        return Err(ApiError::invalid(field, format!("decodes to more than {want} bytes")));
-    }
+    check_decoded_size(s, field, want)?;
     // Two values more than asked: the decoder wants room for its estimate of the length (up to
     // six bytes past what the check above lets through); the length check below refuses anything
     // but `count` values.
