@@ -61,6 +61,7 @@ fn main() -> ExitCode {
         },
         scene_cases: num(4, 16),
         progress: true,
+        ort_lib: None,
     };
     match export_model(&model, std::path::Path::new(&args[1]), &opts) {
         Ok(r) => {

@@ -24,6 +24,9 @@ pub struct ExportOptions {
     pub scene_cases: usize,
     /// Print progress lines on stderr.
     pub progress: bool,
+    /// The ONNX Runtime library of the parity check (`--ort-lib`); else `ORT_DYLIB_PATH`, else
+    /// a `.venv` at or above the working directory.
+    pub ort_lib: Option<std::path::PathBuf>,
 }
 
 impl Default for ExportOptions {
@@ -33,6 +36,7 @@ impl Default for ExportOptions {
             parity: ParityOptions::default(),
             scene_cases: 16,
             progress: false,
+            ort_lib: None,
         }
     }
 }
@@ -173,7 +177,7 @@ pub fn export_model(model: &TisaPlanner, out_dir: &Path, opts: &ExportOptions) -
         step: &step,
         decoder_full: &full,
     };
-    let served = ServedRuntimes::load(&bytes)?;
+    let served = ServedRuntimes::load(&bytes, opts.ort_lib.as_deref())?;
     let scenes = if opts.scene_cases > 0 {
         progress.say(&format!("parity: rendering {} test scenes", opts.scene_cases));
         crate::scenes::scene_batches(&cfg, opts.scene_cases, opts.parity.seed, opts.parity.batch)?

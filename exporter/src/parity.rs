@@ -51,9 +51,12 @@ pub struct ServedRuntimes {
 }
 
 impl ServedRuntimes {
-    pub fn load(graphs: &GraphBytes<'_>) -> Result<ServedRuntimes, ExportError> {
+    /// `ort_lib`: the ONNX Runtime library (as the server's `--ort-lib`); `None` looks for it
+    /// as the server does.
+    pub fn load(graphs: &GraphBytes<'_>, ort_lib: Option<&std::path::Path>) -> Result<ServedRuntimes, ExportError> {
         let ort = RuntimeOptions {
             kind: RuntimeKind::Ort,
+            ort_lib: ort_lib.map(std::path::Path::to_path_buf),
             ..RuntimeOptions::default()
         };
         Ok(ServedRuntimes {

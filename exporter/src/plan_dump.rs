@@ -40,7 +40,7 @@ pub fn dump_plans(model_dir: &Path, scenes: usize, seed: u64, out_dir: &Path) ->
         .into_iter()
         .next()
         .ok_or_else(|| ExportError::Parity("no scenes asked for".into()))?;
-    let served = ServedRuntimes::load(&model.graphs())?;
+    let served = ServedRuntimes::load(&model.graphs(), None)?;
     let pt = greedy_plans(&served.tract, &m.config, &inputs)?;
     let po = greedy_plans(&served.ort, &m.config, &inputs)?;
     std::fs::create_dir_all(out_dir).map_err(|e| ExportError::io(out_dir, e))?;

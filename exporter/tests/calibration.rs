@@ -93,6 +93,7 @@ fn a_calibrated_deep_backbone_exports_with_relative_figures_in_the_manifest() {
         },
         scene_cases: 3,
         progress: false,
+        ort_lib: None,
     };
     let r = export_model(&model, &out, &opts).expect("export");
     for f in &r.manifest.parity.records {

@@ -80,6 +80,7 @@ fn quick() -> ExportOptions {
         },
         scene_cases: 2,
         progress: false,
+        ort_lib: None,
     }
 }
 

@@ -1,6 +1,8 @@
-//! The `paper` preset (ResNet-34 BEV and camera backbones, d = 256) at its initial weights,
-//! calibrated batch norms, exported with parity. Minutes and several GB: run it on purpose,
-//! `cargo test --release -p tisa-exporter --locked --test paper -- --ignored --nocapture`.
+//! The `paper` preset (ResNet-34 BEV and camera backbones, d = 256) and `paper-strict` (the same
+//! with the paper's decoder, no cross-attention to Env_t) at their initial weights, calibrated
+//! batch norms, exported with parity. Minutes and several GB: run it on purpose,
+//! `cargo test --workspace --locked --test paper -- --ignored --nocapture` (`-p`
+//! would resolve other features and rebuild tract and burn).
 
 mod common;
 
@@ -13,11 +15,21 @@ use tisa_trainer::{Preset, TisaPlanner};
 #[test]
 #[ignore = "the paper preset takes minutes and several GB; run with --ignored"]
 fn the_untrained_paper_preset_exports_with_parity() {
-    let cfg = Preset::builtin("paper").expect("paper").model;
+    exports_with_parity("paper");
+}
+
+#[test]
+#[ignore = "the paper preset takes minutes and several GB; run with --ignored"]
+fn the_untrained_paper_strict_preset_exports_with_parity() {
+    exports_with_parity("paper-strict");
+}
+
+fn exports_with_parity(preset: &str) {
+    let cfg = Preset::builtin(preset).expect("built-in preset").model;
     let mut model = TisaPlanner::new(&cfg, &Device::flex(), 0).expect("model");
     let cal = calibrate_batch_norm(&mut model, &calibration_inputs(&cfg, 8).expect("scenes")).expect("calibration");
     eprintln!("{cal:?}");
-    let out = common::scratch("paper");
+    let out = common::scratch(preset);
     let opts = ExportOptions {
         opset: 17,
         parity: ParityOptions {
@@ -28,8 +40,9 @@ fn the_untrained_paper_preset_exports_with_parity() {
         },
         scene_cases: 4,
         progress: true,
+        ort_lib: None,
     };
-    let r = export_model(&model, &out, &opts).expect("the paper preset exports with parity");
+    let r = export_model(&model, &out, &opts).unwrap_or_else(|e| panic!("{preset}: {e}"));
     for f in &r.manifest.parity.records {
         eprintln!("{f:?}");
         if f.is_logits() {

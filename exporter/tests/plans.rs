@@ -26,7 +26,7 @@ fn greedy_plans_agree_on_120_real_scenes() {
         step: &g.step.bytes,
         decoder_full: &g.decoder_full.bytes,
     };
-    let served = ServedRuntimes::load(&bytes).expect("tract and ort");
+    let served = ServedRuntimes::load(&bytes, None).expect("tract and ort");
     let scenes = scene_batches(&cfg, 120, 3, 40).expect("scenes");
     let opts = ParityOptions {
         random_cases: 0,

@@ -23,7 +23,7 @@ fn one_seed_gives_the_same_candidates_in_burn_tract_and_ort() {
         decoder_full: &g.decoder_full.bytes,
     };
     let burn = BurnRuntime::new(&model);
-    let served = ServedRuntimes::load(&bytes).expect("tract and ort");
+    let served = ServedRuntimes::load(&bytes, None).expect("tract and ort");
     let input = scene_batches(&cfg, 3, 21, 3).expect("scenes").remove(0);
     let sampling = |i: usize| match i {
         0 => Sampling::Sample {

@@ -356,12 +356,11 @@ fn probe(planner: tisa_scenes::baselines::Planner, full: bool, json: bool) -> Re
     let without = cases.par_iter().map(|c| plan(&c.without)).collect::<Result<Vec<_>>>()?;
     let report = evaluate(&cases, &with, &without).map_err(anyhow::Error::msg)?;
     println!(
-        "{} on {} probe cases ({:.1} s)\n\n{}\n{}",
+        "{} on {} probe cases ({:.1} s)\n\n{}",
         planner.name(),
         cases.len(),
         start.elapsed().as_secs_f64(),
-        report.table(),
-        report.by_distance_table()
+        report.tables()
     );
     if json {
         println!("{}", serde_json::to_string(&report.families)?);

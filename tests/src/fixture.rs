@@ -24,15 +24,15 @@ pub fn model_dir(base: &Path) -> &'static Path {
         let _ = std::fs::remove_dir_all(&root);
         std::fs::create_dir_all(&root).expect("fixture dir");
         let out = root.join("model");
-        train_and_export(&root.join("run"), &out);
+        let preset = Preset::builtin("tiny").expect("tiny preset");
+        train_and_export(&preset, &root.join("run"), &out);
         out
     })
 }
 
-/// Trains the tiny preset for [`TRAIN_STEPS`] on the world's scenes into `run` and exports it
-/// into `out`.
-fn train_and_export(run: &Path, out: &Path) {
-    let preset = Preset::builtin("tiny").expect("tiny preset");
+/// Trains `preset` for [`TRAIN_STEPS`] on the world's scenes into `run` and exports it into
+/// `out` (with the export's parity check in tract and ONNX Runtime).
+pub fn train_and_export(preset: &Preset, run: &Path, out: &Path) {
     let cfg = ExampleConfig {
         bev: preset.model.bev.clone(),
         horizon: preset.model.horizon,
@@ -49,7 +49,7 @@ fn train_and_export(run: &Path, out: &Path) {
         progress: false,
         threads: Some(2),
     };
-    train(run, &preset, "e2e-scenes", Arc::new(InMemory(examples)), &opts).expect("train the tiny model");
+    train(run, preset, "e2e-scenes", Arc::new(InMemory(examples)), &opts).expect("train the fixture's model");
     let export = ExportOptions {
         parity: ParityOptions {
             random_cases: 2,

@@ -43,10 +43,12 @@ fn check_reactions(selection: Option<Selection>, minima: &[(Family, f64, f64)]) 
     eprintln!("{}", report.table());
     for &(family, min_reaction, max_false_stops) in minima {
         let f = report.family(family).expect("every family has cases");
-        let rate = f.reaction_rate().unwrap_or(0.0);
+        // A reaction counts where the plan without the thing drives on: stopping there anyway
+        // is a habit, not a reaction to what is ahead.
+        let rate = f.reacted_not_by_habit as f64 / f.decisive.max(1) as f64;
         assert!(
             rate >= min_reaction,
-            "{}: reacts in {:.0} % of the decisive cases, below {:.0} %\n{}",
+            "{}: reacts (not by habit) in {:.0} % of the decisive cases, below {:.0} %\n{}",
             family.name(),
             100.0 * rate,
             100.0 * min_reaction,
@@ -88,11 +90,11 @@ fn with_scored_selection_the_shipped_model_reacts_to_what_is_ahead() {
     check_reactions(Some(selection), &SELECTED_MINIMA);
 }
 
-/// (family, lowest reaction rate, highest false-stop rate): a little below what `models/default`
-/// reaches on the small set (`trainer probe --checkpoint` of its run, and `tisa-eval probes
-/// --size small --select greedy` in tract: 18/27, 7/17, 8/29, 4/11, 2/7, 6/7; three false stops,
-/// in the 60 pedestrian negatives), so that a case or two changing between burn and tract does
-/// not fail it.
+/// (family, lowest reaction rate not by habit, highest false-stop rate): a little below what
+/// `models/default` reaches on the small set (`trainer probe --checkpoint` of its run, and
+/// `tisa-eval probes --size small --select greedy` in tract: 18/27, 7/17, 7/29 (8/29 with the
+/// one whose empty scene it stops in too), 4/11, 2/7, 6/7; three false stops, in the 60
+/// pedestrian negatives), so that a case or two changing between burn and tract does not fail it.
 const MINIMA: [(Family, f64, f64); 6] = [
     (Family::StoppedVehicle, 0.55, 0.05),
     (Family::BrakingLead, 0.3, 0.05),
@@ -104,8 +106,8 @@ const MINIMA: [(Family, f64, f64); 6] = [
 
 /// The same with `"select": "score"` over 16 candidates at temperature 1.5, a little below what
 /// `models/default` reaches on the small set (`tisa-eval probes --size small --select score
-/// --samples 16 --temperature 1.5`: 24/27, 16/17, 13/29, 11/11, 6/7, 7/7; one false stop, in the
-/// 60 pedestrian negatives).
+/// --samples 16 --temperature 1.5`: 24/27, 16/17, 12/29 (13/29 with the one by habit), 11/11,
+/// 6/7, 7/7; one false stop, in the 60 pedestrian negatives).
 const SELECTED_MINIMA: [(Family, f64, f64); 6] = [
     (Family::StoppedVehicle, 0.8, 0.05),
     (Family::BrakingLead, 0.8, 0.1),

@@ -115,11 +115,14 @@ pub struct Preset {
     pub train: TrainConfig,
 }
 
-pub const PRESET_NAMES: [&str; 4] = ["tiny", "small", "paper", "ego-mlp"];
+/// The built-in presets. `small-paper` and `paper-strict` are `small` and `paper` with the
+/// paper's own decoder: it attends only Ego_t and the TISA-aligned tokens, never Env_t (the
+/// other two add cross-attention to Env_t, which is why TISA shows no effect there).
+pub const PRESET_NAMES: [&str; 6] = ["tiny", "small", "small-paper", "paper", "paper-strict", "ego-mlp"];
 
 #[derive(Debug, thiserror::Error)]
 pub enum PresetError {
-    #[error("unknown preset {0:?}: use tiny, small, paper, ego-mlp or the path of a preset JSON file")]
+    #[error("unknown preset {0:?}: use tiny, small, small-paper, paper, paper-strict, ego-mlp or the path of a preset JSON file")]
     Unknown(String),
     #[error("cannot read preset {path}: {source}")]
     Io { path: String, source: std::io::Error },
@@ -131,7 +134,9 @@ fn builtin(name: &str) -> Option<&'static str> {
     match name {
         "tiny" => Some(include_str!("../presets/tiny.json")),
         "small" => Some(include_str!("../presets/small.json")),
+        "small-paper" => Some(include_str!("../presets/small-paper.json")),
         "paper" => Some(include_str!("../presets/paper.json")),
+        "paper-strict" => Some(include_str!("../presets/paper-strict.json")),
         "ego-mlp" => Some(include_str!("../presets/ego-mlp.json")),
         _ => None,
     }
@@ -205,6 +210,18 @@ mod tests {
             Some((1024, 256))
         );
         assert!(matches!(Preset::load("nope"), Err(PresetError::Unknown(_))));
+        // The paper's decoder: TISA on, its residual reading, no cross-attention to Env_t; the
+        // rest as the preset it is named after.
+        for (strict, of) in [("small-paper", "small"), ("paper-strict", "paper")] {
+            let (mut s, o) = (Preset::builtin(strict).unwrap(), Preset::builtin(of).unwrap());
+            assert!(
+                s.model.tisa && s.model.tisa_residual && !s.model.cross_attention,
+                "{strict}"
+            );
+            s.model.preset = o.model.preset.clone();
+            s.model.cross_attention = true;
+            assert_eq!(s, o, "{strict} differs from {of} in more than the decoder");
+        }
     }
 
     #[test]

@@ -1,6 +1,7 @@
 //! `tisa-trainer`: the TISA planner (paper §III) in burn — model, imitation training,
 //! autoregressive inference (burn behind `tisa-runtime`'s traits, planned by its one loop), evaluation, checkpoints, preference data and multi-objective DPO.
 
+pub mod ablation;
 pub mod assignment;
 pub mod batch;
 pub mod candidates;

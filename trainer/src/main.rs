@@ -55,11 +55,29 @@ enum Cmd {
     Probe(ProbeArgs),
     /// What a preference directory holds and which pairs it gives.
     PrefsStats(PrefsStatsArgs),
+    /// The paper's ablation table with seeds: `--grid` prints the runs `scripts/ablation`
+    /// makes; `--runs DIR` prints the table of what it has made so far (Markdown).
+    Ablation(AblationArgs),
+}
+
+#[derive(Args)]
+struct AblationArgs {
+    /// Print the grid, one run per line (tab-separated), for scripts/ablation.
+    #[arg(long, conflicts_with = "runs")]
+    grid: bool,
+    /// The runs directory of scripts/ablation.
+    #[arg(long, required_unless_present = "grid")]
+    runs: Option<PathBuf>,
+    /// What the curated and the full test split are called in the table.
+    #[arg(long, default_value = "curated")]
+    curated_name: String,
+    #[arg(long, default_value = "full")]
+    full_name: String,
 }
 
 #[derive(Args)]
 struct TrainArgs {
-    /// tiny, small, paper, ego-mlp, or the path of a preset JSON file.
+    /// tiny, small, small-paper, paper, paper-strict, ego-mlp, or the path of a preset JSON file.
     #[arg(long)]
     preset: String,
     /// A `scenes generate` output directory (the train split).
@@ -181,6 +199,10 @@ struct DpoArgs {
     steps: Option<usize>,
     #[arg(long)]
     beta: Option<f64>,
+    /// The seed of the scene order (default: the config's): another seed of the imitation run
+    /// it starts from is best paired with its own.
+    #[arg(long)]
+    seed: Option<u64>,
     /// Validation scenes for the PDMS curve (a val split directory).
     #[arg(long)]
     val_data: Option<PathBuf>,
@@ -293,6 +315,7 @@ fn main() -> Result<()> {
         Cmd::PrefsStats(args) => run_prefs_stats(args),
         Cmd::Dpo(args) => run_dpo(args),
         Cmd::DpoCurves(args) => run_dpo_curves(args),
+        Cmd::Ablation(args) => run_ablation(args),
     }
 }
 
@@ -555,13 +578,12 @@ fn run_probe(
         eprintln!("{} pictures in {}", written.len(), dir.display());
     }
     eprintln!(
-        "{}: {} probe cases, {} plans in {:.1} s\n\n{}\n{}",
+        "{}: {} probe cases, {} plans in {:.1} s\n\n{}",
         checkpoint.display(),
         cases.len(),
         2 * cases.len(),
         start.elapsed().as_secs_f64(),
-        report.table(),
-        report.by_distance_table()
+        report.tables()
     );
     if let Some(path) = &out {
         std::fs::write(path, serde_json::to_string_pretty(&report)?)
@@ -635,6 +657,19 @@ fn run_prefs_stats(PrefsStatsArgs { prefs, json }: PrefsStatsArgs) -> Result<()>
     Ok(())
 }
 
+/// `trainer ablation`.
+fn run_ablation(args: AblationArgs) -> Result<()> {
+    use tisa_trainer::ablation;
+    match args.runs {
+        None => print!("{}", ablation::grid_lines()),
+        Some(runs) => {
+            let measured = ablation::read_runs(&runs)?;
+            print!("{}", ablation::table(&measured, &args.curated_name, &args.full_name));
+        }
+    }
+    Ok(())
+}
+
 /// `trainer dpo`.
 fn run_dpo(
     DpoArgs {
@@ -646,6 +681,7 @@ fn run_dpo(
         config,
         steps,
         beta,
+        seed,
         val_data,
         json,
     }: DpoArgs,
@@ -665,6 +701,9 @@ fn run_dpo(
     }
     if let Some(b) = beta {
         cfg.beta = b;
+    }
+    if let Some(s) = seed {
+        cfg.seed = s;
     }
     let data = match data {
         Some(d) => d,

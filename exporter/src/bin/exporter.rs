@@ -1,5 +1,6 @@
-//! `exporter --checkpoint RUN --out DIR [--opset 17]`: the newest checkpoint of a training run as
-//! ONNX graphs and a manifest, parity-checked in tract and ONNX Runtime against the burn model.
+//! `exporter --checkpoint RUN --out DIR [--opset 17] [--ort-lib PATH]`: the newest checkpoint of
+//! a training run as ONNX graphs and a manifest, parity-checked in tract and ONNX Runtime against
+//! the burn model.
 
 use clap::Parser;
 use std::path::PathBuf;
@@ -38,6 +39,10 @@ struct Args {
     /// Seed of the parity inputs.
     #[arg(long, default_value_t = 0x7153a)]
     seed: u64,
+    /// The ONNX Runtime shared library for the parity check (else `ORT_DYLIB_PATH`, else a
+    /// `.venv` at or above the working directory), as the server's `--ort-lib`.
+    #[arg(long)]
+    ort_lib: Option<PathBuf>,
     /// No progress lines.
     #[arg(long)]
     quiet: bool,
@@ -58,6 +63,7 @@ fn main() -> ExitCode {
         },
         scene_cases: args.scenes,
         progress: !args.quiet,
+        ort_lib: args.ort_lib.clone(),
     };
     match export(&args.checkpoint, &args.out, &opts) {
         Ok(r) => {

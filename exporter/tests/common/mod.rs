@@ -76,5 +76,6 @@ pub fn quick_options(opset: i64) -> ExportOptions {
         },
         scene_cases: 4,
         progress: false,
+        ort_lib: None,
     }
 }

@@ -6,7 +6,9 @@
 //!
 //! A case is *decisive* when constant velocity breaks its rule and braking at 8 m/s² from t
 //! keeps it: those are the cases a reacting planner must pass, and what the reaction rate
-//! counts. The negatives count false stops (a plan that slows to a stop with nothing there).
+//! counts. The negatives count false stops (a plan that slows to a stop with nothing there), and
+//! a reaction counts as one *not by habit* where the same scene without the thing is not
+//! stopped in too.
 
 mod base;
 mod braking_lead;
@@ -216,6 +218,10 @@ pub struct FamilyReport {
     pub decisive: usize,
     /// Decisive cases whose plan keeps the rule.
     pub reacted: usize,
+    /// Of those, the cases whose negative does not stop: a reaction to the thing, not a habit
+    /// of stopping in that scene (a planner that stops everywhere reacts in every decisive
+    /// case and in none of these).
+    pub reacted_not_by_habit: usize,
     /// All cases whose plan keeps the rule.
     pub safe: usize,
     pub false_stops: usize,
@@ -280,6 +286,7 @@ pub fn evaluate(cases: &[ProbeCase], with: &[Trajectory], without: &[Trajectory]
                 cases: of.len(),
                 decisive: of.iter().filter(|r| r.decisive).count(),
                 reacted: of.iter().filter(|r| r.decisive && r.safe).count(),
+                reacted_not_by_habit: of.iter().filter(|r| r.decisive && r.safe && !r.false_stop).count(),
                 safe: of.iter().filter(|r| r.safe).count(),
                 false_stops: of.iter().filter(|r| r.false_stop).count(),
                 mean_moved: (!moved.is_empty()).then(|| moved.iter().sum::<f64>() / moved.len() as f64),
@@ -296,16 +303,24 @@ impl ProbeReport {
     /// The families as a Markdown table.
     pub fn table(&self) -> String {
         let mut s = String::from(
-            "| family | reaction asked | cases | decisive | reacted | all cases safe | false stops | moved when removed (m) |\n\
-             | --- | --- | --- | --- | --- | --- | --- | --- |\n",
+            "| family | reaction asked | cases | decisive | reacted | … the plan without it driving on | all cases safe | false stops | moved when removed (m) |\n\
+             | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n",
         );
         for f in &self.families {
             let rate = f.reaction_rate().map_or("–".to_string(), |r| {
                 format!("{:.0} % ({}/{})", 100.0 * r, f.reacted, f.decisive)
             });
             let moved = f.mean_moved.map_or("–".to_string(), |m| format!("{m:.2}"));
+            let not_by_habit = match f.decisive {
+                0 => "–".to_string(),
+                n => format!(
+                    "{:.0} % ({}/{n})",
+                    100.0 * f.reacted_not_by_habit as f64 / n as f64,
+                    f.reacted_not_by_habit
+                ),
+            };
             s.push_str(&format!(
-                "| {} | {} | {} | {} | {} | {}/{} | {:.0} % ({}/{}) | {} |\n",
+                "| {} | {} | {} | {} | {} | {not_by_habit} | {}/{} | {:.0} % ({}/{}) | {} |\n",
                 f.family.name(),
                 f.reaction,
                 f.cases,
@@ -327,20 +342,11 @@ impl ProbeReport {
     pub fn by_distance_table(&self) -> String {
         let mut s = String::from("| family | reacted / decisive, by distance ahead |\n| --- | --- |\n");
         for f in &self.families {
-            let mut gaps: Vec<(f64, usize, usize)> = vec![];
-            for r in self.cases.iter().filter(|r| r.family == f.family && r.decisive) {
-                match gaps.iter_mut().find(|g| g.0 == r.distance) {
-                    Some(g) => {
-                        g.1 += usize::from(r.safe);
-                        g.2 += 1;
-                    }
-                    None => gaps.push((r.distance, usize::from(r.safe), 1)),
-                }
-            }
+            let of = self.cases.iter().filter(|r| r.family == f.family && r.decisive);
+            let gaps = counts_by(of, |r| r.distance, |r| r.safe);
             if gaps.is_empty() {
                 continue;
             }
-            gaps.sort_by(|a, b| a.0.total_cmp(&b.0));
             let cells: Vec<String> = gaps
                 .iter()
                 .map(|(d, reacted, n)| format!("{d} m {reacted}/{n}"))
@@ -350,9 +356,57 @@ impl ProbeReport {
         s
     }
 
+    /// The negatives that stop, by the ego's speed, for each family that has any (a Markdown
+    /// table): a planner that brakes by habit at one speed shows it here.
+    pub fn false_stops_by_speed_table(&self) -> String {
+        let mut s = String::from("| family | false stops / negatives, by ego speed |\n| --- | --- |\n");
+        for f in self.families.iter().filter(|f| f.false_stops > 0) {
+            let of = self.cases.iter().filter(|r| r.family == f.family);
+            let speeds = counts_by(of, |r| r.ego_speed, |r| r.false_stop);
+            let cells: Vec<String> = speeds
+                .iter()
+                .map(|(v, stops, n)| format!("{v} m/s {stops}/{n}"))
+                .collect();
+            s.push_str(&format!("| {} | {} |\n", f.family.name(), cells.join(" · ")));
+        }
+        s
+    }
+
+    /// Every table a probe run prints: the families, the decisive cases by distance, the false
+    /// stops by speed.
+    pub fn tables(&self) -> String {
+        format!(
+            "{}\n{}\n{}",
+            self.table(),
+            self.by_distance_table(),
+            self.false_stops_by_speed_table()
+        )
+    }
+
     pub fn family(&self, family: Family) -> Option<&FamilyReport> {
         self.families.iter().find(|f| f.family == family)
     }
+}
+
+/// (key, cases where `counted` holds, cases) for each value of `key`, in increasing key order.
+fn counts_by<'a>(
+    cases: impl Iterator<Item = &'a CaseResult>,
+    key: impl Fn(&CaseResult) -> f64,
+    counted: impl Fn(&CaseResult) -> bool,
+) -> Vec<(f64, usize, usize)> {
+    let mut groups: Vec<(f64, usize, usize)> = vec![];
+    for r in cases {
+        let k = key(r);
+        match groups.iter_mut().find(|g| g.0 == k) {
+            Some(g) => {
+                g.1 += usize::from(counted(r));
+                g.2 += 1;
+            }
+            None => groups.push((k, usize::from(counted(r)), 1)),
+        }
+    }
+    groups.sort_by(|a, b| a.0.total_cmp(&b.0));
+    groups
 }
 
 #[cfg(test)]
@@ -360,7 +414,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_distance_table_counts_the_decisive_cases_of_each_gap() {
+    fn the_distance_and_speed_tables_count_the_cases_of_each_gap_and_speed() {
         let case = |distance: f64, decisive: bool, safe: bool| CaseResult {
             family: Family::StoppedVehicle,
             label: String::new(),
@@ -387,6 +441,7 @@ mod tests {
                 cases: 5,
                 decisive: 4,
                 reacted: 2,
+                reacted_not_by_habit: 2,
                 safe: 2,
                 false_stops: 0,
                 mean_moved: None,
@@ -397,6 +452,17 @@ mod tests {
         let name = Family::StoppedVehicle.name();
         assert!(
             table.contains(&format!("| {name} | 5 m 1/1 · 30 m 1/2 · 40 m 0/1 |")),
+            "{table}"
+        );
+        // No false stops: the family is left out of the speed table.
+        assert!(!report.false_stops_by_speed_table().contains(name));
+        let mut report = report;
+        report.families[0].false_stops = 1;
+        report.cases[3].false_stop = true;
+        report.cases[4].ego_speed = 15.0;
+        let table = report.false_stops_by_speed_table();
+        assert!(
+            table.contains(&format!("| {name} | 10 m/s 1/4 · 15 m/s 0/1 |")),
             "{table}"
         );
     }
@@ -435,6 +501,12 @@ mod tests {
         for f in &report.families {
             assert_eq!(Some(1.0), f.reaction_rate(), "{:?}", f.family);
             assert_eq!(f.false_stops, f.cases, "{:?}: braking to a stand everywhere", f.family);
+            assert_eq!(f.reacted_not_by_habit, 0, "{:?}: every stop is the habit", f.family);
+        }
+        // Braking only where the thing is, driving on where it is not: every reaction is to it.
+        let report = evaluate(&cases, &brake, &cv).unwrap();
+        for f in &report.families {
+            assert_eq!(f.reacted_not_by_habit, f.decisive, "{:?}", f.family);
         }
         assert!(report.table().contains("stopped vehicle ahead"));
     }

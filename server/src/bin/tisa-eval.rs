@@ -300,6 +300,6 @@ fn run_probes(eval: &Evaluator<'_>, size: Size, rule: Rule, jobs: usize) -> anyh
     let (with, without): (Vec<_>, Vec<_>) = plans.chunks_exact(2).map(|p| (p[0].clone(), p[1].clone())).unzip();
     let report = evaluate(&cases, &with, &without).map_err(anyhow::Error::msg)?;
     println!("{}: {} cases", rule.name(), cases.len());
-    print!("{}\n{}", report.table(), report.by_distance_table());
+    print!("{}", report.tables());
     Ok(())
 }

@@ -65,6 +65,7 @@ fn main() -> Result<(), String> {
         },
         scene_cases: num("--scenes", 8)? as usize,
         progress: true,
+        ort_lib: None,
     };
     let report = tisa_exporter::export_model(&model, &out, &opts).map_err(|e| e.to_string())?;
     let total_s = started.elapsed().as_secs_f64();
