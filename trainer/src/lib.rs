@@ -28,6 +28,7 @@ pub mod scenes_source;
 pub mod schedule;
 pub mod set_loss;
 pub mod signal_chain;
+mod step_loop;
 pub mod synthetic;
 #[cfg(test)]
 mod test_scenes;

@@ -1,6 +1,7 @@
 //! Imitation training: teacher forcing on the label-inferred actions, CE + the auxiliary losses
 //! (map segmentation, detection), AdamW with a warm-up + cosine schedule, the batch split over
-//! `threads` forks of the model (gradients summed), checkpoints and automatic resume.
+//! `threads` forks of the model (gradients summed), checkpoints and automatic resume — the
+//! objective here, the loop in `step_loop`, shared with DPO.
 //!
 //! Determinism: the weights come from the seed, the data order from the seed and the epoch, the
 //! gradient of a thread's share does not depend on timing, and two shares add the same either
@@ -8,10 +9,7 @@
 //! or two threads; with more, batch-norm statistics are averaged in an unspecified order).
 
 use crate::batch::HostBatch;
-use crate::checkpoint::{
-    self, config_diff, latest_checkpoint, read_run_config, read_state, save_checkpoint, write_run_config,
-    CheckpointError, DataPosition, RunConfig, TrainState,
-};
+use crate::checkpoint::{self, config_diff, read_run_config, write_run_config, CheckpointError, RunConfig};
 use crate::config::Preset;
 use crate::curves;
 use crate::data::{BatchStream, DataError, ExampleSource, Loader};
@@ -20,14 +18,15 @@ use crate::metrics::{MetricsRecord, MetricsWriter};
 use crate::model::{ModelError, TisaPlanner};
 use crate::schedule::CosineSchedule;
 use crate::set_loss::SetLossWeights;
-use burn::grad_clipping::GradientClippingConfig;
+use crate::step_loop::{
+    self, fork_gradients, fresh_state, run_steps, Cadence, LogPoint, Objective, Optimised, StepBatch,
+};
 use burn::module::Module;
-use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer, MultiGradientsParams};
+use burn::optim::{GradientsParams, ModuleOptimizer, MultiGradientsParams};
 use burn::tensor::Device;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::time::Instant;
 use tisa_core::manifest::config_hash;
 
 #[derive(Debug, thiserror::Error)]
@@ -81,6 +80,8 @@ struct StepStats {
     /// The detection set loss and its class and box terms, when the head is trained.
     det: Option<[f64; 3]>,
     correct: i64,
+    /// Action tokens teacher-forced.
+    tokens: usize,
 }
 
 impl std::ops::AddAssign for StepStats {
@@ -93,6 +94,7 @@ impl std::ops::AddAssign for StepStats {
             (a, b) => a.or(b),
         };
         self.correct += other.correct;
+        self.tokens += other.tokens;
     }
 }
 
@@ -101,11 +103,7 @@ fn scalar(t: burn::tensor::Tensor<1>) -> f64 {
 }
 
 fn adamw(train: &crate::config::TrainConfig) -> ModuleOptimizer {
-    AdamWConfig::new()
-        .with_weight_decay(train.weight_decay as f32)
-        .with_epsilon(1e-8)
-        .with_grad_clipping(train.grad_clip_norm.map(|n| GradientClippingConfig::Norm(n as f32)))
-        .init()
+    step_loop::adamw(train.weight_decay, train.grad_clip_norm)
 }
 
 /// Splits `n` examples into `parts` contiguous ranges (the first ones one larger).
@@ -132,6 +130,7 @@ fn share_gradients(
     weights: AuxWeights,
     device: &Device,
 ) -> (GradientsParams, StepStats) {
+    let tokens = range.len() * host.steps;
     let batch = host.to_device(range, device);
     let losses = fork.forward_train(&batch, norm, weights);
     let stats = StepStats {
@@ -140,60 +139,101 @@ fn share_gradients(
         seg: losses.seg.map(scalar).unwrap_or(0.0),
         det: losses.det.map(|d| [scalar(d.total), scalar(d.class), scalar(d.boxes)]),
         correct: losses.correct.into_scalar::<i64>(),
+        tokens,
     };
     let grads = GradientsParams::from_grads(losses.total.backward(), &fork);
     (grads, stats)
 }
 
-/// Gradients of the whole batch from `threads` forks, and the summed scalars.
-fn batch_gradients(
-    model: &TisaPlanner,
-    host: &HostBatch,
+/// Imitation as the step loop's objective: teacher-forced batches from the loader, CE + the
+/// auxiliary losses, a `MetricsRecord` every `log_every` steps.
+struct Imitation {
+    loader: Loader,
     threads: usize,
     weights: AuxWeights,
-    device: &Device,
-) -> Result<(MultiGradientsParams, StepStats), TrainError> {
-    let norm = LossNorm {
-        tokens: (host.size * host.steps) as f64,
-        seg_cells: host.seg_cells(),
-        det: host.det_norm(model.config().detection_queries, &SetLossWeights::DETR),
-    };
-    let ranges = shares(host.size, threads);
-    let results: Vec<(GradientsParams, StepStats)> = if ranges.len() == 1 {
-        vec![share_gradients(
-            model.clone().fork(device),
-            host,
-            ranges[0].clone(),
-            norm,
-            weights,
-            device,
-        )]
-    } else {
-        std::thread::scope(|scope| {
-            let handles: Vec<_> = ranges
-                .iter()
-                .map(|r| {
-                    let fork = model.clone().fork(device);
-                    let r = r.clone();
-                    scope.spawn(move || share_gradients(fork, host, r, norm, weights, device))
-                })
-                .collect();
-            handles
-                .into_iter()
-                .map(|h| {
-                    h.join()
-                        .map_err(|e| TrainError::Thread(format!("{:?}", e.downcast_ref::<String>())))
-                })
-                .collect::<Result<Vec<_>, _>>()
-        })?
-    };
-    let mut multi = MultiGradientsParams::default();
-    let mut stats = StepStats::default();
-    for (grads, s) in results {
-        stats += s;
-        multi.grads.push((grads, device.clone()));
+    device: Device,
+    metrics: MetricsWriter<MetricsRecord>,
+    log_every: usize,
+}
+
+impl Objective for Imitation {
+    type Batch = HostBatch;
+    type Stats = StepStats;
+    type Error = TrainError;
+    const EXAMPLES: &'static str = "samples";
+
+    fn next_batch(&mut self) -> Result<StepBatch<HostBatch>, TrainError> {
+        let loaded = self.loader.next()?;
+        Ok(StepBatch {
+            examples: loaded.batch.size,
+            batch: loaded.batch,
+            next: loaded.next,
+            filtered: loaded.filtered,
+        })
     }
-    Ok((multi, stats))
+
+    fn gradients(
+        &self,
+        model: &TisaPlanner,
+        host: &HostBatch,
+    ) -> Result<(MultiGradientsParams, StepStats), TrainError> {
+        let norm = LossNorm {
+            tokens: (host.size * host.steps) as f64,
+            seg_cells: host.seg_cells(),
+            det: host.det_norm(model.config().detection_queries, &SetLossWeights::DETR),
+        };
+        let (weights, device) = (self.weights, &self.device);
+        let (grads, measured) = fork_gradients(model, &shares(host.size, self.threads), device, |fork, range| {
+            share_gradients(fork, host, range.clone(), norm, weights, device)
+        })
+        .map_err(TrainError::Thread)?;
+        let mut stats = StepStats::default();
+        for s in measured {
+            stats += s;
+        }
+        Ok((grads, stats))
+    }
+
+    fn loss(stats: &StepStats) -> f64 {
+        stats.total
+    }
+
+    fn diverged(step: usize, loss: f64) -> TrainError {
+        TrainError::Diverged { step, loss }
+    }
+
+    fn after_update(&self, model: &TisaPlanner) {
+        // Folds the threads' batch-norm statistics into the shared running state.
+        let _ = model.valid();
+    }
+
+    fn logs_at(&self, step: usize, total: usize) -> bool {
+        step.is_multiple_of(self.log_every) || step == total
+    }
+
+    fn log(&mut self, _model: &TisaPlanner, at: &LogPoint, sums: &StepStats, steps: usize) -> Result<(), TrainError> {
+        let n = steps.max(1) as f64;
+        let det = sums.det.map(|d| d.map(|v| v / n));
+        self.metrics.write(&MetricsRecord {
+            step: at.step,
+            epoch: at.epoch,
+            lr: at.lr,
+            loss: sums.total / n,
+            ce: sums.ce / n,
+            seg: sums.seg / n,
+            det: det.map(|d| d[0]),
+            det_class: det.map(|d| d[1]),
+            det_box: det.map(|d| d[2]),
+            token_accuracy: sums.correct as f64 / sums.tokens.max(1) as f64,
+            samples_per_s: at.rate,
+            elapsed_s: at.elapsed_s,
+        })?;
+        Ok(())
+    }
+
+    fn draw_curves(&self, run_dir: &Path) -> Result<(), String> {
+        curves::plot_run(run_dir).map_err(|e| e.to_string())
+    }
 }
 
 /// Checks an existing run against what this invocation asks for; returns the run config.
@@ -252,45 +292,28 @@ pub fn train(
 ) -> Result<TrainReport, TrainError> {
     preset.model.validate().map_err(TrainError::Config)?;
     preset.train.validate().map_err(TrainError::Config)?;
-    let run = open_run(run_dir, preset, data)?;
+    let run_config = open_run(run_dir, preset, data)?;
+    let run = &run_config;
     let tc = &run.train;
     let threads = opts.threads.unwrap_or(tc.threads).max(1);
     let device = Device::flex().autodiff();
     let hash = config_hash(&run.model);
 
-    let (mut model, mut optimizer, mut state, resumed_from) = match latest_checkpoint(run_dir)? {
-        Some(ckpt) => {
-            let state = read_state(&ckpt)?;
-            let model = checkpoint::load_weights(&ckpt, &run.model, &device)?;
-            let optimizer = checkpoint::load_optimizer(&ckpt, &state, adamw(tc))?;
-            let step = state.step;
-            (model, optimizer, state, Some(step))
-        }
-        None => {
-            let total = opts.steps.unwrap_or(tc.steps);
-            let steps_per_epoch = source.len() as f64 / tc.batch_size as f64;
-            let schedule = CosineSchedule::new(
-                tc.lr,
-                tc.lr_floor,
-                total,
-                tc.warmup_epochs,
-                steps_per_epoch,
-                tc.max_warmup_fraction,
-            );
-            let state = TrainState {
-                step: 0,
-                schedule,
-                data: DataPosition::default(),
-                seed: tc.seed,
-                config_hash: hash.clone(),
-                examples_seen: 0,
-                filtered_skipped: 0,
-                elapsed_s: 0.0,
-                files: Default::default(),
-            };
-            (TisaPlanner::new(&run.model, &device, tc.seed)?, adamw(tc), state, None)
-        }
-    };
+    let run = Optimised::resume_or_start(run_dir, &run.model, &device, adamw(tc), || {
+        let total = opts.steps.unwrap_or(tc.steps);
+        let steps_per_epoch = source.len() as f64 / tc.batch_size as f64;
+        let schedule = CosineSchedule::new(
+            tc.lr,
+            tc.lr_floor,
+            total,
+            tc.warmup_epochs,
+            steps_per_epoch,
+            tc.max_warmup_fraction,
+        );
+        let model = TisaPlanner::new(&run.model, &device, tc.seed)?;
+        Ok::<_, TrainError>((model, fresh_state(schedule, tc.seed, hash.clone())))
+    })?;
+    let state = &run.state;
     if let Some(steps) = opts.steps {
         if steps != state.schedule.total_steps {
             return Err(TrainError::Config(format!(
@@ -300,97 +323,39 @@ pub fn train(
         }
     }
     let total = state.schedule.total_steps;
-    let stream = BatchStream::new(source, run.model.clone(), tc.batch_size, state.seed, state.data)?
+    let stream = BatchStream::new(source, run_config.model.clone(), tc.batch_size, state.seed, state.data)?
         .with_status_dropout(tc.status_dropout)
         .with_status_dropout_states(tc.status_dropout_states)
         .with_seg_pooling(tc.seg_pooling);
-    let loader = Loader::spawn(stream, 3);
-    let mut metrics = MetricsWriter::<MetricsRecord>::open(&run_dir.join(checkpoint::METRICS_FILE), state.step)?;
-    let bar = progress_bar(opts.progress, total, state.step, STEPS_TEMPLATE);
-    let started = Instant::now();
-    let elapsed_before = state.elapsed_s;
-    let first_step = state.step;
-    let mut samples = 0u64;
-    let mut last_loss = f64::NAN;
-    let weights = AuxWeights {
-        seg: tc.seg_weight,
-        det: tc.det_weight,
+    let mut imitation = Imitation {
+        loader: Loader::spawn(stream, 3),
+        threads,
+        weights: AuxWeights {
+            seg: tc.seg_weight,
+            det: tc.det_weight,
+        },
+        device,
+        metrics: MetricsWriter::open(&run_dir.join(checkpoint::METRICS_FILE), state.step)?,
+        log_every: tc.log_every,
     };
-    // Sums since the last metrics record: steps, their stats, their action tokens.
-    let mut window = (0usize, StepStats::default(), 0usize);
-
-    while state.step < total {
-        if opts.stop_after.is_some_and(|n| state.step >= n) {
-            break;
-        }
-        let loaded = loader.next()?;
-        let lr = state.schedule.lr(state.step);
-        let (grads, stats) = batch_gradients(&model, &loaded.batch, threads, weights, &device)?;
-        if !stats.total.is_finite() {
-            return Err(TrainError::Diverged {
-                step: state.step,
-                loss: stats.total,
-            });
-        }
-        model = optimizer.step_multi(lr, model, grads);
-        // Folds the threads' batch-norm statistics into the shared running state.
-        let _ = model.valid();
-        state.step += 1;
-        state.data = loaded.next;
-        state.examples_seen += loaded.batch.size as u64;
-        state.filtered_skipped += loaded.filtered;
-        samples += loaded.batch.size as u64;
-        last_loss = stats.total;
-        let tokens = loaded.batch.size * loaded.batch.steps;
-        window.0 += 1;
-        window.1 += stats;
-        window.2 += tokens;
-
-        let elapsed = started.elapsed().as_secs_f64();
-        let rate = samples as f64 / elapsed.max(1e-9);
-        bar.set_position(state.step as u64);
-        bar.set_message(format!("loss {:.3} lr {:.2e} {:.1} samples/s", stats.total, lr, rate));
-        if state.step % tc.log_every == 0 || state.step == total {
-            let (steps, sums, tokens) = window;
-            let n = steps.max(1) as f64;
-            let det = sums.det.map(|d| d.map(|v| v / n));
-            metrics.write(&MetricsRecord {
-                step: state.step,
-                epoch: state.data.epoch,
-                lr,
-                loss: sums.total / n,
-                ce: sums.ce / n,
-                seg: sums.seg / n,
-                det: det.map(|d| d[0]),
-                det_class: det.map(|d| d[1]),
-                det_box: det.map(|d| d[2]),
-                token_accuracy: sums.correct as f64 / tokens.max(1) as f64,
-                samples_per_s: rate,
-                elapsed_s: elapsed_before + elapsed,
-            })?;
-            window = Default::default();
-        }
-        if state.step % tc.checkpoint_every == 0 || state.step == total {
-            state.elapsed_s = elapsed_before + started.elapsed().as_secs_f64();
-            save_checkpoint(run_dir, &model, &optimizer, &state, 2)?;
-            // The curve is a picture for people; failing to draw it must not stop training.
-            if let Err(e) = curves::plot_run(run_dir) {
-                bar.println(format!("warning: loss curve not drawn: {e}"));
-            }
-        }
-    }
+    let bar = progress_bar(opts.progress, total, state.step, STEPS_TEMPLATE);
+    let cadence = Cadence {
+        checkpoint_every: tc.checkpoint_every,
+        stop_after: opts.stop_after,
+    };
+    let resumed_from = run.resumed_from;
+    let (run, end) = run_steps(run_dir, run, &mut imitation, &cadence, &bar)?;
     bar.finish_and_clear();
-    let elapsed = started.elapsed().as_secs_f64();
     Ok(TrainReport {
         run_dir: run_dir.to_path_buf(),
         resumed_from,
-        steps_done: state.step - first_step,
+        steps_done: end.steps_done,
         total_steps: total,
-        final_loss: last_loss,
-        samples_per_s: samples as f64 / elapsed.max(1e-9),
-        elapsed_s: elapsed,
-        examples_seen: state.examples_seen,
-        filtered_skipped: state.filtered_skipped,
+        final_loss: end.last_loss,
+        samples_per_s: end.rate(),
+        elapsed_s: end.elapsed_s,
+        examples_seen: run.state.examples_seen,
+        filtered_skipped: run.state.filtered_skipped,
     })
 }
 

@@ -6,9 +6,9 @@ use super::loss::{group_dpo_loss, DpoLoss, WinnerNll};
 use super::{DpoConfig, DpoError};
 use crate::likelihood::sequence_log_probs;
 use crate::model::TisaPlanner;
-use burn::grad_clipping::GradientClippingConfig;
+use crate::step_loop::fork_gradients;
 use burn::module::Module;
-use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer, MultiGradientsParams};
+use burn::optim::{GradientsParams, ModuleOptimizer, MultiGradientsParams};
 use burn::tensor::{Device, Int, Tensor, TensorData};
 
 pub(super) fn to_vec(t: Tensor<1>) -> Vec<f32> {
@@ -83,6 +83,7 @@ pub(super) fn share_gradients(
     (grads, stats)
 }
 
+/// The gradients of a step's shares, one thread each, and what they measured summed.
 pub(super) fn step_gradients(
     model: &TisaPlanner,
     loaded: &LoadedStep,
@@ -90,30 +91,15 @@ pub(super) fn step_gradients(
     device: &Device,
 ) -> Result<(MultiGradientsParams, StepStats), DpoError> {
     let norm = loaded.scenes as f64;
-    let results: Vec<(GradientsParams, StepStats)> = std::thread::scope(|scope| {
-        let handles: Vec<_> = loaded
-            .shares
-            .iter()
-            .map(|share| {
-                let fork = model.clone().fork(device);
-                scope.spawn(move || share_gradients(fork, share, cfg, norm, device))
-            })
-            .collect();
-        handles
-            .into_iter()
-            .map(|h| {
-                h.join()
-                    .map_err(|e| DpoError::Thread(format!("{:?}", e.downcast_ref::<String>())))
-            })
-            .collect::<Result<Vec<_>, _>>()
-    })?;
-    let mut multi = MultiGradientsParams::default();
+    let (grads, measured) = fork_gradients(model, &loaded.shares, device, |fork, share| {
+        share_gradients(fork, share, cfg, norm, device)
+    })
+    .map_err(DpoError::Thread)?;
     let mut stats = StepStats::default();
-    for (grads, s) in results {
-        stats.add(&s);
-        multi.grads.push((grads, device.clone()));
+    for s in measured {
+        stats += s;
     }
-    Ok((multi, stats))
+    Ok((grads, stats))
 }
 
 pub(super) fn freeze_backbones(mut model: TisaPlanner) -> TisaPlanner {
@@ -123,11 +109,7 @@ pub(super) fn freeze_backbones(mut model: TisaPlanner) -> TisaPlanner {
 }
 
 pub(super) fn adamw(cfg: &DpoConfig) -> ModuleOptimizer {
-    AdamWConfig::new()
-        .with_weight_decay(cfg.weight_decay as f32)
-        .with_epsilon(1e-8)
-        .with_grad_clipping(cfg.grad_clip_norm.map(|n| GradientClippingConfig::Norm(n as f32)))
-        .init()
+    crate::step_loop::adamw(cfg.weight_decay, cfg.grad_clip_norm)
 }
 
 /// What one step measured, summed over its thread shares.
@@ -144,8 +126,8 @@ pub(super) struct StepStats {
     pub(super) losers: usize,
 }
 
-impl StepStats {
-    pub(super) fn add(&mut self, o: &StepStats) {
+impl std::ops::AddAssign for StepStats {
+    fn add_assign(&mut self, o: StepStats) {
         self.loss += o.loss;
         self.winner_nll += o.winner_nll;
         self.margin_sum += o.margin_sum;

@@ -9,10 +9,11 @@
 //! norms stay as imitation left them (batch norm in inference mode), so the policy equals the
 //! reference exactly at step 0 and preferences shape the planning layers only.
 //!
-//! This file holds the run (its record, resume, validation, the step loop); the pairing rule and
-//! settings are in `config`, the preference sets in `pairs`, a step's host batches and their
-//! loader in `batches`, its forward and backward passes in `gradients`, Eq. 3 in `loss`, the
-//! curves in `plots`.
+//! This file holds the run (its record, its start and resume); the pairing rule and settings are
+//! in `config`, the preference sets in `pairs`, a step's host batches and their loader in
+//! `batches`, its forward and backward passes in `gradients`, Eq. 3 in `loss`, what a step and a
+//! log line are (the objective of the step loop it shares with imitation, `step_loop`) in
+//! `objective`, the curves in `plots`.
 //!
 //! ```text
 //! RUN2/
@@ -26,33 +27,32 @@ mod batches;
 mod config;
 mod gradients;
 pub mod loss;
+mod objective;
 mod pairs;
 mod plots;
 
 use batches::{StepLoader, StepStream};
 pub use config::{DpoConfig, Pairing};
-use gradients::{adamw, freeze_backbones, step_gradients, StepStats};
+use gradients::{adamw, freeze_backbones, StepStats};
+use objective::{validate, Dpo};
 use pairs::preference_items;
 pub use pairs::PairingStats;
 pub use plots::{plot_comparison, plot_dpo_run};
 
 use crate::checkpoint::{
-    self, latest_checkpoint, read_run_config, read_state, save_checkpoint, write_run_config, CheckpointError,
-    DataPosition, RunConfig, TrainState, MODEL_FILE,
+    self, latest_checkpoint, read_run_config, read_state, write_run_config, CheckpointError, RunConfig, MODEL_FILE,
 };
 use crate::data::{DataError, ExampleSource};
-use crate::eval::{evaluate_model, EvalError, EvalOptions};
+use crate::eval::EvalError;
 use crate::metrics::{read_records, MetricsWriter, StepRecord};
-use crate::model::TisaPlanner;
 use crate::prefs::store::{read_prefs, PrefsMeta, SceneCandidates, StoreError};
 use crate::schedule::CosineSchedule;
+use crate::step_loop::{fresh_state, run_steps, Cadence, Optimised};
 use crate::train::{progress_bar, STEPS_TEMPLATE};
-use burn::module::Module;
 use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 use std::sync::Arc;
-use std::time::Instant;
 use tisa_scenes::PdmSummary;
 
 pub const DPO_FILE: &str = "dpo.json";
@@ -183,30 +183,6 @@ pub struct DpoReport {
     pub last_val: Option<PdmSummary>,
 }
 
-fn validate(
-    model: &TisaPlanner,
-    source: &dyn ExampleSource,
-    cfg: &DpoConfig,
-    step: usize,
-) -> Result<PdmSummary, DpoError> {
-    let report = evaluate_model(
-        &model.valid(),
-        "dpo",
-        step,
-        source,
-        &EvalOptions {
-            limit: Some(cfg.val_scenes),
-            batch: 32,
-            progress: false,
-            pictures: None,
-            imitation_metrics: false,
-        },
-    )?;
-    report
-        .pdm
-        .ok_or_else(|| DpoError::Config("the validation data has no scenes to score".into()))
-}
-
 /// Post-trains `from` (an imitation run) on the preferences in `prefs_dir` into `run_dir`, or
 /// resumes `run_dir`. `train_source` renders the scenes the preferences index.
 pub fn train_dpo(
@@ -238,31 +214,26 @@ pub fn train_dpo(
     let expert = meta.sampling.expert_index();
     let (items, pairing) = preference_sets(&records, cfg, expert, base.model.horizon.dt, prefs_dir)?;
     let device = Device::flex().autodiff();
-    let Started {
-        model,
-        mut optimizer,
-        mut state,
-        resumed_from,
-    } = start_or_resume(run_dir, &base, &base_ckpt, cfg, items.len(), &device)?;
-    let mut model = if cfg.freeze_backbone {
-        freeze_backbones(model)
-    } else {
-        model
+    let run = start_or_resume(run_dir, &base, &base_ckpt, cfg, items.len(), &device)?;
+    let run = Optimised {
+        model: if cfg.freeze_backbone {
+            freeze_backbones(run.model)
+        } else {
+            run.model
+        },
+        ..run
     };
-    let total = state.schedule.total_steps;
-    let metrics_path = run_dir.join(DPO_METRICS_FILE);
-    let mut metrics = MetricsWriter::<DpoRecord>::open(&metrics_path, state.step)?;
-    let elapsed_before = state.elapsed_s;
-    let started = Instant::now();
+    let total = run.state.schedule.total_steps;
+    let mut metrics = MetricsWriter::<DpoRecord>::open(&run_dir.join(DPO_METRICS_FILE), run.state.step)?;
     let mut last_val = None;
     let validated_at_start = read_dpo_metrics(run_dir)?
         .iter()
         .any(|r| r.step == 0 && r.val.is_some());
-    if state.step == 0 && !validated_at_start {
+    if run.state.step == 0 && !validated_at_start {
         if let Some((_, val)) = &opts.val {
-            let summary = validate(&model, val.as_ref(), cfg, 0)?;
+            let summary = validate(&run.model, val.as_ref(), cfg, 0)?;
             last_val = Some(summary);
-            metrics.write(&DpoRecord::at_start(elapsed_before, summary))?;
+            metrics.write(&DpoRecord::at_start(run.state.elapsed_s, summary))?;
         }
     }
     let stream = StepStream {
@@ -271,85 +242,35 @@ pub fn train_dpo(
         model: base.model.clone(),
         batch: cfg.batch_scenes,
         threads: cfg.threads,
-        seed: state.seed,
-        position: state.data,
+        seed: run.state.seed,
+        position: run.state.data,
         order: Vec::new(),
     };
-    let loader = StepLoader::spawn(stream, 2);
-    let bar = progress_bar(opts.progress, total, state.step, STEPS_TEMPLATE);
-    let first_step = state.step;
-    let mut window = StepStats::default();
-    let mut window_steps = 0usize;
-    let mut scenes_done = 0usize;
-    let mut last_loss = f64::NAN;
-
-    while state.step < total {
-        if opts.stop_after.is_some_and(|n| state.step >= n) {
-            break;
-        }
-        let loaded = loader.next()?;
-        let lr = state.schedule.lr(state.step);
-        let (grads, stats) = step_gradients(&model, &loaded, cfg, &device)?;
-        if !stats.loss.is_finite() {
-            return Err(DpoError::Diverged {
-                step: state.step,
-                loss: stats.loss,
-            });
-        }
-        model = optimizer.step_multi(lr, model, grads);
-        state.step += 1;
-        state.data = loaded.next;
-        state.examples_seen += loaded.scenes as u64;
-        scenes_done += loaded.scenes;
-        last_loss = stats.loss;
-        window.add(&stats);
-        window_steps += 1;
-        let elapsed = started.elapsed().as_secs_f64();
-        let rate = scenes_done as f64 / elapsed.max(1e-9);
-        bar.set_position(state.step as u64);
-        bar.set_message(format!("loss {:.4} lr {:.2e} {:.1} scenes/s", stats.loss, lr, rate));
-
-        let log_now = state.step % cfg.log_every == 0 || state.step == total;
-        let val_now = opts.val.is_some() && (state.step % cfg.val_every == 0 || state.step == total);
-        if log_now || val_now {
-            let val = match (&opts.val, val_now) {
-                (Some((_, source)), true) => Some(validate(&model, source.as_ref(), cfg, state.step)?),
-                _ => None,
-            };
-            if val.is_some() {
-                last_val = val;
-            }
-            metrics.write(&DpoRecord {
-                step: state.step,
-                epoch: state.data.epoch,
-                lr,
-                scenes_per_s: Some(rate),
-                elapsed_s: elapsed_before + started.elapsed().as_secs_f64(),
-                val,
-                ..DpoRecord::of_window(&window, window_steps)
-            })?;
-            window = StepStats::default();
-            window_steps = 0;
-        }
-        if state.step % cfg.checkpoint_every == 0 || state.step == total {
-            state.elapsed_s = elapsed_before + started.elapsed().as_secs_f64();
-            save_checkpoint(run_dir, &model, &optimizer, &state, 2)?;
-            if let Err(e) = plot_dpo_run(run_dir) {
-                bar.println(format!("warning: DPO curves not drawn: {e}"));
-            }
-        }
-    }
+    let mut dpo = Dpo {
+        loader: StepLoader::spawn(stream, 2),
+        cfg,
+        device,
+        metrics,
+        val: opts.val.as_ref().map(|(_, source)| source.clone()),
+        last_val,
+    };
+    let bar = progress_bar(opts.progress, total, run.state.step, STEPS_TEMPLATE);
+    let cadence = Cadence {
+        checkpoint_every: cfg.checkpoint_every,
+        stop_after: opts.stop_after,
+    };
+    let resumed_from = run.resumed_from;
+    let (_, end) = run_steps(run_dir, run, &mut dpo, &cadence, &bar)?;
     bar.finish_and_clear();
-    let elapsed = started.elapsed().as_secs_f64();
     Ok(DpoReport {
         resumed_from,
-        steps_done: state.step - first_step,
+        steps_done: end.steps_done,
         total_steps: total,
         pairing,
-        final_loss: last_loss,
-        elapsed_s: elapsed,
-        scenes_per_s: scenes_done as f64 / elapsed.max(1e-9),
-        last_val,
+        final_loss: end.last_loss,
+        elapsed_s: end.elapsed_s,
+        scenes_per_s: end.rate(),
+        last_val: dpo.last_val,
     })
 }
 
@@ -423,13 +344,6 @@ fn preference_sets(
 
 /// The policy, its optimiser and the run's state, from the run's latest checkpoint, or fresh from
 /// the reference with the cosine schedule over `items` preference scenes.
-struct Started {
-    model: TisaPlanner,
-    optimizer: burn::optim::ModuleOptimizer,
-    state: TrainState,
-    resumed_from: Option<usize>,
-}
-
 fn start_or_resume(
     run_dir: &Path,
     base: &RunConfig,
@@ -437,48 +351,22 @@ fn start_or_resume(
     cfg: &DpoConfig,
     items: usize,
     device: &Device,
-) -> Result<Started, DpoError> {
-    if let Some(ckpt) = latest_checkpoint(run_dir)? {
-        let state = read_state(&ckpt)?;
-        let model = checkpoint::load_weights(&ckpt, &base.model, device)?;
-        let optimizer = checkpoint::load_optimizer(&ckpt, &state, adamw(cfg))?;
-        let resumed_from = Some(state.step);
-        return Ok(Started {
-            model,
-            optimizer,
-            state,
-            resumed_from,
-        });
-    }
-    let steps_per_epoch = items as f64 / cfg.batch_scenes as f64;
-    let schedule = CosineSchedule::new(
-        cfg.lr,
-        cfg.lr_floor,
-        cfg.steps,
-        cfg.warmup_epochs,
-        steps_per_epoch,
-        cfg.max_warmup_fraction,
-    );
-    let state = TrainState {
-        step: 0,
-        schedule,
-        data: DataPosition::default(),
-        seed: cfg.seed,
-        config_hash: base.config_hash.clone(),
-        examples_seen: 0,
-        filtered_skipped: 0,
-        elapsed_s: 0.0,
-        files: Default::default(),
-    };
-    Ok(Started {
-        model: checkpoint::load_weights(reference, &base.model, device)?,
-        optimizer: adamw(cfg),
-        state,
-        resumed_from: None,
+) -> Result<Optimised, DpoError> {
+    Optimised::resume_or_start(run_dir, &base.model, device, adamw(cfg), || {
+        let steps_per_epoch = items as f64 / cfg.batch_scenes as f64;
+        let schedule = CosineSchedule::new(
+            cfg.lr,
+            cfg.lr_floor,
+            cfg.steps,
+            cfg.warmup_epochs,
+            steps_per_epoch,
+            cfg.max_warmup_fraction,
+        );
+        let model = checkpoint::load_weights(reference, &base.model, device)?;
+        Ok::<_, DpoError>((model, fresh_state(schedule, cfg.seed, base.config_hash.clone())))
     })
 }
 
-/// Creates the run directory, or checks that an existing one was started the same way.
 fn open_dpo_run(run_dir: &Path, run: &DpoRun, base: &RunConfig) -> Result<(), DpoError> {
     let path = run_dir.join(DPO_FILE);
     let io = |source: std::io::Error| CheckpointError::Io {
