@@ -962,8 +962,8 @@ fn record_run(mut sim: Simulation, steps: usize, keep_t: bool) -> Recording {
 /// A generated scene and what its simulation did (steps counted from the simulation's start;
 /// t is step `T0`).
 pub(crate) fn generate_traced(seed: u64, cfg: &GenConfig) -> (Scene, Vec<Event>) {
-    let (scene, events, _) = generate_run(seed, cfg, false);
-    (scene, events)
+    let run = generate_run(seed, cfg, false);
+    (run.scene, run.events)
 }
 
 /// The world as the generator has it at t: the simulation after step `T0`, with every road
@@ -985,14 +985,22 @@ pub struct WorldAtT {
 /// Re-simulates the scene of `seed` up to t and hands over its simulation there.
 pub fn world_at_t(seed: u64, cfg: &GenConfig) -> WorldAtT {
     match generate_run(seed, cfg, true) {
-        (scene, _, Some((sim, past, route_command))) => WorldAtT {
+        GeneratedRun {
+            scene,
+            at_t: Some(AtT {
+                sim,
+                past,
+                route_command,
+            }),
+            ..
+        } => WorldAtT {
             scene,
             sim,
             past,
             route_command,
         },
         // `record_run` with `keep_t` always passes step T0 (it runs T0 + FUTURE_STEPS steps).
-        (_, _, None) => unreachable!("a generated run passes step T0"),
+        GeneratedRun { at_t: None, .. } => unreachable!("a generated run passes step T0"),
     }
 }
 
@@ -1010,9 +1018,20 @@ pub fn command_at(route_command: Command, spans: &[(f64, f64, u32)], s: f64) -> 
 }
 
 /// The simulation of t and the vehicles' states up to it, with the route's command.
-type AtT = (Simulation, Vec<Vec<TrackState>>, Command);
+struct AtT {
+    sim: Simulation,
+    past: Vec<Vec<TrackState>>,
+    route_command: Command,
+}
 
-fn generate_run(seed: u64, cfg: &GenConfig, keep_t: bool) -> (Scene, Vec<Event>, Option<AtT>) {
+/// A generated scene, what its simulation did, and (when asked for) the simulation at t.
+struct GeneratedRun {
+    scene: Scene,
+    events: Vec<Event>,
+    at_t: Option<AtT>,
+}
+
+fn generate_run(seed: u64, cfg: &GenConfig, keep_t: bool) -> GeneratedRun {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let layout = layout_of(cfg, &mut rng);
     let built = layouts::build(layout, &mut rng);
@@ -1229,7 +1248,7 @@ impl Cast {
 
 /// The scene of a run: the ego and the road users near it at t with their pasts and futures,
 /// the map and route, and the tags of what happened.
-fn scene_of(seed: u64, layout: Layout, cast: Cast, run: Recording) -> (Scene, Vec<Event>, Option<AtT>) {
+fn scene_of(seed: u64, layout: Layout, cast: Cast, run: Recording) -> GeneratedRun {
     let total = WARMUP_STEPS + HISTORY_STEPS + FUTURE_STEPS;
     let spec = &cast.built.routes[cast.spec_index];
     let Recording {
@@ -1240,7 +1259,11 @@ fn scene_of(seed: u64, layout: Layout, cast: Cast, run: Recording) -> (Scene, Ve
         crossing_seen,
         nudged,
     } = run;
-    let at_t = at_t.map(|s| (s, records.iter().map(|r| r[..=T0].to_vec()).collect(), spec.command));
+    let at_t = at_t.map(|sim| AtT {
+        sim,
+        past: records.iter().map(|r| r[..=T0].to_vec()).collect(),
+        route_command: spec.command,
+    });
     let ego_track = &records[0];
     let (a, w, s_t0) = ego_controls[T0];
     let now = ego_track[T0];
@@ -1322,7 +1345,11 @@ fn scene_of(seed: u64, layout: Layout, cast: Cast, run: Recording) -> (Scene, Ve
         tags,
     };
     scene.quantize();
-    (scene, sim.events, at_t)
+    GeneratedRun {
+        scene,
+        events: sim.events,
+        at_t,
+    }
 }
 
 #[cfg(test)]

@@ -5,13 +5,23 @@ use super::perception::Neighbour;
 use super::simulation::Simulation;
 use tisa_core::se2::wrap_angle;
 
+/// A lane change a vehicle decides on.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct RouteChange {
+    /// The route changed onto.
+    pub(super) to: usize,
+    /// The id of the vehicle it changes in front of, if any.
+    pub(super) follower: Option<u32>,
+    /// A scripted change (`ForcedChange`) rather than a MOBIL one.
+    pub(super) forced: bool,
+}
+
 /// Steps between two lane changes of one vehicle.
 const LANE_CHANGE_COOLDOWN: usize = 60;
 
 impl Simulation {
-    /// MOBIL: the route to change onto now, the new follower's id, and whether it is a
-    /// scripted change.
-    pub(super) fn lane_change(&self, i: usize, leader: Option<Neighbour>) -> Option<(usize, Option<u32>, bool)> {
+    /// MOBIL: the change to make now, if any.
+    pub(super) fn lane_change(&self, i: usize, leader: Option<Neighbour>) -> Option<RouteChange> {
         let me = &self.vehicles[i];
         let route = me.route?;
         let forced = me
@@ -104,7 +114,11 @@ impl Simulation {
                 if follower_id != Some(fc.ahead_of) {
                     continue;
                 }
-                return Some((cand, follower_id, true));
+                return Some(RouteChange {
+                    to: cand,
+                    follower: follower_id,
+                    forced: true,
+                });
             }
             let Some(lc) = lc else { continue };
             let gain = a_there - a_here - lc.politeness * follower_loss + urge;
@@ -112,7 +126,11 @@ impl Simulation {
                 best = Some((gain, cand, follower_id));
             }
         }
-        best.map(|(_, c, f)| (c, f, false))
+        best.map(|(_, to, follower)| RouteChange {
+            to,
+            follower,
+            forced: false,
+        })
     }
 }
 

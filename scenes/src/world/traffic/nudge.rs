@@ -3,38 +3,105 @@
 //! that lane stays free.
 
 use super::simulation::Simulation;
-use super::vehicle::Nudge;
+use super::vehicle::{Nudge, Vehicle};
 use crate::geometry::{box_corners, dist, point_in_polygon, quads_overlap};
 use crate::scene::AgentClass;
 use tisa_core::Pose2;
+
+/// What a vehicle's decision does to the nudge it is making.
+#[derive(Debug, Clone, PartialEq)]
+pub(super) enum NudgeChange {
+    /// Leaves it as it is (none, or the one under way).
+    Keep,
+    /// Starts this nudge, or extends the one under way to it.
+    Set(Nudge),
+    /// Ends the one under way: every obstacle in it is behind.
+    End,
+}
 
 /// How far into the neighbouring lane a nudge may reach (m).
 const MAX_ENCROACH: f64 = 1.3;
 
 impl Simulation {
-    /// The nudge `i` should be making now: `Some(Some(n))` to start or extend one,
-    /// `Some(None)` to end it, `None` to leave things as they are; and the obstacles it could
-    /// pass but not yet (traffic beside), which it waits further back from.
-    pub(super) fn plan_nudge(&self, i: usize) -> (Option<Option<Nudge>>, Vec<usize>) {
+    /// The nudge `i` should be making now, and the obstacles it could pass but not yet
+    /// (traffic beside), which it waits further back from.
+    pub(super) fn plan_nudge(&self, i: usize) -> (NudgeChange, Vec<usize>) {
         let me = &self.vehicles[i];
         let Some(clearance) = me.nudge_clearance else {
-            return (None, vec![]);
+            return (NudgeChange::Keep, vec![]);
         };
-        let hw = 0.5 * me.width;
         // End a nudge once every obstacle in it is behind.
         let mut ending = false;
         if let Some(n) = &me.nudge {
             let passed = n.ids.iter().all(|&j| {
-                let (sj, _, half_along, _, _) = Self::project_other(&me.path, me.s, &self.vehicles[j], 30.0);
-                sj + half_along + 1.0 < me.s - me.rear
+                let p = Self::project_other(&me.path, me.s, &self.vehicles[j], 30.0);
+                p.s + p.half_along + 1.0 < me.s - me.rear
             });
             ending = passed;
         } else if (me.offset - me.base_offset).abs() > 0.5 {
-            return (None, vec![]); // in the middle of a lane change
+            return (NudgeChange::Keep, vec![]); // in the middle of a lane change
         }
+        let found = self.obstacles_in_the_way(i, clearance);
+        if let Some(n) = &me.nudge {
+            if found.is_empty() || found.iter().all(|f| n.ids.contains(&f.index)) {
+                let change = if ending { NudgeChange::End } else { NudgeChange::Keep };
+                return (change, vec![]);
+            }
+        }
+        if found.is_empty() {
+            return (NudgeChange::Keep, vec![]);
+        }
+        let side = found[0].offset.signum();
+        if found.iter().any(|f| f.offset.signum() != side) {
+            return (NudgeChange::Keep, vec![]); // obstacles on both sides: stay behind
+        }
+        let mut req = found
+            .iter()
+            .map(|f| f.offset)
+            .fold(0.0, |a: f64, b| if b.abs() > a.abs() { b } else { a });
+        if let Some(n) = &me.nudge {
+            if n.target.signum() == side && n.target.abs() > req.abs() {
+                req = n.target;
+            }
+        }
+        let in_lane = (0.5 * me.lane_width - 0.5 * me.width - 0.1).max(0.0);
+        let ids: Vec<usize> = found.iter().map(|f| f.index).collect();
+        if req.abs() > in_lane + MAX_ENCROACH {
+            return (NudgeChange::Keep, vec![]);
+        }
+        let lat = me.base_offset + req;
+        if !self.footprint_stays_drivable(me, &found, lat) {
+            return (NudgeChange::Keep, vec![]);
+        }
+        if req.abs() > in_lane {
+            match self.next_lane_while_passing(i, &found, lat) {
+                NextLane::Free => {}
+                NextLane::TooLong => return (NudgeChange::Keep, vec![]),
+                NextLane::Taken => {
+                    let waiting = ids.iter().copied().filter(|&k| self.vehicles[k].is_static).collect();
+                    return (NudgeChange::Keep, waiting);
+                }
+            }
+        }
+        let mut all = ids;
+        if let Some(n) = &me.nudge {
+            for id in &n.ids {
+                if !all.contains(id) {
+                    all.push(*id);
+                }
+            }
+        }
+        (NudgeChange::Set(Nudge { target: req, ids: all }), vec![])
+    }
+
+    /// The standing obstacles and slow cyclists ahead that intrude into `i`'s lane, each with
+    /// the lateral offset that passes it with `clearance`.
+    fn obstacles_in_the_way(&self, i: usize, clearance: f64) -> Vec<InTheWay> {
+        let me = &self.vehicles[i];
+        let hw = 0.5 * me.width;
         let v0 = me.desired_speed();
         let look = (12.0 + 3.5 * me.v).min(70.0);
-        let mut found: Vec<(usize, f64, f64, f64)> = vec![]; // (index, s, half along, required offset)
+        let mut found = vec![];
         for (j, o) in self.vehicles.iter().enumerate() {
             if j == i || o.is_walker() || !self.perceives(i, j) {
                 continue;
@@ -48,114 +115,109 @@ impl Simulation {
             if dist([c.x, c.y], [me.pose.x, me.pose.y]) > look + 15.0 {
                 continue;
             }
-            let (sj, lat, half_along, half_across, dh) = Self::project_other(&me.path, me.s, o, 2.0);
-            if sj - half_along < me.s - me.rear || sj - me.s > look || (slow_cyclist && dh.abs() > 0.5) {
+            let on = Self::project_other(&me.path, me.s, o, 2.0);
+            if on.s - on.half_along < me.s - me.rear || on.s - me.s > look || (slow_cyclist && on.heading.abs() > 0.5) {
                 continue;
             }
-            let lat_rel = lat - me.base_offset;
-            if lat_rel.abs() > hw + half_across + 0.2 {
+            let lat_rel = on.lateral - me.base_offset;
+            if lat_rel.abs() > hw + on.half_across + 0.2 {
                 continue; // not in the way
             }
             let clear = if standing { clearance } else { clearance + 0.5 };
-            let req = if lat_rel < 0.0 {
-                lat_rel + half_across + clear + hw
+            let offset = if lat_rel < 0.0 {
+                lat_rel + on.half_across + clear + hw
             } else {
-                lat_rel - half_across - clear - hw
+                lat_rel - on.half_across - clear - hw
             };
-            found.push((j, sj, half_along, req));
+            found.push(InTheWay {
+                index: j,
+                s: on.s,
+                half_along: on.half_along,
+                offset,
+            });
         }
-        if let Some(n) = &me.nudge {
-            if found.is_empty() || found.iter().all(|f| n.ids.contains(&f.0)) {
-                return (ending.then_some(None), vec![]);
-            }
-        }
-        if found.is_empty() {
-            return (None, vec![]);
-        }
-        let side = found[0].3.signum();
-        if found.iter().any(|f| f.3.signum() != side) {
-            return (None, vec![]); // obstacles on both sides: stay behind
-        }
-        let mut req = found
-            .iter()
-            .map(|f| f.3)
-            .fold(0.0, |a: f64, b| if b.abs() > a.abs() { b } else { a });
-        if let Some(n) = &me.nudge {
-            if n.target.signum() == side && n.target.abs() > req.abs() {
-                req = n.target;
-            }
-        }
-        let in_lane = (0.5 * me.lane_width - hw - 0.1).max(0.0);
-        let ids: Vec<usize> = found.iter().map(|f| f.0).collect();
-        if req.abs() > in_lane + MAX_ENCROACH {
-            return (None, vec![]);
-        }
-        // The footprint beside each obstacle must stay on the drivable area.
-        let lat = me.base_offset + req;
-        if !self.drivable.is_empty() {
-            for &(_, sj, half_along, _) in &found {
-                for ds in [-half_along, 0.0, half_along] {
-                    let p = me.path.pose_at(sj + ds).compose(&Pose2::new(0.0, lat, 0.0));
-                    let corners = box_corners(&p, me.length, me.width);
-                    if !corners
-                        .iter()
-                        .all(|c| self.drivable.iter().any(|d| point_in_polygon(*c, d)))
-                    {
-                        return (None, vec![]);
-                    }
-                }
-            }
-        }
-        // Reaching into the next lane: it must stay free while passing.
-        if req.abs() > in_lane {
-            let slowest = found.iter().map(|f| self.vehicles[f.0].v).fold(0.0, f64::max);
-            let v_pass = me.v.max(4.0).min(v0.max(4.0)).max(slowest + 2.0);
-            let end = found
-                .iter()
-                .map(|f| (f.1 + f.2 + me.rear + 3.0 - me.s) / (v_pass - self.vehicles[f.0].v).max(0.5))
-                .fold(0.0, f64::max)
-                + 1.5;
-            if end > 10.0 {
-                return (None, vec![]);
-            }
-            let mut t = 0.0;
-            while t <= end {
-                let p = me
-                    .path
-                    .pose_at(me.s + v_pass * t)
-                    .compose(&Pose2::new(me.center_offset, lat, 0.0));
-                let mine = box_corners(&p, me.length + 2.0, me.width + 0.8);
-                for (k, o) in self.vehicles.iter().enumerate() {
-                    if k == i || ids.contains(&k) || o.is_static {
-                        continue;
-                    }
-                    let c = o.center();
-                    if dist([c.x, c.y], [p.x, p.y]) > 40.0 + o.v * t {
-                        continue;
-                    }
-                    let q = Pose2::new(
-                        c.x + o.v * c.heading.cos() * t,
-                        c.y + o.v * c.heading.sin() * t,
-                        c.heading,
-                    );
-                    if quads_overlap(&mine, &box_corners(&q, o.length + 1.0, o.width + 0.4)) {
-                        let waiting = ids.iter().copied().filter(|&k| self.vehicles[k].is_static).collect();
-                        return (None, waiting);
-                    }
-                }
-                t += 0.5;
-            }
-        }
-        let mut all = ids;
-        if let Some(n) = &me.nudge {
-            for id in &n.ids {
-                if !all.contains(id) {
-                    all.push(*id);
-                }
-            }
-        }
-        (Some(Some(Nudge { target: req, ids: all })), vec![])
+        found
     }
+
+    /// Whether `me`'s footprint at lateral offset `lat` beside each obstacle stays on the
+    /// drivable area (always, when the simulation has none).
+    fn footprint_stays_drivable(&self, me: &Vehicle, found: &[InTheWay], lat: f64) -> bool {
+        if self.drivable.is_empty() {
+            return true;
+        }
+        found.iter().all(|f| {
+            [-f.half_along, 0.0, f.half_along].iter().all(|ds| {
+                let p = me.path.pose_at(f.s + ds).compose(&Pose2::new(0.0, lat, 0.0));
+                box_corners(&p, me.length, me.width)
+                    .iter()
+                    .all(|c| self.drivable.iter().any(|d| point_in_polygon(*c, d)))
+            })
+        })
+    }
+
+    /// Whether the next lane, which a nudge at lateral offset `lat` reaches into, stays free of
+    /// moving traffic (forecast at constant velocity) until `i` has passed the obstacles.
+    fn next_lane_while_passing(&self, i: usize, found: &[InTheWay], lat: f64) -> NextLane {
+        let me = &self.vehicles[i];
+        let v0 = me.desired_speed();
+        let slowest = found.iter().map(|f| self.vehicles[f.index].v).fold(0.0, f64::max);
+        let v_pass = me.v.max(4.0).min(v0.max(4.0)).max(slowest + 2.0);
+        let end = found
+            .iter()
+            .map(|f| (f.s + f.half_along + me.rear + 3.0 - me.s) / (v_pass - self.vehicles[f.index].v).max(0.5))
+            .fold(0.0, f64::max)
+            + 1.5;
+        if end > 10.0 {
+            return NextLane::TooLong;
+        }
+        let mut t = 0.0;
+        while t <= end {
+            let p = me
+                .path
+                .pose_at(me.s + v_pass * t)
+                .compose(&Pose2::new(me.center_offset, lat, 0.0));
+            let mine = box_corners(&p, me.length + 2.0, me.width + 0.8);
+            for (k, o) in self.vehicles.iter().enumerate() {
+                if k == i || found.iter().any(|f| f.index == k) || o.is_static {
+                    continue;
+                }
+                let c = o.center();
+                if dist([c.x, c.y], [p.x, p.y]) > 40.0 + o.v * t {
+                    continue;
+                }
+                let q = Pose2::new(
+                    c.x + o.v * c.heading.cos() * t,
+                    c.y + o.v * c.heading.sin() * t,
+                    c.heading,
+                );
+                if quads_overlap(&mine, &box_corners(&q, o.length + 1.0, o.width + 0.4)) {
+                    return NextLane::Taken;
+                }
+            }
+            t += 0.5;
+        }
+        NextLane::Free
+    }
+}
+
+/// An obstacle a nudge passes.
+struct InTheWay {
+    /// Its index in the simulation's vehicles.
+    index: usize,
+    /// Arc length of its box centre along the nudging vehicle's path, and its half extent along.
+    s: f64,
+    half_along: f64,
+    /// The lateral offset (m, left positive, from the base offset) that passes it.
+    offset: f64,
+}
+
+/// The next lane while a nudge reaching into it passes.
+enum NextLane {
+    Free,
+    /// Passing would take over 10 s: not attempted.
+    TooLong,
+    /// Traffic would be beside: wait further back.
+    Taken,
 }
 
 #[cfg(test)]

@@ -8,6 +8,19 @@ use crate::geometry::{dist, Path};
 use crate::scene::AgentClass;
 use tisa_core::se2::wrap_angle;
 
+/// Where another road user's box lies along a path.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct OnPath {
+    /// Arc length and lateral offset (left positive) of its box centre.
+    pub(super) s: f64,
+    pub(super) lateral: f64,
+    /// Half extents of its box along and across the path.
+    pub(super) half_along: f64,
+    pub(super) half_across: f64,
+    /// Its heading relative to the path's there.
+    pub(super) heading: f64,
+}
+
 /// A vehicle found ahead of or behind a point of a path.
 #[derive(Debug, Clone, Copy)]
 pub(super) struct Neighbour {
@@ -27,16 +40,20 @@ impl Simulation {
             .is_none_or(|u| u.id != id || self.steps >= u.until_step)
     }
 
-    /// Projection of vehicle `j`'s box onto `path` near `s`: (arc length, lateral offset,
-    /// half extent along, half extent across, heading difference).
-    pub(super) fn project_other(path: &Path, s: f64, o: &Vehicle, behind: f64) -> (f64, f64, f64, f64, f64) {
+    /// Projection of road user `o`'s box onto `path`, searched from `behind` metres before `s`
+    /// to 90 m after it.
+    pub(super) fn project_other(path: &Path, s: f64, o: &Vehicle, behind: f64) -> OnPath {
         let c = o.center();
-        let (sj, lat) = path.project_window([c.x, c.y], s - behind, s + 90.0);
-        let dh = wrap_angle(c.heading - path.pose_at(sj).heading);
-        let (sd, cd) = dh.sin_cos();
-        let half_along = 0.5 * (o.length * cd.abs() + o.width * sd.abs());
-        let half_across = 0.5 * (o.length * sd.abs() + o.width * cd.abs());
-        (sj, lat, half_along, half_across, dh)
+        let (sj, lateral) = path.project_window([c.x, c.y], s - behind, s + 90.0);
+        let heading = wrap_angle(c.heading - path.pose_at(sj).heading);
+        let (sd, cd) = heading.sin_cos();
+        OnPath {
+            s: sj,
+            lateral,
+            half_along: 0.5 * (o.length * cd.abs() + o.width * sd.abs()),
+            half_across: 0.5 * (o.length * sd.abs() + o.width * cd.abs()),
+            heading,
+        }
     }
 
     /// Whether nudge obstacle `j` will be clear of `me` when it gets there.
@@ -70,7 +87,9 @@ impl Simulation {
             if dist([c.x, c.y], [me.pose.x, me.pose.y]) > 90.0 {
                 continue;
             }
-            let (sj, lat, half_along, half_across, dh) = Self::project_other(&me.path, me.s, o, 5.0);
+            let on = Self::project_other(&me.path, me.s, o, 5.0);
+            let (sj, lat, dh) = (on.s, on.lateral, on.heading);
+            let (half_along, half_across) = (on.half_along, on.half_across);
             if sj <= me.s {
                 continue;
             }
@@ -139,19 +158,17 @@ impl Simulation {
             if dist([c.x, c.y], [me.pose.x, me.pose.y]) > 100.0 {
                 continue;
             }
-            let (sj, lat) = path.project_window([c.x, c.y], s - 90.0, s + 90.0);
+            let on = Self::project_other(path, s, o, 90.0);
+            let (sj, lat, dh) = (on.s, on.lateral, on.heading);
+            let (half_along, half_across) = (on.half_along, on.half_across);
             if (sj - s).abs() > 90.0 {
                 continue;
             }
-            let dh = wrap_angle(c.heading - path.pose_at(sj).heading);
-            let (sd, cd) = dh.sin_cos();
-            let half_along = 0.5 * (o.length * cd.abs() + o.width * sd.abs());
-            let half_across = 0.5 * (o.length * sd.abs() + o.width * cd.abs());
             // In that lane, or changing into it.
             if lat.abs() > 0.5 * width + half_across - 0.2 && o.route != Some(cand) {
                 continue;
             }
-            let v = o.v * cd;
+            let v = o.v * dh.cos();
             if sj >= s {
                 let gap = sj - s - me.front - half_along;
                 if ahead.is_none_or(|a| gap < a.gap) {

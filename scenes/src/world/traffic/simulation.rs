@@ -3,7 +3,9 @@
 //! are applied last.
 
 use super::conflicts::{conflict_pair, conflicts_of, Conflict};
-use super::vehicle::{Nudge, RoutePath, Vehicle};
+use super::lane_change::RouteChange;
+use super::nudge::NudgeChange;
+use super::vehicle::{RoutePath, Vehicle};
 use crate::geometry::P2;
 use crate::scene::SCENE_DT;
 use tisa_core::kinematics::{step, Action, EgoState};
@@ -51,8 +53,8 @@ pub struct Simulation {
 struct Decision {
     accel: f64,
     yaw_rate: f64,
-    change: Option<(usize, Option<u32>, bool)>,
-    nudge: Option<Option<Nudge>>,
+    change: Option<RouteChange>,
+    nudge: NudgeChange,
     wait_back: Vec<usize>,
     yielding: bool,
     walker_waiting: bool,
@@ -117,7 +119,7 @@ impl Simulation {
             accel: 0.0,
             yaw_rate: 0.0,
             change: None,
-            nudge: None,
+            nudge: NudgeChange::Keep,
             wait_back: vec![],
             yielding: false,
             walker_waiting: false,
@@ -180,8 +182,10 @@ impl Simulation {
                     id: v.id,
                 });
             }
-            if let Some(n) = d.nudge {
-                v.nudge = n;
+            match d.nudge {
+                NudgeChange::Keep => {}
+                NudgeChange::Set(n) => v.nudge = Some(n),
+                NudgeChange::End => v.nudge = None,
             }
             v.wait_back = d.wait_back;
             let state = EgoState {
@@ -209,11 +213,11 @@ impl Simulation {
             let lat_max = v.lateral_speed.min(0.4 + 0.1 * v.v);
             v.offset_rate = (v.offset_rate + acc * SCENE_DT).clamp(-lat_max, lat_max);
             v.offset += v.offset_rate * SCENE_DT;
-            if let Some((to, follower, forced)) = d.change {
-                changed.push((i, to, follower, forced));
+            if let Some(change) = d.change {
+                changed.push((i, change));
             }
         }
-        for (i, to, follower, forced) in changed {
+        for (i, RouteChange { to, follower, forced }) in changed {
             let Some(route) = self.routes.get(to).cloned() else {
                 continue;
             };
