@@ -47,12 +47,15 @@ PARSE_SENSORS = "tisa_server::http::request::parse_sensors"
 CHECK_SCENE = "tisa_server::inputs::scene::check_scene"
 JSON_SYNTAX = "serde_json::de::from_trait"  # serde_json::from_slice::<IgnoredAny>: the syntax pass
 JSON_TYPED = "serde_path_to_error::de::deserialize"  # the typed pass into request::Body
-B64_F32 = "tisa_server::http::json_fields::base64_f32"
+# `base64_f32_admitted` decodes and checks; `base64_f32` is it with the finite check (sweeps).
+B64_F32 = ("tisa_server::http::json_fields::base64_f32", "tisa_server::http::json_fields::base64_f32_admitted")
 B64_BYTES = "tisa_server::http::json_fields::base64_bytes"  # a camera image's bytes
 # The base64 crate's decoder (its SIMD engine, or the scalar one), which `base64_f32` calls
 # straight into the tensor's buffer.
 B64_DECODE = re.compile(r"^<base64::engine::[\w:]+ as base64::engine::Engine>::internal_decode$")
 PREPARE = "tisa_server::http::app::prepare"
+# `prepare` renders through `inputs_until` (inlined into it, or a function of its own).
+PREPARE_INPUTS = (PREPARE, "tisa_server::http::app::inputs_until")
 RENDER = ("tisa_server::inputs::scene::render_scene_until", "tisa_server::inputs::scene::render_scene")
 PLAN_REQUESTS = "tisa_server::planning::requests::plan_requests"
 STACK = "tisa_runtime::encoding::EncoderInput::stack"
@@ -86,8 +89,8 @@ CATEGORIES = [
      "the `base64` crate's decoder (`internal_decode` of its SIMD engine) as `json_fields::base64_f32` calls it "
      "into the tensor's buffer, and `json_fields::base64_bytes` for a camera image"),
     ("tensors", "tensor building and input checks",
-     "`parse_tensor` and `base64_f32` less the decoder (the values' buffer, the finite and range "
-     "checks), `check_scene`, `parse_ego`; `app::prepare` less rendering (`encoder_input`: the "
+     "`parse_tensor` and `base64_f32_admitted` less the decoder (the values' buffer and the range "
+     "check, in one pass), `check_scene`, `parse_ego`; `app::prepare` less rendering (`encoder_input`: the "
      "request's encoder input); `EncoderInput::stack` in `plan_requests`; the runtime's `encode` "
      "less its graph run, its `decoder` (the encoding into the step graph's inputs) and each "
      "`step` less its graph run (tensors into and out of the runtime)"),
@@ -260,7 +263,7 @@ def breakdown(p, inp, requests):
     b64 = p.arc(B64_F32, B64_DECODE) + p.inclusive(B64_BYTES)
     d["b64_f32"] = p.arc(PARSE_TENSOR, B64_F32) - p.arc(B64_F32, B64_DECODE)
     d["tensor_checks"] = d["parse_tensor"] - p.arc(PARSE_TENSOR, B64_F32)
-    render = p.arc(PREPARE, RENDER)
+    render = p.arc(PREPARE_INPUTS, RENDER)
     d["encoder_input"] = p.inclusive(PREPARE) - render
     d["stack"] = p.arc(PLAN_REQUESTS, STACK)
     enc_all, enc_graph = p.inclusive(ENCODE), p.arc(ENCODE, GRAPH_RUN)
@@ -299,11 +302,11 @@ DETAILS = [
     ("json", "json_syntax", "syntax pass: `serde_json::from_slice::<IgnoredAny>` (only to tell 400 from 422)"),
     ("json", "json_typed", "typed pass: `serde_path_to_error` over serde_json into `request::Body`"),
     ("json", "json_glue", "the rest of `request::parse`"),
-    ("tensors", "b64_f32", "the values' buffer and the finite check (`base64_f32` less its decode)"),
-    ("tensors", "tensor_checks", "shape and [0, 1] range check (`parse_tensor`)"),
+    ("tensors", "b64_f32", "the values' buffer and the range check (`base64_f32_admitted` less its decode)"),
+    ("tensors", "tensor_checks", "the shape check and the field's names (`parse_tensor`)"),
     ("tensors", "check_scene", "the scene's checks (`check_scene`)"),
-    ("tensors", "encoder_input", "the request's encoder input (`prepare` → `encoder_input`: a copy of the BEV)"),
-    ("tensors", "stack", "`EncoderInput::stack` of one request (`plan_requests`: a copy of the BEV)"),
+    ("tensors", "encoder_input", "the request's encoder input (`prepare` → `encoder_input`: the BEV moved, the status built)"),
+    ("tensors", "stack", "`EncoderInput::stack` (`plan_requests`: only for a batch of several requests)"),
     ("tensors", "encode_io", "into and out of the runtime's tensors around the encoder run"),
     ("tensors", "decoder_setup", "the decoder's setup (the encoding into the step graph's inputs)"),
     ("tensors", "step_io", "each step's tensors around its graph run, all steps"),
@@ -362,12 +365,12 @@ def cut_for(key, run):
                    if c["base64"] else "")
         return f"the typed pass over serde_json ({mir(d['json_typed'])}) is most of it; {syntax}{further}"
     if key == "tensors":
-        copies = d["encoder_input"] + d["stack"] + d["encode_io"]
-        return (f"the BEV is copied three times after its decode ({mir(copies)}: `encoder_input` "
-                f"clones it, `plan_requests` stacks a batch of one, `encode` copies it into the "
-                f"runtime's tensor) and checked in passes of its own ({mir(d['b64_f32'] + d['tensor_checks'])}); "
-                f"moving the tensor instead of cloning it, stacking only batches of more than one and "
-                f"folding the checks into the decode remove most of it")
+        return (f"the BEV is decoded into its buffer and range-checked in one pass "
+                f"({mir(d['b64_f32'])}), moved into the encoder's input ({mir(d['encoder_input'])}) and "
+                f"stacked only with other requests ({mir(d['stack'])}); what is left is the copy into and "
+                f"out of the runtime's tensors around the encoder ({mir(d['encode_io'])}) and the steps "
+                f"({mir(d['decoder_setup'] + d['step_io'])}): a runtime that took the request's buffer "
+                f"as its input tensor would remove the first")
     if key == "render":
         return ("rendering the scene (`tisa_scenes::sensors::example::lidar_bev`: the training "
                 "sensor model's LiDAR sweep and BEV) is the cost a `scene` request adds; it is the "

@@ -47,7 +47,7 @@ fn served() -> &'static Served {
 pub fn plan_request(body: &[u8]) -> Result<(), String> {
     let s = served();
     let request = parse(body, &s.shapes, &s.limits).map_err(|e| e.to_string())?;
-    encoder_input(&request.input, request.ego, &s.model, &s.shapes).map_err(|e| e.to_string())?;
+    encoder_input(request.input, request.ego, &s.model, &s.shapes).map_err(|e| e.to_string())?;
     Ok(())
 }
 

@@ -29,6 +29,7 @@ use std::time::Instant;
 use tisa_core::status::StatusVector;
 use tisa_runtime::{EncoderInput, InputShapes, ModelFiles, PlanError, Planner, Runtime};
 use tisa_scenes::forecast::SeenForecast;
+use tisa_scenes::Scene;
 use tokio::sync::{OwnedSemaphorePermit, Semaphore};
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
@@ -291,7 +292,7 @@ async fn render_request(
         let cancelled = || cancel.load(Ordering::Relaxed);
         let req = request::parse(&body, &app.shapes, &app.config.limits)?;
         drop(body);
-        let Some((input, _)) = inputs_until(&req.input, req.ego, &app.model, &app.shapes, &cancelled)? else {
+        let (Some((input, _)), _) = inputs_until(req.input, req.ego, &app.model, &app.shapes, &cancelled)? else {
             return Err(given_up());
         };
         super::render::input_png(&input)
@@ -349,18 +350,21 @@ fn given_up() -> ApiError {
     ApiError::new(StatusCode::GATEWAY_TIMEOUT, "request", "given up at the deadline")
 }
 
+/// A request's encoder inputs and its ego status.
+type Rendered = (EncoderInput, StatusVector);
+
 /// The encoder inputs and the ego status of a request's input (`None` once `cancelled`, which
-/// a scene's rendering looks at).
+/// a scene's rendering looks at), and the scene it carries, if it is one.
 fn inputs_until(
-    input: &Input,
+    input: Input,
     ego: Option<StatusVector>,
     model: &ModelFiles,
     shapes: &InputShapes,
     cancelled: &dyn Fn() -> bool,
-) -> Result<Option<(EncoderInput, StatusVector)>, ApiError> {
+) -> Result<(Option<Rendered>, Option<Box<Scene>>), ApiError> {
     Ok(match input {
-        Input::Scene(scene) => render_scene_until(scene, model, cancelled),
-        other => Some(encoder_input(other, ego, model, shapes)?),
+        Input::Scene(scene) => (render_scene_until(&scene, model, cancelled), Some(scene)),
+        other => (Some(encoder_input(other, ego, model, shapes)?), None),
     })
 }
 
@@ -390,14 +394,12 @@ fn prepare(
         seed: req.seed,
         select: req.select,
     };
-    let Some(rendered) = inputs_until(&req.input, req.ego, model, shapes, cancelled)? else {
+    let (rendered, input_scene) = inputs_until(req.input, req.ego, model, shapes, cancelled)?;
+    let Some(rendered) = rendered else {
         return Ok(None);
     };
     // The scene scored is the input itself, or the one beside the input.
-    let scored = match (req.input, req.scene_beside) {
-        (Input::Scene(scene), _) => Some(scene),
-        (_, beside) => beside,
-    };
+    let scored = input_scene.or(req.scene_beside);
     let selection = match (asked.select, scored) {
         (SelectRule::Likelihood, _) => Selection::Likelihood,
         (SelectRule::Score, Some(scene)) => {

@@ -32,9 +32,18 @@ pub fn base64_bytes(s: &str, field: &str, max_bytes: usize) -> Result<Vec<u8>, A
         .map_err(|e| ApiError::invalid(field, format!("is not standard base64: {e}")))
 }
 
-/// Base64 of little-endian f32 → exactly `count` finite values, decoded straight into the
-/// values' buffer (one pass over the text, one over the values for the finite check).
-pub fn base64_f32(s: &str, field: &str, count: usize) -> Result<Vec<f32>, ApiError> {
+/// Base64 of little-endian f32 → exactly `count` values, each one `admits` (a value it refuses is
+/// a 422 naming the field, worded by `refused` from its index and value), decoded straight into
+/// the values' buffer: one pass over the text, one over the values. Never inlined, so that a
+/// profile shows it as a function of its own (`scripts/profile-request` measures it).
+#[inline(never)]
+pub fn base64_f32_admitted(
+    s: &str,
+    field: &str,
+    count: usize,
+    admits: impl Fn(f32) -> bool,
+    refused: impl Fn(usize, f32) -> String,
+) -> Result<Vec<f32>, ApiError> {
     let want = count.saturating_mul(4);
     check_decoded_size(s, field, want)?;
     // Two values more than asked: the decoder wants room for its estimate of the length (up to
@@ -56,10 +65,17 @@ pub fn base64_f32(s: &str, field: &str, count: usize) -> Result<Vec<f32>, ApiErr
             *v = f32::from_bits(u32::from_le(v.to_bits()));
         }
     }
-    if let Some(i) = first_failing(&values, f32::is_finite) {
-        return Err(ApiError::invalid(field, format!("value {i} is not finite")));
+    if let Some(i) = first_failing(&values, admits) {
+        return Err(ApiError::invalid(field, refused(i, values[i])));
     }
     Ok(values)
+}
+
+/// Base64 of little-endian f32 → exactly `count` finite values ([`base64_f32_admitted`]).
+pub fn base64_f32(s: &str, field: &str, count: usize) -> Result<Vec<f32>, ApiError> {
+    base64_f32_admitted(s, field, count, f32::is_finite, |i, _| {
+        format!("value {i} is not finite")
+    })
 }
 
 /// The index of the first value for which `ok` is false. Whole chunks are checked without a

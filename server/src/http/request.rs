@@ -6,7 +6,7 @@
 //! refusal names its field.
 
 use super::error::ApiError;
-use super::json_fields::{base64_bytes, base64_f32, first_failing};
+use super::json_fields::{base64_bytes, base64_f32, base64_f32_admitted};
 use crate::inputs::scene::check_scene;
 use crate::inputs::Input;
 pub use crate::limits::RequestLimits;
@@ -457,18 +457,21 @@ fn parse_tensor(
         ));
     }
     let data_field = format!("{field}.data");
-    let data = base64_f32(&t.data, &data_field, want.iter().product())?;
-    if let Some(i) = first_failing(&data, |x| range.contains(&x)) {
-        return Err(ApiError::invalid(
-            data_field,
+    // The range check is the finite check too (NaN and ±inf are outside every finite range), in
+    // the decode's one pass over the values.
+    let data = base64_f32_admitted(
+        &t.data,
+        &data_field,
+        want.iter().product(),
+        |x| x.is_finite() && range.contains(&x),
+        |i, v| {
             format!(
-                "value {i} is {}, outside [{}, {}], the range of {what}",
-                data[i],
+                "value {i} is {v}, outside [{}, {}], the range of {what}",
                 range.start(),
                 range.end()
-            ),
-        ));
-    }
+            )
+        },
+    )?;
     let mut full = vec![1];
     full.extend_from_slice(want);
     Tensor::new(full, data).map_err(|m| ApiError::invalid(data_field, m))

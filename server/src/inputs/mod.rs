@@ -43,8 +43,9 @@ impl Input {
 }
 
 /// Builds the encoder's inputs; `ego` is required except with `scene`, which carries its own.
+/// Takes the input, so that a `features` BEV becomes the encoder's tensor without a copy.
 pub fn encoder_input(
-    input: &Input,
+    input: Input,
     ego: Option<StatusVector>,
     model: &ModelFiles,
     shapes: &InputShapes,
@@ -55,8 +56,8 @@ pub fn encoder_input(
             let status = ego()?;
             Ok((
                 EncoderInput {
-                    lidar_bev: lidar_bev.clone(),
-                    camera: camera.clone(),
+                    lidar_bev,
+                    camera,
                     status: status_tensor(&status),
                 },
                 status,
@@ -64,7 +65,7 @@ pub fn encoder_input(
         }
         Input::Sensors { points, past, camera } => {
             let status = ego()?;
-            let lidar_bev = sensors::lidar_tensor(points, past, &model.manifest.config.bev);
+            let lidar_bev = sensors::lidar_tensor(&points, &past, &model.manifest.config.bev);
             if lidar_bev.shape[1..] != shapes.lidar_bev[..] {
                 return Err(InputError::Model(format!(
                     "the BEV builder gives {:?} but the encoder takes {:?}",
@@ -74,7 +75,7 @@ pub fn encoder_input(
             }
             let camera = match (camera, &shapes.camera) {
                 (Some(bytes), Some(s)) if s.len() == 3 => {
-                    Some(sensors::camera_tensor(bytes, s[2], s[1], "sensors.camera")?)
+                    Some(sensors::camera_tensor(&bytes, s[2], s[1], "sensors.camera")?)
                 }
                 _ => None,
             };
@@ -87,6 +88,6 @@ pub fn encoder_input(
                 status,
             ))
         }
-        Input::Scene(s) => Ok(scene::render_scene(s, model)),
+        Input::Scene(s) => Ok(scene::render_scene(&s, model)),
     }
 }

@@ -66,11 +66,12 @@ pub fn plan_requests(
     runtime: &dyn Runtime,
     items: &[BatchItem<'_>],
 ) -> Vec<Result<PlanOutput, PlanError>> {
-    let one_scene_each = items.iter().all(|it| it.request.input.batch() == 1);
+    // A request alone is planned as it is: stacking a batch of one would copy its BEV for nothing.
+    let one_scene_each = items.len() > 1 && items.iter().all(|it| it.request.input.batch() == 1);
     let stacked = one_scene_each
         .then(|| EncoderInput::stack(&items.iter().map(|it| &it.request.input).collect::<Vec<_>>()).ok())
         .flatten();
-    let Some(input) = stacked.filter(|_| items.len() > 1) else {
+    let Some(input) = stacked else {
         return items
             .iter()
             .map(|it| planner.plan(runtime, &it.request.input, it.task()))
