@@ -105,7 +105,7 @@ fn begin(start: &EpisodeStart, planner: String, agents: AgentMode) -> Episode {
             length: v.length,
             width: v.width,
             height: v.height,
-            is_static: v.is_static,
+            is_static: v.is_static(),
             states: past.last().copied().into_iter().collect(),
         })
         .collect();
@@ -144,12 +144,14 @@ pub fn simulate_log(start: &EpisodeStart, ticks: usize) -> Episode {
 /// The ego handed to the planner: from now on it applies the actions it is given, and none
 /// of the expert's manoeuvres in progress.
 fn take_control(ego: &mut Vehicle) {
-    ego.control = Some(Action::default());
-    ego.nudge = None;
-    ego.wait_back.clear();
-    ego.lane_change = None;
-    ego.forced_change = None;
-    ego.brake = None;
+    if let Some(driver) = ego.driver_mut() {
+        driver.control = Some(Action::default());
+        driver.nudge = None;
+        driver.wait_back.clear();
+        driver.lane_change = None;
+        driver.forced_change = None;
+        driver.brake = None;
+    }
 }
 
 fn plan_record(tick: usize, ego: &Pose2, plan: &Trajectory) -> PlanRecord {
@@ -188,7 +190,7 @@ pub fn run(start: &EpisodeStart, planner: &mut dyn Planner, cfg: &EpisodeConfig)
         let others = sim.vehicles.iter_mut().zip(&start.past).skip(1);
         for ((v, past), logged) in others.zip(&log.road_users) {
             // Indexed by the simulation's step, which counts from the generator's start.
-            v.replay = past.iter().chain(&logged.states[1..]).copied().collect();
+            v.replay(past.iter().chain(&logged.states[1..]).copied().collect());
         }
     }
     let name = planner.name();
@@ -222,7 +224,9 @@ pub fn run(start: &EpisodeStart, planner: &mut dyn Planner, cfg: &EpisodeConfig)
             actions = controls(&plan, scene.ego.velocity[0], cfg.replan_every).map_err(failed)?;
             episode.plans.push(plan_record(tick, &scene.ego.pose, &plan));
         }
-        sim.vehicles[0].control = Some(actions[tick % cfg.replan_every]);
+        if let Some(ego) = sim.vehicles[0].driver_mut() {
+            ego.control = Some(actions[tick % cfg.replan_every]);
+        }
         sim.step();
         record(&sim, start, &mut tracks, &mut episode);
         let done = tick + 1;

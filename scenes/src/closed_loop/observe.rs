@@ -60,7 +60,7 @@ pub fn observe(start: &EpisodeStart, sim: &Simulation, tracks: &[Vec<TrackState>
             width: v.width,
             height: v.height,
             state: *state,
-            is_static: v.is_static,
+            is_static: v.is_static(),
             history: history.to_vec(),
             future: vec![],
         });

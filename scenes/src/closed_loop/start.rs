@@ -76,10 +76,10 @@ impl EpisodeStart {
     pub fn new(scene: Scene, sim: Simulation, route_command: Command) -> Result<EpisodeStart, ClosedLoopError> {
         scene.validate()?;
         match sim.vehicles.first() {
-            Some(v) if v.is_ego && v.walker.is_none() => {}
+            Some(v) if v.is_ego && v.drives() => {}
             _ => {
                 return Err(ClosedLoopError::Setup(
-                    "the simulation's first vehicle must be the ego (is_ego, not a walker)".into(),
+                    "the simulation's first vehicle must be the ego (is_ego, and driving: not a walker, a standing or a replayed road user)".into(),
                 ))
             }
         }

@@ -12,7 +12,7 @@ use super::start::EpisodeStart;
 use crate::generate::GenConfig;
 use crate::geometry::{dist, Path};
 use crate::scene::{AgentClass, Ego, Lane, LineType, Map, Scene, SCENE_DT};
-use crate::traffic::{Idm, RoutePath, Simulation, Vehicle};
+use crate::traffic::{Behaviour, Idm, RoutePath, Simulation, Vehicle};
 use tisa_core::kinematics::{rollout, Action, EgoState};
 use tisa_core::{Command, Trajectory, VehicleParams};
 
@@ -77,7 +77,7 @@ fn ego(routes: &[RoutePath], route: usize, x: f64, offset: f64, v: f64) -> Vehic
 
 /// A car (box centre at `x` along route `route`) at `v`.
 fn car(routes: &[RoutePath], id: u32, route: usize, x: f64, v: f64) -> Vehicle {
-    let mut c = Vehicle::on_route(
+    Vehicle::on_route(
         id,
         AgentClass::Vehicle,
         (4.5, 1.9, 1.5),
@@ -87,9 +87,7 @@ fn car(routes: &[RoutePath], id: u32, route: usize, x: f64, v: f64) -> Vehicle {
         0.0,
         v,
         Idm::default(),
-    );
-    c.lane_change = None;
-    c
+    )
 }
 
 /// A start on the two-lane road, the scene's route lane `route_lane`.
@@ -137,7 +135,7 @@ impl Planner for Steady {
 fn driving_into_a_parked_car_is_an_at_fault_collision_that_ends_the_episode() {
     let (map, routes) = two_lanes(false);
     let mut parked = car(&routes, 7, 0, 40.0, 0.0);
-    parked.is_static = true;
+    parked.behaviour = Behaviour::Stands;
     let vehicles = vec![ego(&routes, 0, 0.0, 0.0, 10.0), parked];
     let start = start_on(map, routes, vehicles, 1);
     let done = run(&start, &mut ConstantVelocityPlanner, &config(8.0, AgentMode::Reactive)).unwrap();

@@ -365,9 +365,11 @@ fn ego_vehicle(built: &BuiltMap, routes: &[RoutePath], spec_index: usize, rng: &
     ego.front = params.front_length;
     ego.rear = params.rear_length;
     ego.center_offset = (params.front_length - params.rear_length) / 2.0;
-    // The expert's style: how wide it passes obstacles.
-    ego.nudge_clearance = Some(rng.random_range(0.4..0.8));
-    ego.yields_to_pedestrians = true;
+    if let Some(driver) = ego.driver_mut() {
+        // The expert's style: how wide it passes obstacles.
+        driver.nudge_clearance = Some(rng.random_range(0.4..0.8));
+        driver.yields_to_pedestrians = true;
+    }
     (ego, s_t0)
 }
 
@@ -397,21 +399,22 @@ fn cut_in_vehicle(
     let gap0 = rng.random_range(6.0..16.0);
     let s = s_beside + ego.front + gap0 + dims.0 / 2.0;
     let mut idm = agent_idm(rng);
-    idm.speed_factor = ego.idm.speed_factor * rng.random_range(0.8..1.0);
+    idm.speed_factor = ego.idm().speed_factor * rng.random_range(0.8..1.0);
     idm.headway = rng.random_range(0.8..1.3);
     let v = ego.v * rng.random_range(1.0..1.2);
     let mut cutter = Vehicle::on_route(*next_id, AgentClass::Vehicle, dims, r, &routes[r], s, 0.0, v, idm);
     let from_step = rng.random_range(T0 - 10..T0 + 15);
-    cutter.forced_change = Some(ForcedChange {
+    let driver = cutter.driver_mut()?;
+    driver.forced_change = Some(ForcedChange {
         target: ego_route,
         from_step,
         until_step: from_step + 30,
         ahead_of: ego.id,
         safe_decel: rng.random_range(2.5..3.5),
     });
-    cutter.lateral_speed = rng.random_range(1.1..1.5);
-    cutter.nudge_clearance = Some(0.4);
-    cutter.yields_to_pedestrians = true;
+    driver.lateral_speed = rng.random_range(1.1..1.5);
+    driver.nudge_clearance = Some(0.4);
+    driver.yields_to_pedestrians = true;
     *next_id += 1;
     Some(cutter)
 }
@@ -497,11 +500,12 @@ fn braking_lead(routes: &[RoutePath], ego: &Vehicle, rng: &mut ChaCha8Rng, next_
     let mut idm = agent_idm(rng);
     idm.speed_factor = (ego.v / limit).clamp(0.3, 1.1) * rng.random_range(0.95..1.05);
     let mut lead = Vehicle::on_route(*next_id, AgentClass::Vehicle, dims, r, route, s, 0.0, ego.v, idm);
-    lead.brake = Some(BrakeScript {
+    let driver = lead.driver_mut()?;
+    driver.brake = Some(BrakeScript {
         from_step: rng.random_range(T0 - 10..=T0 + 10),
         decel: rng.random_range(3.0..7.0),
     });
-    lead.yields_to_pedestrians = true;
+    driver.yields_to_pedestrians = true;
     *next_id += 1;
     Some(lead)
 }
@@ -616,11 +620,13 @@ fn place_traffic(
                 };
                 if fits(vehicles, &rp.path, s, v, dims) {
                     let mut veh = Vehicle::on_route(*next_id, AgentClass::Vehicle, dims, k, rp, s, 0.0, v, idm);
-                    if !junction && !standing {
-                        veh.lane_change = Some(agent_lane_change(rng));
+                    if let Some(driver) = veh.driver_mut() {
+                        if !junction && !standing {
+                            driver.lane_change = Some(agent_lane_change(rng));
+                        }
+                        driver.nudge_clearance = Some(rng.random_range(0.3..0.7));
+                        driver.yields_to_pedestrians = true;
                     }
-                    veh.nudge_clearance = Some(rng.random_range(0.3..0.7));
-                    veh.yields_to_pedestrians = true;
                     vehicles.push(veh);
                     *next_id += 1;
                     break;
@@ -671,20 +677,14 @@ fn place_parked(
                     intruder = Some(*next_id);
                 }
                 let p = slot.compose(&Pose2::new(0.0, lateral, tilt));
-                let mut v = Vehicle::on_path(
+                vehicles.push(Vehicle::standing(
                     *next_id,
                     AgentClass::Vehicle,
                     dims,
                     path.clone(),
-                    &[1.0; 2],
-                    vec![],
                     s_c,
-                    0.0,
-                    Idm::default(),
-                );
-                v.pose = p;
-                v.is_static = true;
-                vehicles.push(v);
+                    p,
+                ));
                 *next_id += 1;
             }
             s += dims.0 + rng.random_range(1.0..8.0);
@@ -743,7 +743,9 @@ fn place_cyclists(
             let v = speed * rng.random_range(0.7..1.0);
             if fits(vehicles, &rp.path, s, v, dims) {
                 let mut c = Vehicle::on_route(*next_id, AgentClass::Cyclist, dims, k, &rp, s, offset, v, idm);
-                c.yields_to_pedestrians = true;
+                if let Some(driver) = c.driver_mut() {
+                    driver.yields_to_pedestrians = true;
+                }
                 vehicles.push(c);
                 *next_id += 1;
                 break;
@@ -935,15 +937,12 @@ fn record_run(mut sim: Simulation, steps: usize, keep_t: bool) -> Recording {
         let e = &sim.vehicles[0];
         rec.ego_controls.push((e.a, e.yaw_rate, e.s));
         if sim.steps >= WARMUP_STEPS {
-            if e.nudge.is_some() {
+            if let Some(driver) = e.driver().filter(|d| d.nudge.is_some()) {
                 let (_, lat) = e.path.project_window([e.pose.x, e.pose.y], e.s - 2.0, e.s + 2.0);
-                rec.nudged |= (lat - e.base_offset).abs() > 0.25;
+                rec.nudged |= (lat - driver.base_offset).abs() > 0.25;
             }
             rec.crossing_seen |= sim.vehicles.iter().any(|v| {
-                v.walker
-                    .as_ref()
-                    .is_some_and(|w| w.crossing.is_some() && w.on_road(v.s))
-                    && v.pose.distance(&e.pose) < 50.0
+                v.walker().is_some_and(|w| w.crossing.is_some() && w.on_road(v.s)) && v.pose.distance(&e.pose) < 50.0
             });
         }
     };
@@ -1212,7 +1211,9 @@ impl Cast {
                     (car.length, car.width, car.height),
                 ) {
                     self.reaction = Some((car.id, SceneTag::StoppedLead));
-                    self.vehicles[0].unseen = Some(unseen);
+                    if let Some(driver) = self.vehicles[0].driver_mut() {
+                        driver.unseen = Some(unseen);
+                    }
                     self.vehicles.push(car);
                 }
             }
@@ -1240,7 +1241,9 @@ impl Cast {
         // Seen too late after all (traffic before t moved the ego, or the expert could not
         // stop): the scene goes on without it.
         self.vehicles.retain(|v| v.id != id);
-        self.vehicles[0].unseen = None;
+        if let Some(driver) = self.vehicles[0].driver_mut() {
+            driver.unseen = None;
+        }
         self.reaction = None;
         record_run(self.simulation(self.vehicles.clone()), total, keep_t)
     }
@@ -1293,7 +1296,7 @@ fn scene_of(seed: u64, layout: Layout, cast: Cast, run: Recording) -> GeneratedR
             width: v.width,
             height: v.height,
             state: track[T0],
-            is_static: v.is_static,
+            is_static: v.is_static(),
             history: track[WARMUP_STEPS..T0].to_vec(),
             future: track[T0 + 1..].to_vec(),
         });

@@ -5,6 +5,7 @@
 use super::driver::{stop_accel, MAX_BRAKE};
 use super::perception::Neighbour;
 use super::simulation::Simulation;
+use super::vehicle::Driver;
 use crate::scene::SCENE_DT;
 use tisa_core::Pose2;
 
@@ -16,12 +17,13 @@ const MAX_YAW_RATE: f64 = 0.9;
 const MAX_YAW_ACCEL: f64 = 1.2;
 
 impl Simulation {
-    pub(super) fn accel(&self, i: usize, leader: Option<Neighbour>, crosswalk: Option<f64>) -> f64 {
+    /// Driver `i`'s acceleration behind `leader`, stopping before `crosswalk` if it must.
+    pub(super) fn accel(&self, i: usize, driver: &Driver, leader: Option<Neighbour>, crosswalk: Option<f64>) -> f64 {
         let me = &self.vehicles[i];
-        if let Some(b) = me.brake.filter(|b| self.steps >= b.from_step) {
+        if let Some(b) = driver.brake.filter(|b| self.steps >= b.from_step) {
             return if me.v > 0.0 { -b.decel } else { 0.0 };
         }
-        let p = me.idm;
+        let p = driver.idm;
         let v0 = me.desired_speed().max(0.0);
         let obstacles: Vec<(f64, f64)> = leader.map(|l| (l.gap, l.v)).into_iter().collect();
         let mut target = p.accel(me.v, v0, &obstacles).clamp(-MAX_BRAKE, p.max_accel);
@@ -39,13 +41,14 @@ impl Simulation {
         target.clamp(lo, me.a + JERK_UP * SCENE_DT)
     }
 
-    pub(super) fn yaw_rate(&self, i: usize) -> f64 {
+    /// Driver `i`'s yaw rate: pure pursuit of its path at the offset it is moving to.
+    pub(super) fn yaw_rate(&self, i: usize, driver: &Driver) -> f64 {
         let me = &self.vehicles[i];
         let look = (3.0 + 0.6 * me.v).clamp(4.0, 15.0);
         // The offset the lateral dynamics will have reached by the look-ahead point.
         let t_look = look / me.v.max(1.0);
-        let target_off = me.offset_target();
-        let mut off = me.offset + me.offset_rate * t_look;
+        let target_off = driver.offset_target();
+        let mut off = me.offset + driver.offset_rate * t_look;
         if (target_off - me.offset) * (target_off - off) < 0.0 {
             off = target_off;
         }
@@ -63,6 +66,7 @@ impl Simulation {
 mod tests {
     use super::*;
     use crate::world::traffic::test_car::car;
+    use crate::world::traffic::vehicle::Behaviour;
 
     #[test]
     fn follower_keeps_a_gap_behind_a_slow_leader() {
@@ -79,7 +83,7 @@ mod tests {
     #[test]
     fn stops_behind_a_standing_car() {
         let mut standing = car(1, 60.0, 0.0, 1.0);
-        standing.is_static = true;
+        standing.behaviour = Behaviour::Stands;
         let mut sim = Simulation::new(vec![standing, car(2, 0.0, 12.0, 1.0)]);
         for _ in 0..200 {
             sim.step();

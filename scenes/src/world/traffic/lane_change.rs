@@ -3,6 +3,7 @@
 
 use super::perception::Neighbour;
 use super::simulation::Simulation;
+use super::vehicle::Driver;
 use tisa_core::se2::wrap_angle;
 
 /// A lane change a vehicle decides on.
@@ -20,24 +21,27 @@ pub(super) struct RouteChange {
 const LANE_CHANGE_COOLDOWN: usize = 60;
 
 impl Simulation {
-    /// MOBIL: the change to make now, if any.
-    pub(super) fn lane_change(&self, i: usize, leader: Option<Neighbour>) -> Option<RouteChange> {
+    /// MOBIL: the change driver `i` makes now, if any.
+    pub(super) fn lane_change(&self, i: usize, driver: &Driver, leader: Option<Neighbour>) -> Option<RouteChange> {
         let me = &self.vehicles[i];
         let route = me.route?;
-        let forced = me
+        let forced = driver
             .forced_change
             .filter(|f| (f.from_step..=f.until_step).contains(&self.steps));
-        let lc = me.lane_change;
+        let lc = driver.lane_change;
         if lc.is_none() && forced.is_none() {
             return None;
         }
-        if me.v < 2.0 || me.nudge.is_some() || (me.offset - me.base_offset).abs() > 0.3 {
+        if me.v < 2.0 || driver.nudge.is_some() || (me.offset - driver.base_offset).abs() > 0.3 {
             return None;
         }
         if forced.is_none() && !(self.steps + me.id as usize).is_multiple_of(5) {
             return None;
         }
-        if me.last_change.is_some_and(|l| self.steps < l + LANE_CHANGE_COOLDOWN) {
+        if driver
+            .last_change
+            .is_some_and(|l| self.steps < l + LANE_CHANGE_COOLDOWN)
+        {
             return None;
         }
         let in_junction_soon = |spans: &[(f64, f64, u32)], s: f64| {
@@ -50,7 +54,7 @@ impl Simulation {
         }
         let v0 = me.desired_speed().max(0.0);
         let here = leader.map(|l| vec![(l.gap, l.v)]).unwrap_or_default();
-        let a_here = me.idm.accel(me.v, v0, &here);
+        let a_here = driver.idm.accel(me.v, v0, &here);
         // The lane ends ahead: the closer, the stronger the urge to leave it.
         let urge = self.routes.get(route).and_then(|r| r.lane_end).map_or(0.0, |end| {
             let d = end - me.s;
@@ -83,7 +87,7 @@ impl Simulation {
                 }
             }
             let there = ahead.map(|a| vec![(a.gap, a.v)]).unwrap_or_default();
-            let a_there = me.idm.accel(me.v, v0, &there);
+            let a_there = driver.idm.accel(me.v, v0, &there);
             // Not into a gap it would have to brake hard in itself.
             let own_safe = forced.map_or(lc.map_or(2.0, |l| l.safe_decel), |fc| fc.safe_decel);
             if a_there < -own_safe {
@@ -97,15 +101,15 @@ impl Simulation {
                 if b.gap < min_gap {
                     continue;
                 }
-                let fv0 = if f.drives() { f.desired_speed() } else { f.v };
-                let f_new = f.idm.accel(f.v, fv0, &[(b.gap, me.v)]);
+                let (f_idm, fv0) = (f.idm(), f.desired_speed());
+                let f_new = f_idm.accel(f.v, fv0, &[(b.gap, me.v)]);
                 let safe = forced.map_or(lc.map_or(2.0, |l| l.safe_decel), |fc| fc.safe_decel);
                 if f_new < -safe {
                     continue;
                 }
                 let f_old = match self.leader_of(b.index) {
-                    Some(l) => f.idm.accel(f.v, fv0, &[(l.gap, l.v)]),
-                    None => f.idm.accel(f.v, fv0, &[]),
+                    Some(l) => f_idm.accel(f.v, fv0, &[(l.gap, l.v)]),
+                    None => f_idm.accel(f.v, fv0, &[]),
                 };
                 follower_loss = f_old - f_new;
                 follower_id = Some(f.id);
@@ -188,7 +192,7 @@ mod tests {
             12.0,
             Idm::default(),
         );
-        fast.lane_change = Some(LaneChange::default());
+        fast.driver_mut().expect("a car drives").lane_change = Some(LaneChange::default());
         let mut sim = Simulation::with_world(vec![slow, fast], routes, vec![vec![1], vec![0]], vec![], vec![]);
         let mut max_lat_acc: f64 = 0.0;
         for _ in 0..200 {
@@ -240,7 +244,7 @@ mod tests {
                 ..Idm::default()
             },
         );
-        cutter.forced_change = Some(ForcedChange {
+        cutter.driver_mut().expect("a car drives").forced_change = Some(ForcedChange {
             target: 0,
             from_step: 5,
             until_step: 80,

@@ -33,4 +33,4 @@ mod vehicle;
 pub use driver::{stop_accel, Idm, LaneChange};
 pub use scripts::{BrakeScript, ForcedChange, Unseen};
 pub use simulation::{Event, Simulation};
-pub use vehicle::{Nudge, RoutePath, Vehicle, Walker};
+pub use vehicle::{Behaviour, Driver, Nudge, Replay, RoutePath, Vehicle, Walker};

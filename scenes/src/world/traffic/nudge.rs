@@ -3,7 +3,7 @@
 //! that lane stays free.
 
 use super::simulation::Simulation;
-use super::vehicle::{Nudge, Vehicle};
+use super::vehicle::{Driver, Nudge, Vehicle};
 use crate::geometry::{box_corners, dist, point_in_polygon, quads_overlap};
 use crate::scene::AgentClass;
 use tisa_core::Pose2;
@@ -23,26 +23,26 @@ pub(super) enum NudgeChange {
 const MAX_ENCROACH: f64 = 1.3;
 
 impl Simulation {
-    /// The nudge `i` should be making now, and the obstacles it could pass but not yet
+    /// The nudge driver `i` should be making now, and the obstacles it could pass but not yet
     /// (traffic beside), which it waits further back from.
-    pub(super) fn plan_nudge(&self, i: usize) -> (NudgeChange, Vec<usize>) {
+    pub(super) fn plan_nudge(&self, i: usize, driver: &Driver) -> (NudgeChange, Vec<usize>) {
         let me = &self.vehicles[i];
-        let Some(clearance) = me.nudge_clearance else {
+        let Some(clearance) = driver.nudge_clearance else {
             return (NudgeChange::Keep, vec![]);
         };
         // End a nudge once every obstacle in it is behind.
         let mut ending = false;
-        if let Some(n) = &me.nudge {
+        if let Some(n) = &driver.nudge {
             let passed = n.ids.iter().all(|&j| {
                 let p = Self::project_other(&me.path, me.s, &self.vehicles[j], 30.0);
                 p.s + p.half_along + 1.0 < me.s - me.rear
             });
             ending = passed;
-        } else if (me.offset - me.base_offset).abs() > 0.5 {
+        } else if (me.offset - driver.base_offset).abs() > 0.5 {
             return (NudgeChange::Keep, vec![]); // in the middle of a lane change
         }
-        let found = self.obstacles_in_the_way(i, clearance);
-        if let Some(n) = &me.nudge {
+        let found = self.obstacles_in_the_way(i, driver.base_offset, clearance);
+        if let Some(n) = &driver.nudge {
             if found.is_empty() || found.iter().all(|f| n.ids.contains(&f.index)) {
                 let change = if ending { NudgeChange::End } else { NudgeChange::Keep };
                 return (change, vec![]);
@@ -59,7 +59,7 @@ impl Simulation {
             .iter()
             .map(|f| f.offset)
             .fold(0.0, |a: f64, b| if b.abs() > a.abs() { b } else { a });
-        if let Some(n) = &me.nudge {
+        if let Some(n) = &driver.nudge {
             if n.target.signum() == side && n.target.abs() > req.abs() {
                 req = n.target;
             }
@@ -69,7 +69,7 @@ impl Simulation {
         if req.abs() > in_lane + MAX_ENCROACH {
             return (NudgeChange::Keep, vec![]);
         }
-        let lat = me.base_offset + req;
+        let lat = driver.base_offset + req;
         if !self.footprint_stays_drivable(me, &found, lat) {
             return (NudgeChange::Keep, vec![]);
         }
@@ -78,13 +78,13 @@ impl Simulation {
                 NextLane::Free => {}
                 NextLane::TooLong => return (NudgeChange::Keep, vec![]),
                 NextLane::Taken => {
-                    let waiting = ids.iter().copied().filter(|&k| self.vehicles[k].is_static).collect();
+                    let waiting = ids.iter().copied().filter(|&k| self.vehicles[k].is_static()).collect();
                     return (NudgeChange::Keep, waiting);
                 }
             }
         }
         let mut all = ids;
-        if let Some(n) = &me.nudge {
+        if let Some(n) = &driver.nudge {
             for id in &n.ids {
                 if !all.contains(id) {
                     all.push(*id);
@@ -94,9 +94,9 @@ impl Simulation {
         (NudgeChange::Set(Nudge { target: req, ids: all }), vec![])
     }
 
-    /// The standing obstacles and slow cyclists ahead that intrude into `i`'s lane, each with
-    /// the lateral offset that passes it with `clearance`.
-    fn obstacles_in_the_way(&self, i: usize, clearance: f64) -> Vec<InTheWay> {
+    /// The standing obstacles and slow cyclists ahead that intrude into `i`'s lane (centred at
+    /// `base_offset`), each with the lateral offset that passes it with `clearance`.
+    fn obstacles_in_the_way(&self, i: usize, base_offset: f64, clearance: f64) -> Vec<InTheWay> {
         let me = &self.vehicles[i];
         let hw = 0.5 * me.width;
         let v0 = me.desired_speed();
@@ -107,7 +107,7 @@ impl Simulation {
                 continue;
             }
             let slow_cyclist = o.class == AgentClass::Cyclist && o.v < 0.7 * v0 && me.class != AgentClass::Cyclist;
-            let standing = o.is_static;
+            let standing = o.is_static();
             if !standing && !slow_cyclist {
                 continue;
             }
@@ -119,7 +119,7 @@ impl Simulation {
             if on.s - on.half_along < me.s - me.rear || on.s - me.s > look || (slow_cyclist && on.heading.abs() > 0.5) {
                 continue;
             }
-            let lat_rel = on.lateral - me.base_offset;
+            let lat_rel = on.lateral - base_offset;
             if lat_rel.abs() > hw + on.half_across + 0.2 {
                 continue; // not in the way
             }
@@ -178,7 +178,7 @@ impl Simulation {
                 .compose(&Pose2::new(me.center_offset, lat, 0.0));
             let mine = box_corners(&p, me.length + 2.0, me.width + 0.8);
             for (k, o) in self.vehicles.iter().enumerate() {
-                if k == i || found.iter().any(|f| f.index == k) || o.is_static {
+                if k == i || found.iter().any(|f| f.index == k) || o.is_static() {
                     continue;
                 }
                 let c = o.center();
@@ -224,16 +224,17 @@ enum NextLane {
 mod tests {
     use super::*;
     use crate::world::traffic::test_car::car;
+    use crate::world::traffic::vehicle::Behaviour;
 
     #[test]
     fn nudges_past_an_intruding_parked_car_when_the_next_lane_is_free() {
         // Lane 0 along y = 0 (3.5 m wide); drivable y ∈ [−4.5, 5.25] (parking strip on the right).
         let mut parked = car(1, 50.0, 0.0, 1.0);
-        parked.is_static = true;
+        parked.behaviour = Behaviour::Stands;
         parked.pose = Pose2::new(50.0, -2.0, 0.0); // its left side 1.05 m into the lane
         let mut me = car(2, 0.0, 10.0, 1.0);
         me.width = 2.3;
-        me.nudge_clearance = Some(0.5);
+        me.driver_mut().expect("a car drives").nudge_clearance = Some(0.5);
         let mut sim = Simulation::new(vec![parked, me]);
         sim.drivable = vec![vec![[-100.0, -4.5], [1000.0, -4.5], [1000.0, 5.25], [-100.0, 5.25]]];
         let mut max_y: f64 = 0.0;

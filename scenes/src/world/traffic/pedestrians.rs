@@ -3,6 +3,7 @@
 //! at the kerb for a vehicle that cannot.
 
 use super::simulation::Simulation;
+use super::vehicle::{Behaviour, Driver};
 use crate::geometry::{box_corners, quads_overlap};
 use crate::scene::SCENE_DT;
 use tisa_core::se2::wrap_angle;
@@ -15,10 +16,10 @@ const PED_WAIT_DECEL: f64 = 2.5;
 
 impl Simulation {
     /// Distance to a stop before a zebra crossing where a pedestrian is on it, or about to
-    /// step onto it, and still has to pass `i`'s corridor.
-    pub(super) fn crosswalk_gap(&self, i: usize) -> Option<f64> {
+    /// step onto it, and still has to pass driver `i`'s corridor.
+    pub(super) fn crosswalk_gap(&self, i: usize, driver: &Driver) -> Option<f64> {
         let me = &self.vehicles[i];
-        if !me.yields_to_pedestrians || me.crosswalks.is_empty() {
+        if !driver.yields_to_pedestrians || me.crosswalks.is_empty() {
             return None;
         }
         let mut best: Option<f64> = None;
@@ -32,7 +33,7 @@ impl Simulation {
             let too_late = me.v > 1.0 && d - 1.0 < me.v * me.v / (2.0 * PED_YIELD_DECEL);
             let corridor = 0.5 * me.width + 1.0;
             for (j, o) in self.vehicles.iter().enumerate() {
-                let Some(w) = &o.walker else { continue };
+                let Some(w) = o.walker() else { continue };
                 if (too_late && w.heeds_vehicles) || !self.perceives(i, j) {
                     continue;
                 }
@@ -72,11 +73,11 @@ impl Simulation {
     /// crossing, or coming and unable to stop comfortably before it.
     fn walker_waits(&self, i: usize) -> bool {
         let me = &self.vehicles[i];
-        let Some(w) = &me.walker else { return false };
+        let Some(w) = me.walker() else { return false };
         let Some(crossing) = w.crossing else { return false };
         self.vehicles.iter().any(|o| {
             o.crosswalks.iter().any(|&(s0, s1, c)| {
-                if c != crossing || (!o.drives() && o.replay.is_empty()) {
+                if c != crossing || !matches!(o.behaviour, Behaviour::Drives(_) | Behaviour::Replays(_)) {
                     return false;
                 }
                 let d = s0 - o.s - o.front;
@@ -94,7 +95,7 @@ impl Simulation {
     /// A pedestrian's speed for the next step.
     pub(super) fn walker_speed(&self, i: usize) -> (f64, bool) {
         let me = &self.vehicles[i];
-        let Some(w) = &me.walker else { return (0.0, false) };
+        let Some(w) = me.walker() else { return (0.0, false) };
         if self.steps < w.start_step {
             return (0.0, false);
         }
@@ -156,7 +157,7 @@ mod tests {
     #[test]
     fn a_vehicle_stops_for_a_pedestrian_on_the_crossing_and_then_goes() {
         let mut c = car(1, 0.0, 10.0, 1.0);
-        c.yields_to_pedestrians = true;
+        c.driver_mut().expect("a car drives").yields_to_pedestrians = true;
         c.crosswalks = vec![(38.0, 42.0, 0)];
         let mut sim = Simulation::new(vec![c, crossing_walker(0.5)]);
         let mut slowest = f64::INFINITY;
@@ -184,7 +185,7 @@ mod tests {
     #[test]
     fn a_pedestrian_waits_for_a_vehicle_that_cannot_stop() {
         let mut c = car(1, 20.0, 14.0, 1.0);
-        c.yields_to_pedestrians = true;
+        c.driver_mut().expect("a car drives").yields_to_pedestrians = true;
         c.crosswalks = vec![(38.0, 42.0, 0)];
         // At the kerb as the car is 14 m away at 14 m/s.
         let mut sim = Simulation::new(vec![c, crossing_walker(2.3)]);
@@ -193,7 +194,7 @@ mod tests {
             sim.step();
             let (v, p) = (&sim.vehicles[0], &sim.vehicles[1]);
             assert!(!quads_overlap(&v.corners(), &p.corners()), "collision");
-            waited |= p.walker.as_ref().is_some_and(|w| w.waiting);
+            waited |= p.walker().is_some_and(|w| w.waiting);
         }
         assert!(waited, "the pedestrian never waited");
         assert!(
@@ -201,7 +202,7 @@ mod tests {
             "the car braked hard anyway"
         );
         assert!(
-            sim.vehicles[1].walker.as_ref().unwrap().on_road(sim.vehicles[1].s),
+            sim.vehicles[1].walker().expect("walks").on_road(sim.vehicles[1].s),
             "never crossed"
         );
     }

@@ -3,7 +3,7 @@
 //! nearest vehicles ahead and behind on a lane beside.
 
 use super::simulation::Simulation;
-use super::vehicle::Vehicle;
+use super::vehicle::{Driver, Vehicle};
 use crate::geometry::{dist, Path};
 use crate::scene::AgentClass;
 use tisa_core::se2::wrap_angle;
@@ -36,7 +36,8 @@ impl Simulation {
     pub(super) fn perceives(&self, i: usize, j: usize) -> bool {
         let id = self.vehicles[j].id;
         self.vehicles[i]
-            .unseen
+            .driver()
+            .and_then(|d| d.unseen)
             .is_none_or(|u| u.id != id || self.steps >= u.until_step)
     }
 
@@ -56,12 +57,12 @@ impl Simulation {
         }
     }
 
-    /// Whether nudge obstacle `j` will be clear of `me` when it gets there.
-    fn passes_clear(me: &Vehicle, gap: f64, lat: f64, half_across: f64) -> bool {
-        if me.nudge.is_none() {
+    /// Whether an obstacle of `driver`'s nudge will be clear of `me` when it gets there.
+    fn passes_clear(me: &Vehicle, driver: &Driver, gap: f64, lat: f64, half_across: f64) -> bool {
+        if driver.nudge.is_none() {
             return false;
         }
-        let target = me.offset_target();
+        let target = driver.offset_target();
         let t_reach = gap.max(0.0) / me.v.max(0.3);
         let t_done = (target - me.offset).abs() / 0.6 + 1.0;
         let lat_then = if t_reach >= t_done {
@@ -77,6 +78,7 @@ impl Simulation {
     /// into its lane, drifting into it, or (pedestrians, cyclists) crossing it.
     pub(super) fn leader_of(&self, i: usize) -> Option<Neighbour> {
         let me = &self.vehicles[i];
+        let driver = me.driver();
         let my_lat = me.offset;
         let mut best: Option<Neighbour> = None;
         for (j, o) in self.vehicles.iter().enumerate() {
@@ -97,8 +99,8 @@ impl Simulation {
             let lat_rel = lat - my_lat;
             let reach = 0.5 * me.width + half_across + 0.3;
             let mut in_lane = lat_rel.abs() <= reach;
-            if in_lane && me.nudge.as_ref().is_some_and(|n| n.ids.contains(&j)) {
-                in_lane = !Self::passes_clear(me, gap, lat, half_across);
+            if let Some(d) = driver.filter(|d| in_lane && d.nudge.as_ref().is_some_and(|n| n.ids.contains(&j))) {
+                in_lane = !Self::passes_clear(me, d, gap, lat, half_across);
             }
             if !in_lane && o.route.is_some() && o.route == me.route && !o.is_walker() && lat_rel.abs() < 5.5 {
                 in_lane = true; // changing into my lane: as good as a turn signal
@@ -123,7 +125,7 @@ impl Simulation {
             if !in_lane {
                 continue;
             }
-            if me.wait_back.contains(&j) {
+            if driver.is_some_and(|d| d.wait_back.contains(&j)) {
                 gap -= 6.0;
             }
             let v_along = o.v * dh.cos();

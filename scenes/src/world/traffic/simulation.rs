@@ -5,7 +5,7 @@
 use super::conflicts::{conflict_pair, conflicts_of, Conflict};
 use super::lane_change::RouteChange;
 use super::nudge::NudgeChange;
-use super::vehicle::{RoutePath, Vehicle};
+use super::vehicle::{Behaviour, Replay, RoutePath, Vehicle};
 use crate::geometry::P2;
 use crate::scene::SCENE_DT;
 use tisa_core::kinematics::{step, Action, EgoState};
@@ -124,29 +124,30 @@ impl Simulation {
             yielding: false,
             walker_waiting: false,
         };
-        if me.is_walker() {
-            let (v, waiting) = self.walker_speed(i);
-            d.accel = v;
-            d.walker_waiting = waiting;
-            return d;
-        }
-        if !me.drives() {
-            return d;
-        }
-        if let Some(c) = me.control {
+        let driver = match &me.behaviour {
+            Behaviour::Drives(driver) => driver,
+            Behaviour::Walks(_) => {
+                let (v, waiting) = self.walker_speed(i);
+                d.accel = v;
+                d.walker_waiting = waiting;
+                return d;
+            }
+            Behaviour::Stands | Behaviour::Replays(_) => return d,
+        };
+        if let Some(c) = driver.control {
             d.accel = c.accel;
             d.yaw_rate = c.yaw_rate;
             return d;
         }
         let leader = self.leader_of(i);
-        let crosswalk = self.crosswalk_gap(i);
+        let crosswalk = self.crosswalk_gap(i, driver);
         d.yielding = crosswalk.is_some_and(|g| g < 40.0);
-        d.accel = self.accel(i, leader, crosswalk);
-        d.yaw_rate = self.yaw_rate(i);
+        d.accel = self.accel(i, driver, leader, crosswalk);
+        d.yaw_rate = self.yaw_rate(i, driver);
         if !self.routes.is_empty() {
-            d.change = self.lane_change(i, leader);
+            d.change = self.lane_change(i, driver, leader);
         }
-        let (nudge, wait) = self.plan_nudge(i);
+        let (nudge, wait) = self.plan_nudge(i, driver);
         d.nudge = nudge;
         d.wait_back = wait;
         d
@@ -160,22 +161,25 @@ impl Simulation {
         let mut changed = vec![];
         for (i, d) in decisions.into_iter().enumerate() {
             let v = &mut self.vehicles[i];
-            if let Some(s) = v.replay.get(step_no.min(v.replay.len().saturating_sub(1))) {
-                v.pose = s.pose;
-                v.v = s.speed();
-                continue;
-            }
-            if v.is_static {
-                continue;
-            }
-            if let Some(w) = &mut v.walker {
-                w.waiting = d.walker_waiting;
-                v.v = d.accel;
-                v.s += v.v * SCENE_DT;
-                let p = w.path.pose_at(v.s);
-                v.pose = Pose2::new(p.x, p.y, p.heading);
-                continue;
-            }
+            let driver = match &mut v.behaviour {
+                Behaviour::Drives(driver) => driver,
+                Behaviour::Replays(Replay { track, .. }) => {
+                    if let Some(s) = track.get(step_no.min(track.len().saturating_sub(1))) {
+                        v.pose = s.pose;
+                        v.v = s.speed();
+                    }
+                    continue;
+                }
+                Behaviour::Stands => continue,
+                Behaviour::Walks(w) => {
+                    w.waiting = d.walker_waiting;
+                    v.v = d.accel;
+                    v.s += v.v * SCENE_DT;
+                    let p = w.path.pose_at(v.s);
+                    v.pose = Pose2::new(p.x, p.y, p.heading);
+                    continue;
+                }
+            };
             if d.yielding {
                 self.events.push(Event::YieldPedestrian {
                     step: step_no,
@@ -184,10 +188,10 @@ impl Simulation {
             }
             match d.nudge {
                 NudgeChange::Keep => {}
-                NudgeChange::Set(n) => v.nudge = Some(n),
-                NudgeChange::End => v.nudge = None,
+                NudgeChange::Set(n) => driver.nudge = Some(n),
+                NudgeChange::End => driver.nudge = None,
             }
-            v.wait_back = d.wait_back;
+            driver.wait_back = d.wait_back;
             let state = EgoState {
                 x: v.pose.x,
                 y: v.pose.y,
@@ -206,13 +210,13 @@ impl Simulation {
                 .project_window([next.x, next.y], v.s - 1.0, v.s + v.v * SCENE_DT + 3.0);
             v.s = s.max(v.s);
             // The lateral offset: critically damped towards its target, rate-limited.
-            let target = v.offset_target();
-            let acc = (LAT_OMEGA * LAT_OMEGA * (target - v.offset) - 2.0 * LAT_OMEGA * v.offset_rate)
+            let target = driver.offset_target();
+            let acc = (LAT_OMEGA * LAT_OMEGA * (target - v.offset) - 2.0 * LAT_OMEGA * driver.offset_rate)
                 .clamp(-LAT_ACCEL, LAT_ACCEL);
             // Slower sideways at low speed: the heading of the move stays that of a lane change.
-            let lat_max = v.lateral_speed.min(0.4 + 0.1 * v.v);
-            v.offset_rate = (v.offset_rate + acc * SCENE_DT).clamp(-lat_max, lat_max);
-            v.offset += v.offset_rate * SCENE_DT;
+            let lat_max = driver.lateral_speed.min(0.4 + 0.1 * v.v);
+            driver.offset_rate = (driver.offset_rate + acc * SCENE_DT).clamp(-lat_max, lat_max);
+            v.offset += driver.offset_rate * SCENE_DT;
             if let Some(change) = d.change {
                 changed.push((i, change));
             }
@@ -223,8 +227,8 @@ impl Simulation {
             };
             let from = self.vehicles[i].route.unwrap_or(to);
             self.vehicles[i].switch_route(to, &route, step_no);
-            if forced {
-                self.vehicles[i].forced_change = None;
+            if let Some(driver) = self.vehicles[i].driver_mut().filter(|_| forced) {
+                driver.forced_change = None;
             }
             self.refresh_conflicts(i);
             self.events.push(Event::LaneChange {

@@ -1,5 +1,6 @@
-//! A road user of the simulation (driving, walking, standing or replaying a track), its
-//! construction and kinematic state, and the route and walk paths it follows.
+//! A road user of the simulation: what every one has (its box, its place on a path, its
+//! kinematic state), what it does (drives, walks, stands or replays a track: [`Behaviour`]),
+//! and the route and walk paths it follows.
 
 use super::driver::{speed_caps, Idm, LaneChange};
 use super::scripts::{BrakeScript, ForcedChange, Unseen};
@@ -63,6 +64,8 @@ pub struct Nudge {
 /// Deceleration used to plan ahead for slower stretches (m/s²).
 const PLAN_DECEL: f64 = 1.2;
 
+/// A road user: its box, where it is on its path and how it moves, and what it does each step
+/// (its [`Behaviour`]).
 #[derive(Debug, Clone)]
 pub struct Vehicle {
     pub id: u32,
@@ -78,28 +81,59 @@ pub struct Vehicle {
     pub path: Path,
     /// (s_start, s_end) of the path's junction (and lane-drop) lanes, and their lane ids.
     pub junction_spans: Vec<(f64, f64, u32)>,
-    /// Speed cap at each path point (speed limit × factor, curves).
-    pub speed_cap: Vec<f64>,
+    /// (s_start, s_end, crossing) of zebra crossings on the path.
+    pub crosswalks: Vec<(f64, f64, usize)>,
+    /// Index of the simulation's route this road user is on (lane changes need one).
+    pub route: Option<usize>,
+    pub lane_width: f64,
     pub s: f64,
+    /// Lateral offset from the path (m, left positive); a driver's steering follows it.
+    pub offset: f64,
     pub pose: Pose2,
     pub v: f64,
     pub a: f64,
     pub yaw_rate: f64,
+    pub behaviour: Behaviour,
+}
+
+/// What a road user does each step.
+#[derive(Debug, Clone)]
+pub enum Behaviour {
+    /// Drives along its path: car-following, steering, lane changes, nudges and yielding, or
+    /// the actions given from outside (`Driver::control`).
+    Drives(Box<Driver>),
+    /// Walks its own path (a pedestrian).
+    Walks(Walker),
+    /// Stands where it is for the whole scene (a parked car).
+    Stands,
+    /// Is not simulated but replays a track.
+    Replays(Replay),
+}
+
+/// A track a road user replays instead of being simulated.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Replay {
+    /// Box-centre states, one per step (the first is the initial state); the last is held
+    /// after the end.
+    pub track: Vec<TrackState>,
+    /// The road user replayed stands (a parked car stays one in what the simulation reports).
+    pub stands: bool,
+}
+
+/// What only a driving vehicle has: its driving style, the manoeuvres under way and the
+/// generator's scripts.
+#[derive(Debug, Clone)]
+pub struct Driver {
     pub idm: Idm,
-    pub is_static: bool,
-    /// When not empty, the vehicle is not simulated but replays these box-centre states, one
-    /// per step (the first is the initial state); the last is held after the end.
-    pub replay: Vec<TrackState>,
-    /// Index of the simulation's route this vehicle is on (lane changes need one).
-    pub route: Option<usize>,
+    /// Speed cap at each path point (speed limit × factor, curves).
+    pub speed_cap: Vec<f64>,
     /// MOBIL lane changes; `None`: keeps its lane.
     pub lane_change: Option<LaneChange>,
     pub forced_change: Option<ForcedChange>,
     /// Step of the last lane change.
     pub last_change: Option<usize>,
-    /// Lateral offset from the path (m, left positive) that steering follows, its rate, the
-    /// resting offset (cyclists keep to the kerb) and the rate limit.
-    pub offset: f64,
+    /// The rate of the lateral offset, the resting offset (cyclists keep to the kerb) and the
+    /// rate limit.
     pub offset_rate: f64,
     pub base_offset: f64,
     pub lateral_speed: f64,
@@ -108,22 +142,45 @@ pub struct Vehicle {
     pub nudge: Option<Nudge>,
     /// Obstacles it could nudge past but not now (it waits further back).
     pub wait_back: Vec<usize>,
-    /// (s_start, s_end, crossing) of zebra crossings on the path.
-    pub crosswalks: Vec<(f64, f64, usize)>,
     pub yields_to_pedestrians: bool,
-    pub lane_width: f64,
-    /// A pedestrian: walks its own path instead of driving.
-    pub walker: Option<Walker>,
     /// A road user it ignores until a step.
     pub unseen: Option<Unseen>,
     pub brake: Option<BrakeScript>,
     /// Driven from outside the simulation (the closed-loop ego): the next step applies this
-    /// action instead of one the vehicle decides. The others see it as any vehicle on its path.
+    /// action instead of one the driver decides. The others see it as any vehicle on its path.
     pub control: Option<Action>,
 }
 
+impl Driver {
+    /// A driver of `idm` on a path with speed caps `speed_cap`, keeping its lane, no scripts.
+    fn new(idm: Idm, speed_cap: Vec<f64>) -> Driver {
+        Driver {
+            idm,
+            speed_cap,
+            lane_change: None,
+            forced_change: None,
+            last_change: None,
+            offset_rate: 0.0,
+            base_offset: 0.0,
+            lateral_speed: 1.0,
+            nudge_clearance: None,
+            nudge: None,
+            wait_back: vec![],
+            yields_to_pedestrians: false,
+            unseen: None,
+            brake: None,
+            control: None,
+        }
+    }
+
+    /// The lateral offset the lateral dynamics head for.
+    pub(super) fn offset_target(&self) -> f64 {
+        self.base_offset + self.nudge.as_ref().map_or(0.0, |n| n.target)
+    }
+}
+
 impl Vehicle {
-    /// Places a vehicle on `path` at arc length `s`, heading along it.
+    /// Places a driving vehicle on `path` at arc length `s`, heading along it.
     #[allow(clippy::too_many_arguments)]
     pub fn on_path(
         id: u32,
@@ -136,8 +193,24 @@ impl Vehicle {
         v: f64,
         idm: Idm,
     ) -> Vehicle {
-        let (length, width, height) = dims;
         let speed_cap = speed_caps(&path, limits, &idm);
+        let behaviour = Behaviour::Drives(Box::new(Driver::new(idm, speed_cap)));
+        Vehicle::placed(id, class, dims, path, junction_spans, s, v, behaviour)
+    }
+
+    /// A road user of `behaviour` on `path` at arc length `s`, heading along it.
+    #[allow(clippy::too_many_arguments)]
+    fn placed(
+        id: u32,
+        class: AgentClass,
+        dims: (f64, f64, f64),
+        path: Path,
+        junction_spans: Vec<(f64, f64, u32)>,
+        s: f64,
+        v: f64,
+        behaviour: Behaviour,
+    ) -> Vehicle {
+        let (length, width, height) = dims;
         let pose = path.pose_at(s);
         Vehicle {
             id,
@@ -151,37 +224,21 @@ impl Vehicle {
             center_offset: 0.0,
             path,
             junction_spans,
-            speed_cap,
+            crosswalks: vec![],
+            route: None,
+            lane_width: 3.5,
             s,
+            offset: 0.0,
             pose,
             v,
             a: 0.0,
             yaw_rate: 0.0,
-            idm,
-            is_static: false,
-            replay: vec![],
-            route: None,
-            lane_change: None,
-            forced_change: None,
-            last_change: None,
-            offset: 0.0,
-            offset_rate: 0.0,
-            base_offset: 0.0,
-            lateral_speed: 1.0,
-            nudge_clearance: None,
-            nudge: None,
-            wait_back: vec![],
-            crosswalks: vec![],
-            yields_to_pedestrians: false,
-            lane_width: 3.5,
-            walker: None,
-            unseen: None,
-            brake: None,
-            control: None,
+            behaviour,
         }
     }
 
-    /// A vehicle on route `index` of `route`, at arc length `s` and lateral offset `offset`.
+    /// A driving vehicle on route `index` of `route`, at arc length `s` and lateral offset
+    /// `offset`.
     #[allow(clippy::too_many_arguments)]
     pub fn on_route(
         id: u32,
@@ -209,45 +266,96 @@ impl Vehicle {
         me.crosswalks = route.crosswalks.clone();
         me.lane_width = route.lane_width;
         me.offset = offset;
-        me.base_offset = offset;
+        if let Behaviour::Drives(d) = &mut me.behaviour {
+            d.base_offset = offset;
+        }
         me.pose = me.pose.compose(&Pose2::new(0.0, offset, 0.0));
         me
     }
 
     /// A pedestrian at arc length `s` of its walk.
     pub fn walking(id: u32, dims: (f64, f64, f64), walker: Walker, s: f64) -> Vehicle {
-        let mut me = Vehicle::on_path(
+        let path = walker.path.clone();
+        Vehicle::placed(
             id,
             AgentClass::Pedestrian,
             dims,
-            walker.path.clone(),
-            &[walker.speed; 2],
+            path,
             vec![],
             s,
             0.0,
-            Idm::default(),
-        );
-        me.walker = Some(walker);
+            Behaviour::Walks(walker),
+        )
+    }
+
+    /// A parked car (or other standing road user) at `pose`, on `path` at arc length `s`.
+    pub fn standing(id: u32, class: AgentClass, dims: (f64, f64, f64), path: Path, s: f64, pose: Pose2) -> Vehicle {
+        let mut me = Vehicle::placed(id, class, dims, path, vec![], s, 0.0, Behaviour::Stands);
+        me.pose = pose;
         me
     }
 
-    /// A vehicle that replays a recorded track (box-centre states at 0.1 s).
+    /// A road user that replays a recorded track (box-centre states at 0.1 s).
     pub fn replaying(id: u32, class: AgentClass, dims: (f64, f64, f64), track: Vec<TrackState>) -> Vehicle {
         let first = track.first().copied().unwrap_or_default();
-        let mut v = Vehicle::on_path(
-            id,
-            class,
-            dims,
-            Path::new(&[]),
-            &[],
-            vec![],
-            0.0,
-            first.speed(),
-            Idm::default(),
-        );
-        v.pose = first.pose;
-        v.replay = track;
-        v
+        let replay = Behaviour::Replays(Replay { track, stands: false });
+        let mut me = Vehicle::placed(id, class, dims, Path::new(&[]), vec![], 0.0, first.speed(), replay);
+        me.pose = first.pose;
+        me
+    }
+
+    /// From now on replays `track` (box-centre states, one per step counted from the
+    /// simulation's start) instead of being simulated; a standing road user stays one.
+    pub fn replay(&mut self, track: Vec<TrackState>) {
+        let stands = self.is_static();
+        self.behaviour = Behaviour::Replays(Replay { track, stands });
+    }
+
+    /// The driving state, if this road user drives.
+    pub fn driver(&self) -> Option<&Driver> {
+        match &self.behaviour {
+            Behaviour::Drives(d) => Some(d),
+            _ => None,
+        }
+    }
+
+    pub fn driver_mut(&mut self) -> Option<&mut Driver> {
+        match &mut self.behaviour {
+            Behaviour::Drives(d) => Some(d),
+            _ => None,
+        }
+    }
+
+    /// The walk, if this road user walks.
+    pub fn walker(&self) -> Option<&Walker> {
+        match &self.behaviour {
+            Behaviour::Walks(w) => Some(w),
+            _ => None,
+        }
+    }
+
+    /// Stands for the whole scene (what the simulation reports as `is_static`), or replays a
+    /// road user that did.
+    pub fn is_static(&self) -> bool {
+        matches!(
+            self.behaviour,
+            Behaviour::Stands | Behaviour::Replays(Replay { stands: true, .. })
+        )
+    }
+
+    pub(super) fn is_walker(&self) -> bool {
+        matches!(self.behaviour, Behaviour::Walks(_))
+    }
+
+    /// Drives (rather than walks, stands or replays).
+    pub fn drives(&self) -> bool {
+        matches!(self.behaviour, Behaviour::Drives(_))
+    }
+
+    /// The car-following model: a driver's own, and the default one for a road user that
+    /// does not drive (MOBIL asks how any follower would brake for a vehicle changing in).
+    pub fn idm(&self) -> Idm {
+        self.driver().map_or_else(Idm::default, |d| d.idm)
     }
 
     pub fn center(&self) -> Pose2 {
@@ -271,12 +379,16 @@ impl Vehicle {
         t
     }
 
-    /// The speed this vehicle wants now, looking ahead for slower stretches.
+    /// The speed this road user wants now: a driver's looks ahead for slower stretches of its
+    /// path; any other keeps the speed it has.
     pub(super) fn desired_speed(&self) -> f64 {
+        let Some(driver) = self.driver() else {
+            return self.v;
+        };
         let pts = &self.path.s;
         let start = pts.partition_point(|&x| x < self.s).saturating_sub(1);
         let mut v = f64::INFINITY;
-        for (s, cap) in pts.iter().zip(&self.speed_cap).skip(start) {
+        for (s, cap) in pts.iter().zip(&driver.speed_cap).skip(start) {
             let d = (s - self.s).max(0.0);
             if d > 120.0 {
                 break;
@@ -286,17 +398,8 @@ impl Vehicle {
         if v.is_finite() {
             v
         } else {
-            self.speed_cap.last().copied().unwrap_or(10.0)
+            driver.speed_cap.last().copied().unwrap_or(10.0)
         }
-    }
-
-    pub(super) fn is_walker(&self) -> bool {
-        self.walker.is_some()
-    }
-
-    /// Drives (rather than walks, stands or replays).
-    pub(super) fn drives(&self) -> bool {
-        !self.is_static && self.replay.is_empty() && self.walker.is_none()
     }
 
     /// The box corners at the current pose.
@@ -304,25 +407,81 @@ impl Vehicle {
         box_corners(&self.center(), self.length, self.width)
     }
 
-    /// The offset the lateral dynamics head for.
-    pub(super) fn offset_target(&self) -> f64 {
-        self.base_offset + self.nudge.as_ref().map_or(0.0, |n| n.target)
-    }
-
     /// Moves the vehicle onto `route`, keeping its pose: the lateral offset becomes its
     /// distance from the new path and then decays (the lane change itself).
     pub(super) fn switch_route(&mut self, index: usize, route: &RoutePath, step: usize) {
         let (s, lat) = route.path.project([self.pose.x, self.pose.y]);
         self.path = route.path.clone();
-        self.speed_cap = speed_caps(&self.path, &route.limits, &self.idm);
         self.junction_spans = route.spans.clone();
         self.crosswalks = route.crosswalks.clone();
         self.lane_width = route.lane_width;
         self.s = s;
         self.offset = lat;
-        self.offset_rate = 0.0;
         self.route = Some(index);
-        self.last_change = Some(step);
-        self.nudge = None;
+        if let Behaviour::Drives(d) = &mut self.behaviour {
+            d.speed_cap = speed_caps(&self.path, &route.limits, &d.idm);
+            d.offset_rate = 0.0;
+            d.last_change = Some(step);
+            d.nudge = None;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::simulation::Simulation;
+    use super::super::test_car::car;
+    use super::*;
+
+    fn track(x0: f64, steps: usize) -> Vec<TrackState> {
+        (0..=steps)
+            .map(|k| TrackState {
+                pose: Pose2::new(x0 + k as f64 * 0.5, 0.0, 0.0),
+                velocity: [5.0, 0.0],
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_replayed_road_user_follows_its_track_and_a_parked_one_stays_static() {
+        let path = Path::new(&[[0.0, 0.0], [100.0, 0.0]]);
+        let mut parked = Vehicle::standing(
+            1,
+            AgentClass::Vehicle,
+            (4.5, 1.9, 1.5),
+            path,
+            20.0,
+            Pose2::new(20.0, 0.0, 0.0),
+        );
+        let mut driving = car(2, 40.0, 5.0, 1.0);
+        assert!(parked.is_static() && !parked.drives());
+        assert!(driving.drives() && !driving.is_static());
+        parked.replay(vec![parked.center_state(); 4]);
+        driving.replay(track(40.0, 3));
+        assert!(
+            parked.is_static() && !parked.drives(),
+            "a replayed parked car is still reported static"
+        );
+        assert!(!driving.is_static() && !driving.drives() && driving.driver().is_none());
+        let mut sim = Simulation::new(vec![parked, driving]);
+        for k in 1..=6 {
+            sim.step();
+            // The track's state of the step, and its last one held after its end.
+            let x = 40.0 + k.min(3) as f64 * 0.5;
+            assert_eq!(sim.vehicles[1].pose, Pose2::new(x, 0.0, 0.0), "step {k}");
+            assert_eq!(sim.vehicles[1].v, 5.0);
+            assert_eq!(sim.vehicles[0].pose, Pose2::new(20.0, 0.0, 0.0));
+        }
+    }
+
+    #[test]
+    fn only_drivers_have_a_car_following_model_of_their_own() {
+        let mut c = car(1, 0.0, 5.0, 0.5);
+        assert_eq!(c.idm().speed_factor, 0.5);
+        c.behaviour = Behaviour::Stands;
+        assert_eq!(c.idm(), Idm::default());
+        // A road user that does not drive wants the speed it has.
+        c.v = 3.0;
+        assert_eq!(c.desired_speed(), 3.0);
     }
 }
