@@ -46,7 +46,7 @@ pub fn train_and_export(preset: &Preset, run: &Path, out: &Path) {
     let opts = TrainOptions {
         steps: Some(TRAIN_STEPS),
         stop_after: None,
-        progress: false,
+        watch: Default::default(),
         threads: Some(2),
     };
     train(run, preset, "e2e-scenes", Arc::new(InMemory(examples)), &opts).expect("train the fixture's model");

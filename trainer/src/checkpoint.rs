@@ -10,7 +10,7 @@
 //!     state.json                     TrainState: step, schedule, data position, RNG seed,
 //!                                    config hash, SHA-256 of the two .bpk files
 //!   metrics.jsonl                    one JSON object per logged step
-//!   loss.png                         the loss curve
+//!   loss.png                         the loss curve (drawn by the `trainer` binary)
 //! ```
 //! A checkpoint is written into `step-N.tmp/`, renamed, and only then named by `latest`, so a
 //! run killed at any moment resumes from the last complete one. A file whose SHA-256 differs

@@ -11,7 +11,7 @@ use crate::detection_ap::{predictions, ApAccumulator, DetectionSummary, GroundBo
 use crate::infer::{encoder_input, plan_greedy};
 use crate::loss::{AuxWeights, LossNorm};
 use crate::model::TisaPlanner;
-use crate::train::{progress_bar, SCENES_TEMPLATE};
+use crate::watch::{Unit, Watcher};
 use serde::Serialize;
 use std::path::Path;
 use std::time::Instant;
@@ -42,7 +42,8 @@ pub enum EvalError {
 pub struct EvalOptions {
     pub limit: Option<usize>,
     pub batch: usize,
-    pub progress: bool,
+    /// Who is told how far the evaluation is.
+    pub watch: Watcher,
     /// Write plan-vs-GT pictures of the first `count` scenes into this directory.
     pub pictures: Option<(std::path::PathBuf, usize)>,
     /// Also the teacher-forced CE and token accuracy (one more forward pass per batch).
@@ -54,7 +55,7 @@ impl Default for EvalOptions {
         Self {
             limit: None,
             batch: 32,
-            progress: false,
+            watch: Watcher::default(),
             pictures: None,
             imitation_metrics: true,
         }
@@ -190,7 +191,7 @@ pub fn evaluate_model(
             (k >= 1 && k <= t).then_some((s, k - 1))
         })
         .collect();
-    let bar = progress_bar(opts.progress, n, 0, SCENES_TEMPLATE);
+    opts.watch.start(n, 0, Unit::Scenes);
     let device = model.device();
     let mut sums = Sums {
         l2: vec![0.0; seconds.len()],
@@ -249,10 +250,10 @@ pub fn evaluate_model(
         if let Some(acc) = detection.as_mut() {
             detect(model, &batch, config.bev.range(), acc)?;
         }
-        bar.inc((end - start) as u64);
+        opts.watch.advance(end - start);
         start = end;
     }
-    bar.finish_and_clear();
+    opts.watch.finish();
     let _ = started;
     let scenes = sums.scenes.max(1) as f64;
     let usable = (sums.scenes - sums.filtered).max(1) as f64;

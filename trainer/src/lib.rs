@@ -1,5 +1,7 @@
 //! `tisa-trainer`: the TISA planner (paper §III) in burn — model, imitation training,
 //! autoregressive inference (burn behind `tisa-runtime`'s traits, planned by its one loop), evaluation, checkpoints, preference data and multi-objective DPO.
+//! Long jobs report to a [`watch::Watch`]; the progress bars and PNG curves are the `trainer`
+//! binary's (`src/cli/`, not part of the library).
 
 pub mod ablation;
 pub mod assignment;
@@ -8,7 +10,6 @@ pub mod candidates;
 pub mod checkpoint;
 pub mod config;
 pub mod cross_entropy;
-pub mod curves;
 pub mod data;
 pub mod detection_ap;
 pub mod dpo;
@@ -33,6 +34,7 @@ pub mod synthetic;
 #[cfg(test)]
 mod test_scenes;
 pub mod train;
+pub mod watch;
 
 pub use checkpoint::{load_model, CheckpointError};
 pub use config::{Preset, TrainConfig};

@@ -8,14 +8,19 @@ use std::sync::Arc;
 use tisa_core::ModelConfig;
 use tisa_trainer::checkpoint::{read_run_config, RunConfig};
 use tisa_trainer::data::ExampleSource;
-use tisa_trainer::dpo::{plot_comparison, train_dpo, DpoConfig, DpoOptions, Pairing};
+use tisa_trainer::dpo::{train_dpo, DpoConfig, DpoOptions, Pairing};
 use tisa_trainer::eval::{evaluate, EvalOptions};
 use tisa_trainer::prefs::select::SelectConfig;
 use tisa_trainer::prefs::store::{read_prefs, DataInfo};
 use tisa_trainer::prefs::{generate_prefs, PrefsOptions, PrefsSummary};
 use tisa_trainer::scenes_source::ScenesSource;
 use tisa_trainer::train::{train, TrainOptions};
+use tisa_trainer::watch::Watcher;
 use tisa_trainer::Preset;
+
+mod cli;
+use cli::bars::Bars;
+use cli::dpo_curves::plot_comparison;
 
 #[derive(Parser)]
 #[command(
@@ -303,6 +308,11 @@ fn run_and_scenes(run: &Path, dir: &Path, split: Option<&str>) -> Result<(RunCon
     Ok((config, source))
 }
 
+/// The watcher of a job: progress bars when stderr is a terminal, curves at each checkpoint.
+fn bars() -> Watcher {
+    Watcher::new(Bars::new(std::io::stderr().is_terminal()))
+}
+
 fn main() -> Result<()> {
     match Cli::parse().command {
         Cmd::Train(args) => run_train(args),
@@ -347,7 +357,7 @@ fn run_train(
     let opts = TrainOptions {
         steps,
         stop_after: None,
-        progress: std::io::stderr().is_terminal(),
+        watch: bars(),
         threads,
     };
     let report = train(&out, &preset, &data.display().to_string(), Arc::new(source), &opts)?;
@@ -421,7 +431,7 @@ fn run_eval(
         &EvalOptions {
             limit,
             batch,
-            progress: std::io::stderr().is_terminal(),
+            watch: bars(),
             pictures: pictures.map(|p| (p, picture_count)),
             imitation_metrics: true,
         },
@@ -465,7 +475,7 @@ fn run_prefs(
         threads,
         include_greedy,
         include_expert,
-        progress: std::io::stderr().is_terminal(),
+        watch: bars(),
     };
     let report = generate_prefs(&checkpoint, &source, info, &out, &opts)?;
     let (meta, records) = read_prefs(&out)?;
@@ -537,7 +547,7 @@ fn run_probe_tisa(
     let source = open_scenes(&data, &config, None)?;
     let opts = EvalOptions {
         limit,
-        progress: std::io::stderr().is_terminal(),
+        watch: bars(),
         ..Default::default()
     };
     let label = checkpoint.display().to_string();
@@ -732,7 +742,7 @@ fn run_dpo(
     let opts = DpoOptions {
         val,
         stop_after: None,
-        progress: std::io::stderr().is_terminal(),
+        watch: bars(),
     };
     let report = train_dpo(&out, &from, &prefs, Arc::new(source), &cfg, &opts)?;
     eprintln!(

@@ -1,7 +1,8 @@
 //! The optimiser loop that imitation (`train`) and DPO (`dpo`) share: resume from the run's
 //! latest checkpoint or start it, then step by step load a batch, take the gradients of its
 //! shares on forks of the model (one thread each), apply AdamW at the schedule's rate, log on
-//! the objective's cadence and checkpoint on the run's. What a step computes and what a log
+//! the objective's cadence and checkpoint on the run's, telling the watcher ([`Watch`]) how far
+//! it is and when a checkpoint is written. What a step computes and what a log
 //! line holds belong to the objective ([`Objective`]); everything about when and in what order
 //! is here, once, so that a resumed run of either kind ends as an uninterrupted one.
 
@@ -10,11 +11,11 @@ use crate::checkpoint::{
 };
 use crate::model::TisaPlanner;
 use crate::schedule::CosineSchedule;
+use crate::watch::{RunKind, Watch};
 use burn::grad_clipping::GradientClippingConfig;
 use burn::module::Module;
 use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer, MultiGradientsParams};
 use burn::tensor::Device;
-use indicatif::ProgressBar;
 use std::path::Path;
 use std::time::Instant;
 use tisa_core::ModelConfig;
@@ -148,8 +149,10 @@ pub(crate) trait Objective {
     /// What a step measures; summed over the steps since the last log line.
     type Stats: Copy + Default + std::ops::AddAssign;
     type Error: From<CheckpointError>;
-    /// Names the examples in the progress bar ("samples", "scenes").
+    /// Names the examples in the progress status ("samples", "scenes").
     const EXAMPLES: &'static str;
+    /// The kind of run, for the watcher's checkpoint (which curves it draws).
+    const RUN: RunKind;
 
     fn next_batch(&mut self) -> Result<StepBatch<Self::Batch>, Self::Error>;
     fn gradients(
@@ -171,8 +174,6 @@ pub(crate) trait Objective {
         window: &Self::Stats,
         steps: usize,
     ) -> Result<(), Self::Error>;
-    /// Redraws the run's curves after a checkpoint.
-    fn draw_curves(&self, run_dir: &Path) -> Result<(), String>;
 }
 
 /// When the loop checkpoints and where it stops.
@@ -204,7 +205,7 @@ pub(crate) fn run_steps<O: Objective>(
     run: Optimised,
     objective: &mut O,
     cadence: &Cadence,
-    bar: &ProgressBar,
+    watch: &dyn Watch,
 ) -> Result<(Optimised, LoopEnd), O::Error> {
     let Optimised {
         mut model,
@@ -244,8 +245,10 @@ pub(crate) fn run_steps<O: Objective>(
 
         let elapsed = started.elapsed().as_secs_f64();
         let rate = examples as f64 / elapsed.max(1e-9);
-        bar.set_position(state.step as u64);
-        bar.set_message(format!("loss {loss:.4} lr {lr:.2e} {rate:.1} {}/s", O::EXAMPLES));
+        watch.progress(
+            state.step,
+            &format!("loss {loss:.4} lr {lr:.2e} {rate:.1} {}/s", O::EXAMPLES),
+        );
         if objective.logs_at(state.step, total) {
             let at = LogPoint {
                 step: state.step,
@@ -261,10 +264,7 @@ pub(crate) fn run_steps<O: Objective>(
         if state.step % cadence.checkpoint_every == 0 || state.step == total {
             state.elapsed_s = elapsed_before + started.elapsed().as_secs_f64();
             save_checkpoint(run_dir, &model, &optimizer, &state, 2)?;
-            // The curves are pictures for people; failing to draw them must not stop training.
-            if let Err(e) = objective.draw_curves(run_dir) {
-                bar.println(format!("warning: curves not drawn: {e}"));
-            }
+            watch.checkpoint(run_dir, O::RUN);
         }
     }
     let end = LoopEnd {

@@ -11,7 +11,6 @@
 use crate::batch::HostBatch;
 use crate::checkpoint::{self, config_diff, read_run_config, write_run_config, CheckpointError, RunConfig};
 use crate::config::Preset;
-use crate::curves;
 use crate::data::{BatchStream, DataError, ExampleSource, Loader};
 use crate::loss::{AuxWeights, LossNorm};
 use crate::metrics::{MetricsRecord, MetricsWriter};
@@ -21,10 +20,10 @@ use crate::set_loss::SetLossWeights;
 use crate::step_loop::{
     self, fork_gradients, fresh_state, run_steps, Cadence, LogPoint, Objective, Optimised, StepBatch,
 };
+use crate::watch::{RunKind, Unit, Watcher};
 use burn::module::Module;
 use burn::optim::{GradientsParams, ModuleOptimizer, MultiGradientsParams};
 use burn::tensor::Device;
-use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use tisa_core::manifest::config_hash;
@@ -51,8 +50,8 @@ pub struct TrainOptions {
     pub steps: Option<usize>,
     /// Stop after this many steps without a final checkpoint, as if the process were killed.
     pub stop_after: Option<usize>,
-    /// Show the progress bar.
-    pub progress: bool,
+    /// Who is told how far the run is and of each checkpoint.
+    pub watch: Watcher,
     /// Override the preset's compute threads.
     pub threads: Option<usize>,
 }
@@ -161,6 +160,7 @@ impl Objective for Imitation {
     type Stats = StepStats;
     type Error = TrainError;
     const EXAMPLES: &'static str = "samples";
+    const RUN: RunKind = RunKind::Imitation;
 
     fn next_batch(&mut self) -> Result<StepBatch<HostBatch>, TrainError> {
         let loaded = self.loader.next()?;
@@ -230,10 +230,6 @@ impl Objective for Imitation {
         })?;
         Ok(())
     }
-
-    fn draw_curves(&self, run_dir: &Path) -> Result<(), String> {
-        curves::plot_run(run_dir).map_err(|e| e.to_string())
-    }
 }
 
 /// Checks an existing run against what this invocation asks for; returns the run config.
@@ -261,25 +257,6 @@ fn open_run(run_dir: &Path, preset: &Preset, data: &str) -> Result<RunConfig, Tr
         write_run_config(run_dir, &run)?;
         Ok(run)
     }
-}
-
-/// The progress bar template of optimiser steps.
-pub(crate) const STEPS_TEMPLATE: &str = "{elapsed_precise} [{bar:30}] {pos}/{len} {msg} (eta {eta})";
-
-/// The progress bar template of scenes (preference mining, evaluation).
-pub(crate) const SCENES_TEMPLATE: &str = "{elapsed_precise} [{bar:30}] {pos}/{len} scenes {msg} (eta {eta})";
-
-/// A bar at `done` of `total` drawn with `template` (indicatif's syntax), or a hidden one.
-pub(crate) fn progress_bar(show: bool, total: usize, done: usize, template: &str) -> ProgressBar {
-    if !show {
-        return ProgressBar::hidden();
-    }
-    let bar = ProgressBar::new(total as u64);
-    if let Ok(style) = ProgressStyle::with_template(template).map(|s| s.progress_chars("=> ")) {
-        bar.set_style(style);
-    }
-    bar.set_position(done as u64);
-    bar
 }
 
 /// Trains (or resumes) the run in `run_dir` on `source`; `data` names the data for the record.
@@ -338,14 +315,14 @@ pub fn train(
         metrics: MetricsWriter::open(&run_dir.join(checkpoint::METRICS_FILE), state.step)?,
         log_every: tc.log_every,
     };
-    let bar = progress_bar(opts.progress, total, state.step, STEPS_TEMPLATE);
+    opts.watch.start(total, state.step, Unit::Steps);
     let cadence = Cadence {
         checkpoint_every: tc.checkpoint_every,
         stop_after: opts.stop_after,
     };
     let resumed_from = run.resumed_from;
-    let (run, end) = run_steps(run_dir, run, &mut imitation, &cadence, &bar)?;
-    bar.finish_and_clear();
+    let (run, end) = run_steps(run_dir, run, &mut imitation, &cadence, &*opts.watch)?;
+    opts.watch.finish();
     Ok(TrainReport {
         run_dir: run_dir.to_path_buf(),
         resumed_from,

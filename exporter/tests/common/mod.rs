@@ -28,7 +28,7 @@ pub fn train_run(dir: &Path, preset: &str, steps: usize) {
     let opts = TrainOptions {
         steps: Some(steps),
         stop_after: None,
-        progress: false,
+        watch: Default::default(),
         threads: Some(1),
     };
     train(dir, &preset, "synthetic", Arc::new(InMemory(examples)), &opts).expect("training the tiny run");

@@ -13,14 +13,14 @@
 //! in `config`, the preference sets in `pairs`, a step's host batches and their loader in
 //! `batches`, its forward and backward passes in `gradients`, Eq. 3 in `loss`, what a step and a
 //! log line are (the objective of the step loop it shares with imitation, `step_loop`) in
-//! `objective`, the curves in `plots`.
+//! `objective`; the `trainer` binary draws the curves.
 //!
 //! ```text
 //! RUN2/
 //!   config.json, latest, checkpoints/   as an imitation run (loadable by eval and the exporter)
 //!   dpo.json                            DpoRun: base run, reference checkpoint, prefs, config
 //!   dpo-metrics.jsonl                   DpoRecord per logged step; val PDMS every val_every
-//!   dpo-loss.png, dpo-val-pdms.png      the curves
+//!   dpo-loss.png, dpo-val-pdms.png      the curves (drawn by the `trainer` binary)
 //! ```
 
 mod batches;
@@ -29,7 +29,6 @@ mod gradients;
 pub mod loss;
 mod objective;
 mod pairs;
-mod plots;
 
 use batches::{StepLoader, StepStream};
 pub use config::{DpoConfig, Pairing};
@@ -37,7 +36,6 @@ use gradients::{adamw, freeze_backbones, StepStats};
 use objective::{validate, Dpo};
 use pairs::preference_items;
 pub use pairs::PairingStats;
-pub use plots::{plot_comparison, plot_dpo_run};
 
 use crate::checkpoint::{
     self, latest_checkpoint, read_run_config, read_state, write_run_config, CheckpointError, RunConfig, MODEL_FILE,
@@ -48,7 +46,7 @@ use crate::metrics::{read_records, MetricsWriter, StepRecord};
 use crate::prefs::store::{read_prefs, PrefsMeta, SceneCandidates, StoreError};
 use crate::schedule::CosineSchedule;
 use crate::step_loop::{fresh_state, run_steps, Cadence, Optimised};
-use crate::train::{progress_bar, STEPS_TEMPLATE};
+use crate::watch::{Unit, Watcher};
 use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -168,7 +166,8 @@ pub struct DpoOptions {
     pub val: Option<(String, Arc<dyn ExampleSource>)>,
     /// Stop after this many steps without a final checkpoint, as if killed.
     pub stop_after: Option<usize>,
-    pub progress: bool,
+    /// Who is told how far the run is and of each checkpoint.
+    pub watch: Watcher,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -254,14 +253,14 @@ pub fn train_dpo(
         val: opts.val.as_ref().map(|(_, source)| source.clone()),
         last_val,
     };
-    let bar = progress_bar(opts.progress, total, run.state.step, STEPS_TEMPLATE);
+    opts.watch.start(total, run.state.step, Unit::Steps);
     let cadence = Cadence {
         checkpoint_every: cfg.checkpoint_every,
         stop_after: opts.stop_after,
     };
     let resumed_from = run.resumed_from;
-    let (_, end) = run_steps(run_dir, run, &mut dpo, &cadence, &bar)?;
-    bar.finish_and_clear();
+    let (_, end) = run_steps(run_dir, run, &mut dpo, &cadence, &*opts.watch)?;
+    opts.watch.finish();
     Ok(DpoReport {
         resumed_from,
         steps_done: end.steps_done,

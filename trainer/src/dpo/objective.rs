@@ -4,17 +4,16 @@
 
 use super::batches::{LoadedStep, StepLoader};
 use super::gradients::{step_gradients, StepStats};
-use super::plots::plot_dpo_run;
 use super::{DpoConfig, DpoError, DpoRecord};
 use crate::data::ExampleSource;
 use crate::eval::{evaluate_model, EvalOptions};
 use crate::metrics::MetricsWriter;
 use crate::model::TisaPlanner;
 use crate::step_loop::{LogPoint, Objective, StepBatch};
+use crate::watch::RunKind;
 use burn::module::Module;
 use burn::optim::MultiGradientsParams;
 use burn::tensor::Device;
-use std::path::Path;
 use std::sync::Arc;
 use tisa_scenes::PdmSummary;
 
@@ -33,7 +32,7 @@ pub(super) fn validate(
         &EvalOptions {
             limit: Some(cfg.val_scenes),
             batch: 32,
-            progress: false,
+            watch: Default::default(),
             pictures: None,
             imitation_metrics: false,
         },
@@ -58,6 +57,7 @@ impl Objective for Dpo<'_> {
     type Stats = StepStats;
     type Error = DpoError;
     const EXAMPLES: &'static str = "scenes";
+    const RUN: RunKind = RunKind::Dpo;
 
     fn next_batch(&mut self) -> Result<StepBatch<LoadedStep>, DpoError> {
         let loaded = self.loader.next()?;
@@ -110,9 +110,5 @@ impl Objective for Dpo<'_> {
             ..DpoRecord::of_window(window, steps)
         })?;
         Ok(())
-    }
-
-    fn draw_curves(&self, run_dir: &Path) -> Result<(), String> {
-        plot_dpo_run(run_dir).map_err(|e| e.to_string())
     }
 }

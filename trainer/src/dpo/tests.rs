@@ -81,8 +81,10 @@ fn dpo_starts_at_ln2_prefers_the_winners_freezes_the_backbone_and_resumes_exactl
     );
 
     let val: Arc<dyn ExampleSource> = f.source.clone();
+    let watch = Arc::new(crate::watch::Recorded::default());
     let opts = DpoOptions {
         val: Some(("test scenes".into(), val)),
+        watch: crate::watch::Watcher(watch.clone()),
         ..Default::default()
     };
     let a = f.root.join("dpo-a");
@@ -97,7 +99,14 @@ fn dpo_starts_at_ln2_prefers_the_winners_freezes_the_backbone_and_resumes_exactl
         4,
         "steps 0, 2, 4, 6"
     );
-    assert!(a.join(DPO_LOSS_CURVE).exists() && a.join(DPO_VAL_CURVE).exists());
+    let checkpoints = watch.checkpoints.lock().unwrap().clone();
+    assert!(
+        !checkpoints.is_empty()
+            && checkpoints
+                .iter()
+                .all(|c| *c == (a.clone(), crate::watch::RunKind::Dpo)),
+        "{checkpoints:?}"
+    );
 
     // Trained on these preferences, the policy now prefers the winners.
     let (margin, loss) = mean_margin(&a, &prefs, f.source.as_ref(), &multi);

@@ -16,7 +16,7 @@ use crate::data::{DataError, ExampleSource};
 use crate::infer::{encoder_input, plan_greedy, plan_samples};
 use crate::likelihood::scene_log_probs;
 use crate::model::TisaPlanner;
-use crate::train::{progress_bar, SCENES_TEMPLATE};
+use crate::watch::{Unit, Watcher};
 use select::{select_multi, select_naive, CandidateScore, Objective, SelectConfig};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -64,7 +64,8 @@ pub struct PrefsOptions {
     pub include_greedy: bool,
     /// Also store the expert's plan (after the greedy one), with its teacher-forced log-prob.
     pub include_expert: bool,
-    pub progress: bool,
+    /// Who is told how far the mining is.
+    pub watch: Watcher,
 }
 
 impl Default for PrefsOptions {
@@ -78,7 +79,7 @@ impl Default for PrefsOptions {
             threads: 2,
             include_greedy: false,
             include_expert: false,
-            progress: false,
+            watch: Watcher::default(),
         }
     }
 }
@@ -249,7 +250,7 @@ pub fn generate_prefs(
     };
     let mut writer = PrefsWriter::open(out, &meta)?;
     let resumed_at = writer.done;
-    let bar = progress_bar(opts.progress, scenes, resumed_at, SCENES_TEMPLATE);
+    opts.watch.start(scenes, resumed_at, Unit::Scenes);
     let scorer = PdmScorer::default();
     let started = Instant::now();
     let threads = opts.threads.max(1);
@@ -274,14 +275,11 @@ pub fn generate_prefs(
         for r in results {
             writer.push(&r?)?;
         }
-        bar.set_position(writer.done as u64);
         let made = (writer.done - resumed_at) as f64;
-        bar.set_message(format!(
-            "{:.2} scenes/s",
-            made / started.elapsed().as_secs_f64().max(1e-9)
-        ));
+        let rate = made / started.elapsed().as_secs_f64().max(1e-9);
+        opts.watch.progress(writer.done, &format!("{rate:.2} scenes/s"));
     }
-    bar.finish_and_clear();
+    opts.watch.finish();
     let elapsed = started.elapsed().as_secs_f64();
     Ok(PrefsReport {
         scenes,

@@ -25,8 +25,21 @@ fn tiny_trains_and_its_loss_falls() {
     let _ = std::fs::remove_dir_all(&dir);
     let mut p = tiny(60, 60, 2);
     p.train.lr = 3e-3;
-    let report = train(&dir, &p, "synthetic", source(&p, 64), &TrainOptions::default()).unwrap();
+    let watch = Arc::new(crate::watch::Recorded::default());
+    let opts = TrainOptions {
+        watch: crate::watch::Watcher(watch.clone()),
+        ..TrainOptions::default()
+    };
+    let report = train(&dir, &p, "synthetic", source(&p, 64), &opts).unwrap();
     assert_eq!(report.steps_done, 60);
+    // The watcher heard of the job and of its one checkpoint (every 60 steps), after which the
+    // metrics it would draw curves from are on disk.
+    assert_eq!(*watch.starts.lock().unwrap(), [(60, 0, crate::watch::Unit::Steps)]);
+    assert_eq!(
+        *watch.checkpoints.lock().unwrap(),
+        [(dir.clone(), crate::watch::RunKind::Imitation)]
+    );
+    assert_eq!(*watch.finishes.lock().unwrap(), 1);
     let m = read_metrics(&dir.join(checkpoint::METRICS_FILE)).unwrap();
     assert_eq!(m.len(), 60);
     let first: f64 = m[..5].iter().map(|r| r.ce).sum::<f64>() / 5.0;
@@ -36,7 +49,6 @@ fn tiny_trains_and_its_loss_falls() {
         first > 7.0,
         "an untrained 8192-way head starts near ln 8192 = 9.0, got {first}"
     );
-    assert!(dir.join(checkpoint::LOSS_CURVE_FILE).exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
 

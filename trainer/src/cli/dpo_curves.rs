@@ -1,11 +1,11 @@
 //! The DPO curves: a run's loss and validation PDMS, and several runs side by side (the paper's
 //! Fig. 3).
 
-use super::{read_dpo_metrics, DpoRecord, DPO_LOSS_CURVE, DPO_VAL_CURVE};
-use crate::curves::{self, PlotError, Series};
+use super::curves::{self, PlotError, Series};
 use std::path::Path;
+use tisa_trainer::dpo::{read_dpo_metrics, DpoRecord, DPO_LOSS_CURVE, DPO_VAL_CURVE};
 
-pub(super) fn loss_series(name: &str, records: &[DpoRecord]) -> Series {
+fn loss_series(name: &str, records: &[DpoRecord]) -> Series {
     Series {
         name: name.to_string(),
         points: records
@@ -15,7 +15,7 @@ pub(super) fn loss_series(name: &str, records: &[DpoRecord]) -> Series {
     }
 }
 
-pub(super) fn val_series(name: &str, records: &[DpoRecord]) -> Series {
+fn val_series(name: &str, records: &[DpoRecord]) -> Series {
     Series {
         name: name.to_string(),
         points: records

@@ -1,15 +1,15 @@
 //! Curves as PNG (plotters draws into a buffer, `image` writes it): the loss curve of a run, and
 //! a generic multi-series plot.
 
-use crate::checkpoint::{LOSS_CURVE_FILE, METRICS_FILE};
-use crate::metrics::read_metrics;
 use plotters::prelude::*;
 use std::path::Path;
+use tisa_trainer::checkpoint::{CheckpointError, LOSS_CURVE_FILE, METRICS_FILE};
+use tisa_trainer::metrics::{read_metrics, MetricsRecord};
 
 #[derive(Debug, thiserror::Error)]
 pub enum PlotError {
     #[error("{0}")]
-    Metrics(#[from] crate::checkpoint::CheckpointError),
+    Metrics(#[from] CheckpointError),
     #[error("drawing {path}: {message}")]
     Draw { path: String, message: String },
 }
@@ -101,7 +101,7 @@ pub fn plot(path: &Path, title: &str, x_label: &str, y_label: &str, series: &[Se
 /// detection loss per step.
 pub fn plot_run(run_dir: &Path) -> Result<(), PlotError> {
     let records = read_metrics(&run_dir.join(METRICS_FILE))?;
-    let pick = |f: fn(&crate::metrics::MetricsRecord) -> f64| records.iter().map(|r| (r.step as f64, f(r))).collect();
+    let pick = |f: fn(&MetricsRecord) -> f64| records.iter().map(|r| (r.step as f64, f(r))).collect();
     let mut series = vec![
         Series {
             name: "total".into(),
@@ -123,4 +123,49 @@ pub fn plot_run(run_dir: &Path) -> Result<(), PlotError> {
         });
     }
     plot(&run_dir.join(LOSS_CURVE_FILE), "training loss", "step", "loss", &series)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tisa_trainer::metrics::MetricsWriter;
+
+    fn record(step: usize, loss: f64) -> MetricsRecord {
+        MetricsRecord {
+            step,
+            epoch: 0,
+            lr: 1e-3,
+            loss,
+            ce: 0.8 * loss,
+            seg: 0.2 * loss,
+            det: None,
+            det_class: None,
+            det_box: None,
+            token_accuracy: 0.5,
+            samples_per_s: 10.0,
+            elapsed_s: step as f64,
+        }
+    }
+
+    #[test]
+    fn a_run_s_loss_curve_is_drawn_from_its_metrics() {
+        let dir = std::env::temp_dir().join(format!("tisa-curves-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        // No metrics yet: an error that says why, no picture.
+        let e = plot_run(&dir).unwrap_err();
+        assert!(e.to_string().contains("no points"), "{e}");
+        let mut metrics = MetricsWriter::open(&dir.join(METRICS_FILE), 0).unwrap();
+        for step in 1..=20 {
+            metrics.write(&record(step, 9.0 / step as f64)).unwrap();
+        }
+        plot_run(&dir).unwrap();
+        let picture = image::open(dir.join(LOSS_CURVE_FILE)).unwrap();
+        assert_eq!((picture.width(), picture.height()), (900, 560));
+        // Not a blank canvas: the curves and axes are drawn in other colours than white.
+        let rgb = picture.to_rgb8();
+        let inked = rgb.pixels().filter(|p| p.0 != [255, 255, 255]).count();
+        assert!(inked > 2000, "{inked} inked pixels");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }
