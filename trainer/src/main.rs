@@ -308,7 +308,8 @@ fn run_and_scenes(run: &Path, dir: &Path, split: Option<&str>) -> Result<(RunCon
     Ok((config, source))
 }
 
-/// The watcher of a job: progress bars when stderr is a terminal, curves at each checkpoint.
+/// The watcher of a job: progress bars when stderr is a terminal (status lines when not), curves
+/// at each checkpoint.
 fn bars() -> Watcher {
     Watcher::new(Bars::new(std::io::stderr().is_terminal()))
 }

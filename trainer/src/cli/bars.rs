@@ -1,24 +1,27 @@
-//! The binary's watcher: an indicatif progress bar per job (when stderr is a terminal), and a
-//! run's curves redrawn after each checkpoint.
+//! The binary's watcher: an indicatif progress bar per job when stderr is a terminal, a status
+//! line every 10 s when it is not (a log file), and a run's curves redrawn after each
+//! checkpoint.
 
 use super::curves::plot_run;
 use super::dpo_curves::plot_dpo_run;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::Path;
 use std::sync::Mutex;
-use tisa_trainer::watch::{RunKind, Unit, Watch};
+use tisa_trainer::watch::{Lines, RunKind, Unit, Watch};
 
-/// Progress bars on stderr (hidden when `show` is false) and the curves of each checkpoint.
+/// Progress bars on stderr (status lines instead when `terminal` is false) and the curves of
+/// each checkpoint.
 pub struct Bars {
-    show: bool,
     bar: Mutex<Option<ProgressBar>>,
+    /// Without a terminal: the lines that stand in for the bar.
+    lines: Option<Lines>,
 }
 
 impl Bars {
-    pub fn new(show: bool) -> Self {
+    pub fn new(terminal: bool) -> Self {
         Bars {
-            show,
             bar: Mutex::new(None),
+            lines: (!terminal).then(Lines::default),
         }
     }
 
@@ -41,22 +44,23 @@ fn template(unit: Unit) -> &'static str {
 
 impl Watch for Bars {
     fn start(&self, total: usize, done: usize, unit: Unit) {
-        let bar = if self.show {
-            let bar = ProgressBar::new(total as u64);
-            if let Ok(style) = ProgressStyle::with_template(template(unit)).map(|s| s.progress_chars("=> ")) {
-                bar.set_style(style);
-            }
-            bar.set_position(done as u64);
-            bar
-        } else {
-            ProgressBar::hidden()
-        };
+        if let Some(lines) = &self.lines {
+            return lines.start(total, done, unit);
+        }
+        let bar = ProgressBar::new(total as u64);
+        if let Ok(style) = ProgressStyle::with_template(template(unit)).map(|s| s.progress_chars("=> ")) {
+            bar.set_style(style);
+        }
+        bar.set_position(done as u64);
         if let Ok(mut guard) = self.bar.lock() {
             *guard = Some(bar);
         }
     }
 
     fn progress(&self, done: usize, status: &str) {
+        if let Some(lines) = &self.lines {
+            return lines.progress(done, status);
+        }
         self.with_bar(|bar| {
             bar.set_position(done as u64);
             bar.set_message(status.to_string());
@@ -64,15 +68,18 @@ impl Watch for Bars {
     }
 
     fn advance(&self, n: usize) {
+        if let Some(lines) = &self.lines {
+            return lines.advance(n);
+        }
         self.with_bar(|bar| bar.inc(n as u64));
     }
 
     fn warn(&self, message: &str) {
         let line = format!("warning: {message}");
-        // Above the bar where one is drawn (a hidden bar prints nothing).
+        // Above the bar where one is drawn.
         match self.bar.lock().ok().and_then(|guard| guard.clone()) {
-            Some(bar) if !bar.is_hidden() => bar.println(line),
-            _ => eprintln!("{line}"),
+            Some(bar) => bar.println(line),
+            None => eprintln!("{line}"),
         }
     }
 
@@ -88,6 +95,9 @@ impl Watch for Bars {
     }
 
     fn finish(&self) {
+        if let Some(lines) = &self.lines {
+            return lines.finish();
+        }
         if let Ok(mut guard) = self.bar.lock() {
             if let Some(bar) = guard.take() {
                 bar.finish_and_clear();
