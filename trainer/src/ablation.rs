@@ -1,6 +1,6 @@
 //! The paper's ablation table (Table III) with seeds: the grid of runs that `scripts/ablation`
-//! trains and evaluates, and the table of their means over seeds with the standard error of
-//! each difference, beside the paper's numbers.
+//! trains and evaluates, and the table of their means over seeds with each difference paired by
+//! seed and its standard error, beside the paper's numbers.
 //!
 //! The grid is defined here once; the script reads it from `trainer ablation --grid`, and
 //! `trainer ablation --runs DIR` reads what the script wrote: `DIR/ROW/seed-S/eval-curated.json`
@@ -337,40 +337,99 @@ impl Spread {
         };
         Spread { n, mean, sd }
     }
+}
 
-    /// The difference of the means and its standard error (Welch: the two rows' seeds are
-    /// independent runs), NaN where either row has fewer than two seeds.
-    pub fn minus(&self, other: &Spread) -> (f64, f64) {
-        let se = (self.sd.powi(2) / self.n as f64 + other.sd.powi(2) / other.n as f64).sqrt();
-        (self.mean - other.mean, se)
+/// A row's PDMS minus another's, paired by seed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Difference {
+    /// The mean over the paired seeds of (row − against).
+    pub mean: f64,
+    /// The standard error of that mean; NaN below two paired seeds.
+    pub se: f64,
+    /// How many seeds were paired.
+    pub seeds: usize,
+}
+
+/// `row` − `against` over the seeds both have (`None`: a rule-based planner without seeds, a
+/// constant subtracted from every seed of the other). A seed fixes the data order, and the
+/// initial weights where two architectures agree, of every row it trains, so what a seed does
+/// to all rows alike cancels in the per-seed differences: their spread is what tells an effect
+/// from noise, not the rows' own spreads over seeds (which a seed moves together).
+pub fn paired_difference(row: &[(Option<u64>, f64)], against: &[(Option<u64>, f64)]) -> Option<Difference> {
+    let constant = |list: &[(Option<u64>, f64)]| match list {
+        [(None, v)] => Some(*v),
+        _ => None,
+    };
+    let diffs: Vec<f64> = match (constant(row), constant(against)) {
+        (Some(a), Some(b)) => vec![a - b],
+        (None, Some(b)) => row.iter().map(|(_, a)| a - b).collect(),
+        (Some(a), None) => against.iter().map(|(_, b)| a - b).collect(),
+        (None, None) => row
+            .iter()
+            .filter_map(|(seed, a)| {
+                let (_, b) = against.iter().find(|(s, _)| s == seed)?;
+                Some(a - b)
+            })
+            .collect(),
+    };
+    if diffs.is_empty() {
+        return None;
+    }
+    let spread = Spread::of(&diffs);
+    Some(Difference {
+        mean: spread.mean,
+        se: spread.sd / (diffs.len() as f64).sqrt(),
+        seeds: diffs.len(),
+    })
+}
+
+/// The two-sided 5 % critical value of Student's t with `df` degrees of freedom (1.96 beyond
+/// the table).
+pub fn t_critical(df: usize) -> f64 {
+    const T975: [f64; 30] = [
+        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145, 2.131,
+        2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042,
+    ];
+    match df {
+        0 => f64::INFINITY,
+        1..=30 => T975[df - 1],
+        _ => 1.96,
     }
 }
 
-/// Whether a difference confirms a claim of the given sign: two standard errors or more in
-/// the claimed direction holds, two or more against it is the opposite, anything less cannot
-/// be told from these seeds.
-pub fn verdict(diff: f64, se: f64, claimed: f64) -> &'static str {
-    if !se.is_finite() {
-        return "cannot be told (fewer than two seeds a row)";
+/// Whether a difference confirms a claim of the given sign, by a paired t-test at 5 %: outside
+/// the 95 % interval in the claimed direction holds, outside it against the claim is the
+/// opposite, inside it cannot be told from these seeds. (With two seeds the interval is
+/// ± 12.7 standard errors: two seeds tell almost nothing.)
+pub fn verdict(d: Difference, claimed: f64) -> &'static str {
+    if d.seeds < 2 || !d.se.is_finite() {
+        return "cannot be told (fewer than two paired seeds)";
     }
-    if diff.abs() < 2.0 * se || diff == 0.0 {
-        return "cannot be told (under two standard errors)";
+    if d.mean.abs() <= t_critical(d.seeds - 1) * d.se || d.mean == 0.0 {
+        return "cannot be told (inside the 95 % interval)";
     }
-    if diff.signum() == claimed.signum() {
+    if d.mean.signum() == claimed.signum() {
         "holds"
     } else {
-        "does not hold: the opposite, by two standard errors or more"
+        "does not hold: the opposite, outside the 95 % interval"
     }
 }
 
 /// One row's evaluations on both splits, over the seeds found.
 #[derive(Debug, Clone)]
 pub struct Measured {
+    /// The seed of each evaluation (`None` for a rule-based planner).
+    pub seeds: Vec<Option<u64>>,
     pub curated: Vec<Pdm>,
     pub full: Vec<Pdm>,
 }
 
 impl Measured {
+    /// (seed, PDMS) of each evaluation on one split.
+    fn by_seed(&self, curated: bool) -> Vec<(Option<u64>, f64)> {
+        let list = if curated { &self.curated } else { &self.full };
+        self.seeds.iter().copied().zip(list.iter().map(|p| p.pdms)).collect()
+    }
     fn pdms(list: &[Pdm]) -> Option<Spread> {
         (!list.is_empty()).then(|| Spread::of(&list.iter().map(|p| p.pdms).collect::<Vec<_>>()))
     }
@@ -385,6 +444,7 @@ pub fn read_runs(runs: &Path) -> Result<Vec<(Row, Measured)>> {
     for row in GRID {
         let dir = runs.join(row.id);
         let mut m = Measured {
+            seeds: Vec::new(),
             curated: Vec::new(),
             full: Vec::new(),
         };
@@ -409,6 +469,12 @@ pub fn read_runs(runs: &Path) -> Result<Vec<(Row, Measured)>> {
                 Pdm::read(&s.join("eval-curated.json"))?,
                 Pdm::read(&s.join("eval-test.json"))?,
             ) {
+                let seed = s
+                    .file_name()
+                    .and_then(|n| n.to_str())
+                    .and_then(|n| n.strip_prefix("seed-"))
+                    .and_then(|n| n.parse().ok());
+                m.seeds.push(seed);
                 m.curated.push(c);
                 m.full.push(f);
             }
@@ -426,23 +492,27 @@ fn fmt_spread(s: Option<Spread>) -> String {
     }
 }
 
-fn fmt_diff(d: Option<(f64, f64)>) -> String {
-    match d {
-        None => "".into(),
-        Some((d, se)) if se.is_finite() => format!("{d:+.3} ± {se:.3}"),
-        Some((d, _)) => format!("{d:+.3}"),
+fn fmt_diff(d: Difference) -> String {
+    let seeds = if d.seeds == 1 {
+        "1 seed".to_string()
+    } else {
+        format!("{} seeds", d.seeds)
+    };
+    if d.se.is_finite() {
+        format!("{:+.3} ± {:.3} ({seeds})", d.mean, d.se)
+    } else {
+        format!("{:+.3} ({seeds})", d.mean)
     }
 }
 
 /// The table in Markdown: per section, each row's seeds, sub-scores (means) and PDMS (mean ±
-/// sd over seeds) on the curated split, its difference from the row it is compared with (±
-/// the standard error), the same PDMS on the full split, and the paper's figures; then the
-/// paper's claims and whether they hold here.
+/// sd over seeds) on the curated split, its difference from the row it is compared with
+/// (paired by seed, ± the standard error), the same PDMS on the full split, and the paper's
+/// figures; then the paper's claims and whether they hold here.
 pub fn table(measured: &[(Row, Measured)], curated_name: &str, full_name: &str) -> String {
     let find = |id: &str| measured.iter().find(|(r, _)| r.id == id).map(|(_, m)| m);
     let diff = |row: &str, against: &str, curated: bool| {
-        let pick = |m: &Measured| Measured::pdms(if curated { &m.curated } else { &m.full });
-        Some(pick(find(row)?)?.minus(&pick(find(against)?)?))
+        paired_difference(&find(row)?.by_seed(curated), &find(against)?.by_seed(curated))
     };
     let mut s = String::new();
     let mut section = None;
@@ -464,7 +534,7 @@ pub fn table(measured: &[(Row, Measured)], curated_name: &str, full_name: &str) 
             }
         };
         let against = |curated| match (row.against, row.against.and_then(|a| diff(row.id, a, curated))) {
-            (Some(a), Some(d)) => format!("{} (vs `{a}`)", fmt_diff(Some(d))),
+            (Some(a), Some(d)) => format!("{} vs `{a}`", fmt_diff(d)),
             (Some(a), None) => format!("(vs `{a}`)"),
             (None, _) => String::new(),
         };
@@ -498,16 +568,16 @@ pub fn table(measured: &[(Row, Measured)], curated_name: &str, full_name: &str) 
     }
     let _ = write!(
         s,
-        "\n**The paper's claims** (a difference of two standard errors or more in the paper's direction holds)\n\n| claim | paper (PDMS points) | here, {curated_name} | verdict | here, {full_name} | verdict |\n| --- | --- | --- | --- | --- | --- |\n"
+        "\n**The paper's claims** (the difference paired by seed ± its standard error; a paired t-test at 5 %: outside the 95 % interval in the paper's direction holds)\n\n| claim | paper (PDMS points) | here, {curated_name} | verdict | here, {full_name} | verdict |\n| --- | --- | --- | --- | --- | --- |\n"
     );
     for c in CLAIMS {
         let cell = |curated| match diff(c.row, c.against, curated) {
             None => ("not run".to_string(), "cannot be told (not run)"),
-            Some((d, se)) if se.is_finite() => (
-                format!("{:+.1} ± {:.1}", 100.0 * d, 100.0 * se),
-                verdict(d, se, c.paper_points),
+            Some(d) if d.se.is_finite() => (
+                format!("{:+.1} ± {:.1} ({} seeds)", 100.0 * d.mean, 100.0 * d.se, d.seeds),
+                verdict(d, c.paper_points),
             ),
-            Some((d, se)) => (format!("{:+.1}", 100.0 * d), verdict(d, se, c.paper_points)),
+            Some(d) => (format!("{:+.1}", 100.0 * d.mean), verdict(d, c.paper_points)),
         };
         let ((cd, cv), (fd, fv)) = (cell(true), cell(false));
         let _ = writeln!(
@@ -576,16 +646,34 @@ mod tests {
     fn spreads_differences_and_verdicts() {
         let a = Spread::of(&[0.80, 0.82, 0.84]);
         assert!((a.mean - 0.82).abs() < 1e-12 && (a.sd - 0.02).abs() < 1e-12);
-        let b = Spread::of(&[0.70, 0.72, 0.74]);
-        let (d, se) = a.minus(&b);
-        assert!((d - 0.10).abs() < 1e-12);
-        assert!((se - (2.0 * 0.02f64.powi(2) / 3.0).sqrt()).abs() < 1e-12);
-        assert_eq!(verdict(d, se, 1.2), "holds");
-        assert!(verdict(d, se, -1.7).starts_with("does not hold"));
-        assert!(verdict(0.01, se, 1.2).starts_with("cannot be told (under"));
-        let one = Spread::of(&[0.8]);
-        assert!(one.sd.is_nan());
-        assert!(verdict(one.minus(&b).0, one.minus(&b).1, 1.0).contains("fewer than two seeds"));
+        assert!(Spread::of(&[0.8]).sd.is_nan());
+        // Seeds move both rows together: paired, the per-seed differences (0.02, 0.024, 0.016)
+        // have a spread of 0.004, where the rows' own spreads are 0.10.
+        let row = [(Some(0), 0.62), (Some(1), 0.824), (Some(2), 0.716)];
+        let against = [(Some(2), 0.70), (Some(0), 0.60), (Some(1), 0.80)];
+        let d = paired_difference(&row, &against).unwrap();
+        assert_eq!(d.seeds, 3);
+        assert!((d.mean - 0.02).abs() < 1e-12);
+        assert!((d.se - 0.004 / 3f64.sqrt()).abs() < 1e-12, "{d:?}");
+        // t = 0.02 / 0.0023 = 8.7 > 4.30 (2 degrees of freedom).
+        assert_eq!(verdict(d, 1.2), "holds");
+        assert!(verdict(d, -1.7).starts_with("does not hold"));
+        let within = Difference { mean: 0.009, ..d };
+        assert!(verdict(within, 1.2).starts_with("cannot be told (inside"));
+        // Two seeds: the same t is inside the interval of one degree of freedom (± 12.7 se).
+        let two = Difference { seeds: 2, ..d };
+        assert!(verdict(two, 1.2).starts_with("cannot be told (inside"));
+        assert_eq!((t_critical(1), t_critical(2), t_critical(100)), (12.706, 4.303, 1.96));
+        // Only the seeds both rows have are paired; one is not enough for an error.
+        let d = paired_difference(&row, &against[1..2]).unwrap();
+        assert_eq!((d.seeds, d.se.is_nan()), (1, true));
+        assert!((d.mean - 0.02).abs() < 1e-12);
+        assert!(verdict(d, 1.0).contains("fewer than two paired seeds"));
+        assert_eq!(paired_difference(&row, &[(Some(7), 0.5)]), None);
+        // A rule-based planner has no seeds: a constant subtracted from every seed.
+        let d = paired_difference(&row, &[(None, 0.5)]).unwrap();
+        assert_eq!(d.seeds, 3);
+        assert!((d.mean - ((0.62 + 0.824 + 0.716) / 3.0 - 0.5)).abs() < 1e-12);
     }
 
     #[test]
@@ -603,8 +691,11 @@ mod tests {
         for (s, v) in [(0, 0.70), (1, 0.72), (2, 0.74)] {
             put(&format!("row4-ms/seed-{s}/eval-curated.json"), &eval(v));
             put(&format!("row4-ms/seed-{s}/eval-test.json"), &eval(v + 0.05));
-            put(&format!("row5-ms-tisa/seed-{s}/eval-curated.json"), &eval(v + 0.1));
-            put(&format!("row5-ms-tisa/seed-{s}/eval-test.json"), &eval(v + 0.15));
+        }
+        // Rows 5 (three seeds) and 4 (seeds 0–2) differ by 0.1 and a little noise per seed.
+        for (s, v) in [(0, 0.80), (1, 0.83), (2, 0.83)] {
+            put(&format!("row5-ms-tisa/seed-{s}/eval-curated.json"), &eval(v));
+            put(&format!("row5-ms-tisa/seed-{s}/eval-test.json"), &eval(v + 0.05));
         }
         put("row1-bare/seed-0/eval-curated.json", &eval(0.6)); // the full split not evaluated yet
         put("row4-ms/seed-0.log", "the script's log beside the run"); // not a seed
@@ -620,12 +711,18 @@ mod tests {
         let get = |id: &str| &runs.iter().find(|(r, _)| r.id == id).unwrap().1;
         assert_eq!(get("row1-bare").curated.len(), 0);
         assert_eq!(get("row4-ms").curated.len(), 3);
+        assert_eq!(get("row4-ms").seeds, [Some(0), Some(1), Some(2)]);
+        assert_eq!(get("constant-velocity").seeds, [None]);
         assert_eq!(get("constant-velocity").full[0].pdms, 0.539);
         let t = table(&runs, "curated", "full");
-        assert!(t.contains("| 0.820 ± 0.020 | +0.100 ± 0.016 (vs `row4-ms`) |"), "{t}");
+        // Per-seed differences 0.10, 0.11, 0.09: ± 0.01 / √3 (unpaired it would be ± 0.016).
+        assert!(
+            t.contains("| 0.820 ± 0.017 | +0.100 ± 0.006 (3 seeds) vs `row4-ms` |"),
+            "{t}"
+        );
         assert!(t.contains("| 97.6 / 93.4 / 93.4 / 79.5 / **85.0** |"), "{t}");
         assert!(
-            t.contains("| TISA helps (rows 5 vs 4) | +1.2 | +10.0 ± 1.6 | holds |"),
+            t.contains("| TISA helps (rows 5 vs 4) | +1.2 | +10.0 ± 0.6 (3 seeds) | holds |"),
             "{t}"
         );
         assert!(t.contains("| OD hurts (rows 2 vs 1) | -1.7 | not run |"), "{t}");
