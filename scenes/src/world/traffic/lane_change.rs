@@ -20,6 +20,14 @@ pub(super) struct RouteChange {
 /// Steps between two lane changes of one vehicle.
 const LANE_CHANGE_COOLDOWN: usize = 60;
 
+/// What changing onto a lane beside would do: the acceleration it would have there, and its
+/// new follower's (if any) loss of acceleration.
+struct Onto {
+    accel: f64,
+    follower: Option<u32>,
+    follower_loss: f64,
+}
+
 impl Simulation {
     /// MOBIL: the change driver `i` makes now, if any.
     pub(super) fn lane_change(&self, i: usize, driver: &Driver, leader: Option<Neighbour>) -> Option<RouteChange> {
@@ -29,111 +37,140 @@ impl Simulation {
             .forced_change
             .filter(|f| (f.from_step..=f.until_step).contains(&self.steps));
         let lc = driver.lane_change;
-        if lc.is_none() && forced.is_none() {
-            return None;
-        }
-        if me.v < 2.0 || driver.nudge.is_some() || (me.offset - driver.base_offset).abs() > 0.3 {
-            return None;
-        }
-        if forced.is_none() && !(self.steps + me.id as usize).is_multiple_of(5) {
-            return None;
-        }
-        if driver
-            .last_change
-            .is_some_and(|l| self.steps < l + LANE_CHANGE_COOLDOWN)
-        {
-            return None;
-        }
-        let in_junction_soon = |spans: &[(f64, f64, u32)], s: f64| {
-            spans
-                .iter()
-                .any(|&(a, b, lane)| !self.merges.iter().any(|m| m.0 == lane || m.1 == lane) && s > a - 40.0 && s < b)
-        };
-        if in_junction_soon(&me.junction_spans, me.s) {
+        if (lc.is_none() && forced.is_none()) || !self.may_change_now(i, driver, forced.is_some()) {
             return None;
         }
         let v0 = me.desired_speed().max(0.0);
         let here = leader.map(|l| vec![(l.gap, l.v)]).unwrap_or_default();
         let a_here = driver.idm.accel(me.v, v0, &here);
-        // The lane ends ahead: the closer, the stronger the urge to leave it.
-        let urge = self.routes.get(route).and_then(|r| r.lane_end).map_or(0.0, |end| {
-            let d = end - me.s;
-            if d < 250.0 {
-                0.6 + 4.0 * (1.0 - d.max(0.0) / 250.0)
-            } else {
-                0.0
-            }
-        });
+        let urge = self.lane_end_urge(route, me.s);
         let candidates: Vec<usize> = match forced {
             Some(f) => vec![f.target],
             None => self.neighbours.get(route).cloned().unwrap_or_default(),
         };
+        // The most it may have to brake in the new lane, and its new follower too.
+        let safe_decel = forced.map_or(lc.map_or(2.0, |l| l.safe_decel), |fc| fc.safe_decel);
         let mut best: Option<(f64, usize, Option<u32>)> = None;
         for cand in candidates {
-            let Some(rp) = self.routes.get(cand) else { continue };
-            let (st, lat) = rp.path.project([me.pose.x, me.pose.y]);
-            let dh = wrap_angle(me.pose.heading - rp.path.pose_at(st).heading);
-            if !(2.0..=5.5).contains(&lat.abs()) || dh.abs() > 0.3 {
+            let Some(onto) = self.onto(i, driver, cand, forced.is_none(), v0, safe_decel) else {
                 continue;
-            }
-            if rp.lane_end.is_some_and(|e| st > e - 80.0) || in_junction_soon(&rp.spans, st) {
-                continue;
-            }
-            let (ahead, behind) = self.neighbours_on(i, cand, &rp.path, st, rp.lane_width);
-            let strict = forced.is_none();
-            if let Some(a) = ahead {
-                if a.gap < if strict { 2.0 + 0.4 * me.v } else { 1.5 + 0.2 * me.v } {
-                    continue;
-                }
-            }
-            let there = ahead.map(|a| vec![(a.gap, a.v)]).unwrap_or_default();
-            let a_there = driver.idm.accel(me.v, v0, &there);
-            // Not into a gap it would have to brake hard in itself.
-            let own_safe = forced.map_or(lc.map_or(2.0, |l| l.safe_decel), |fc| fc.safe_decel);
-            if a_there < -own_safe {
-                continue;
-            }
-            let mut follower_loss = 0.0;
-            let mut follower_id = None;
-            if let Some(b) = behind {
-                let f = &self.vehicles[b.index];
-                let min_gap = if strict { 2.5 + 0.4 * f.v } else { 1.5 + 0.2 * f.v };
-                if b.gap < min_gap {
-                    continue;
-                }
-                let (f_idm, fv0) = (f.idm(), f.desired_speed());
-                let f_new = f_idm.accel(f.v, fv0, &[(b.gap, me.v)]);
-                let safe = forced.map_or(lc.map_or(2.0, |l| l.safe_decel), |fc| fc.safe_decel);
-                if f_new < -safe {
-                    continue;
-                }
-                let f_old = match self.leader_of(b.index) {
-                    Some(l) => f_idm.accel(f.v, fv0, &[(l.gap, l.v)]),
-                    None => f_idm.accel(f.v, fv0, &[]),
-                };
-                follower_loss = f_old - f_new;
-                follower_id = Some(f.id);
-            }
+            };
             if let Some(fc) = forced {
-                if follower_id != Some(fc.ahead_of) {
+                if onto.follower != Some(fc.ahead_of) {
                     continue;
                 }
                 return Some(RouteChange {
                     to: cand,
-                    follower: follower_id,
+                    follower: onto.follower,
                     forced: true,
                 });
             }
             let Some(lc) = lc else { continue };
-            let gain = a_there - a_here - lc.politeness * follower_loss + urge;
+            let gain = onto.accel - a_here - lc.politeness * onto.follower_loss + urge;
             if gain > lc.threshold && best.is_none_or(|(g, ..)| gain > g) {
-                best = Some((gain, cand, follower_id));
+                best = Some((gain, cand, onto.follower));
             }
         }
         best.map(|(_, to, follower)| RouteChange {
             to,
             follower,
             forced: false,
+        })
+    }
+
+    /// Whether driver `i` may start a lane change this step: fast enough, not nudging or
+    /// changing already, on its turn (MOBIL is asked every fifth step; a scripted change every
+    /// step), past the cool-down, and not about to enter a junction.
+    fn may_change_now(&self, i: usize, driver: &Driver, forced: bool) -> bool {
+        let me = &self.vehicles[i];
+        if me.v < 2.0 || driver.nudge.is_some() || (me.offset - driver.base_offset).abs() > 0.3 {
+            return false;
+        }
+        if !forced && !(self.steps + me.id as usize).is_multiple_of(5) {
+            return false;
+        }
+        if driver
+            .last_change
+            .is_some_and(|l| self.steps < l + LANE_CHANGE_COOLDOWN)
+        {
+            return false;
+        }
+        !self.in_junction_soon(&me.junction_spans, me.s)
+    }
+
+    /// Whether arc length `s` is within 40 m before (or inside) a junction span of `spans`;
+    /// lane drops' merges do not count.
+    fn in_junction_soon(&self, spans: &[(f64, f64, u32)], s: f64) -> bool {
+        spans
+            .iter()
+            .any(|&(a, b, lane)| !self.merges.iter().any(|m| m.0 == lane || m.1 == lane) && s > a - 40.0 && s < b)
+    }
+
+    /// The urge (m/s² of gain) to leave route `route` at arc length `s`: none unless its lane
+    /// ends within 250 m, then the stronger the closer the end.
+    fn lane_end_urge(&self, route: usize, s: f64) -> f64 {
+        self.routes.get(route).and_then(|r| r.lane_end).map_or(0.0, |end| {
+            let d = end - s;
+            if d < 250.0 {
+                0.6 + 4.0 * (1.0 - d.max(0.0) / 250.0)
+            } else {
+                0.0
+            }
+        })
+    }
+
+    /// Changing driver `i` onto route `cand` (wanting speed `v0`), if it is beside, not ending
+    /// or entering a junction soon, and its gaps are safe: neither `i` nor its new follower
+    /// would have to brake harder than `safe_decel`. `strict` (MOBIL rather than a scripted
+    /// cut-in) asks for longer gaps.
+    fn onto(&self, i: usize, driver: &Driver, cand: usize, strict: bool, v0: f64, safe_decel: f64) -> Option<Onto> {
+        let me = &self.vehicles[i];
+        let rp = self.routes.get(cand)?;
+        let (st, lat) = rp.path.project([me.pose.x, me.pose.y]);
+        let dh = wrap_angle(me.pose.heading - rp.path.pose_at(st).heading);
+        if !(2.0..=5.5).contains(&lat.abs()) || dh.abs() > 0.3 {
+            return None;
+        }
+        if rp.lane_end.is_some_and(|e| st > e - 80.0) || self.in_junction_soon(&rp.spans, st) {
+            return None;
+        }
+        let (ahead, behind) = self.neighbours_on(i, cand, &rp.path, st, rp.lane_width);
+        if let Some(a) = ahead {
+            if a.gap < if strict { 2.0 + 0.4 * me.v } else { 1.5 + 0.2 * me.v } {
+                return None;
+            }
+        }
+        let there = ahead.map(|a| vec![(a.gap, a.v)]).unwrap_or_default();
+        let accel = driver.idm.accel(me.v, v0, &there);
+        // Not into a gap it would have to brake hard in itself.
+        if accel < -safe_decel {
+            return None;
+        }
+        let Some(b) = behind else {
+            return Some(Onto {
+                accel,
+                follower: None,
+                follower_loss: 0.0,
+            });
+        };
+        let f = &self.vehicles[b.index];
+        let min_gap = if strict { 2.5 + 0.4 * f.v } else { 1.5 + 0.2 * f.v };
+        if b.gap < min_gap {
+            return None;
+        }
+        let (f_idm, fv0) = (f.idm(), f.desired_speed());
+        let f_new = f_idm.accel(f.v, fv0, &[(b.gap, me.v)]);
+        if f_new < -safe_decel {
+            return None;
+        }
+        let f_old = match self.leader_of(b.index) {
+            Some(l) => f_idm.accel(f.v, fv0, &[(l.gap, l.v)]),
+            None => f_idm.accel(f.v, fv0, &[]),
+        };
+        Some(Onto {
+            accel,
+            follower: Some(f.id),
+            follower_loss: f_old - f_new,
         })
     }
 }
