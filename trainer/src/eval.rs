@@ -182,22 +182,14 @@ pub fn evaluate_model(
             "nothing to evaluate (empty data, --limit 0 or --batch 0)".into(),
         ));
     }
-    let t = config.horizon.steps;
     let dt = config.horizon.dt;
-    let seconds: Vec<(f64, usize)> = (1..=4)
-        .map(|s| s as f64)
-        .filter_map(|s| {
-            let k = (s / dt).round() as usize;
-            (k >= 1 && k <= t).then_some((s, k - 1))
-        })
-        .collect();
+    let seconds = whole_seconds(&config.horizon);
     opts.watch.start(n, 0, Unit::Scenes);
     let device = model.device();
     let mut sums = Sums {
         l2: vec![0.0; seconds.len()],
         ..Default::default()
     };
-    let started = Instant::now();
     let mut plan_time = 0.0;
     let scorer = PdmScorer::default();
     let mut pdm: Vec<PdmResult> = Vec::new();
@@ -231,18 +223,7 @@ pub fn evaluate_model(
                 pdm.push(result);
                 pdm_tags.push(scene.tags.clone());
             }
-            let d = displacements(plan, &ex.gt_future);
-            sums.scenes += 1;
-            sums.ade += d.iter().sum::<f64>() / d.len().max(1) as f64;
-            sums.fde += d.last().copied().unwrap_or(0.0);
-            for (j, &(_, k)) in seconds.iter().enumerate() {
-                sums.l2[j] += d.get(k).copied().unwrap_or(0.0);
-            }
-            if ex.labels.is_filtered() {
-                sums.filtered += 1;
-            } else if plan.action_indices.first() == ex.labels.actions.first() {
-                sums.first_correct += 1;
-            }
+            sums.add_plan(ex, plan, &seconds);
         }
         if opts.imitation_metrics {
             teacher_forced(model, &examples, &config, &mut sums)?;
@@ -254,7 +235,6 @@ pub fn evaluate_model(
         start = end;
     }
     opts.watch.finish();
-    let _ = started;
     let scenes = sums.scenes.max(1) as f64;
     let usable = (sums.scenes - sums.filtered).max(1) as f64;
     Ok(EvalReport {
@@ -277,6 +257,18 @@ pub fn evaluate_model(
         detection: detection.map(|acc| acc.summary()),
         plans_per_s: sums.scenes as f64 / plan_time.max(1e-9),
     })
+}
+
+/// The whole seconds 1–4 within the horizon, each with the index of its plan step (the L2
+/// errors are reported at them).
+fn whole_seconds(horizon: &tisa_core::Horizon) -> Vec<(f64, usize)> {
+    (1..=4)
+        .map(|s| s as f64)
+        .filter_map(|s| {
+            let k = (s / horizon.dt).round() as usize;
+            (k >= 1 && k <= horizon.steps).then_some((s, k - 1))
+        })
+        .collect()
 }
 
 /// [`PdmSummary`] of the results of each tag present, then of the untagged ones.
@@ -356,6 +348,25 @@ struct Sums {
     ce_sum: f64,
     correct: i64,
     tokens: usize,
+}
+
+impl Sums {
+    /// Adds a plan's displacement errors against the example's ground truth (at `seconds`),
+    /// and whether its first action is the label's.
+    fn add_plan(&mut self, ex: &Example, plan: &Candidate, seconds: &[(f64, usize)]) {
+        let d = displacements(plan, &ex.gt_future);
+        self.scenes += 1;
+        self.ade += d.iter().sum::<f64>() / d.len().max(1) as f64;
+        self.fde += d.last().copied().unwrap_or(0.0);
+        for (j, &(_, k)) in seconds.iter().enumerate() {
+            self.l2[j] += d.get(k).copied().unwrap_or(0.0);
+        }
+        if ex.labels.is_filtered() {
+            self.filtered += 1;
+        } else if plan.action_indices.first() == ex.labels.actions.first() {
+            self.first_correct += 1;
+        }
+    }
 }
 
 fn teacher_forced(
