@@ -189,7 +189,8 @@ pub const GRID: &[Row] = &[
         section: Section::Baselines,
         label: "ego-status MLP (`ego-mlp`: status only, the same decoder, trained alike)",
         stage: Stage::Train { preset: "ego-mlp" },
-        against: None,
+        // What the sensors are worth to row 1: NAVSIM puts this MLP beside every planner.
+        against: Some("row1-bare"),
         paper: None,
     },
     Row {
