@@ -201,75 +201,11 @@ pub fn decode_version(bytes: &[u8], version: u32) -> Result<Scene, String> {
     let layout = Layout::from_index(layout)
         .filter(|l| version >= 3 || *l != Layout::Merge)
         .ok_or(format!("unknown layout {layout}"))?;
-    let pose = d.pose()?;
-    let velocity = [d.f()?, d.f()?];
-    let acceleration = [d.f()?, d.f()?];
-    let c = d.u8()?;
-    let command = Command::from_index(c as usize).ok_or(format!("unknown command {c}"))?;
-    let vehicle = VehicleParams {
-        wheelbase: d.f()?,
-        width: d.f()?,
-        front_length: d.f()?,
-        rear_length: d.f()?,
-    };
-    let history = d.states()?;
-    let future = d.states()?;
-    let ego = Ego {
-        pose,
-        velocity,
-        acceleration,
-        command,
-        vehicle,
-        history,
-        future,
-    };
+    let ego = d.ego()?;
     let n = d.len(45)?;
-    let mut agents = Vec::with_capacity(n);
-    for _ in 0..n {
-        let id = d.u32()?;
-        let c = d.u8()?;
-        let class = AgentClass::from_id(c).ok_or(format!("unknown agent class {c}"))?;
-        let (length, width, height) = (d.f()?, d.f()?, d.f()?);
-        let is_static = d.u8()? != 0;
-        let state = d.state()?;
-        let history = d.states()?;
-        let future = d.states()?;
-        agents.push(Agent {
-            id,
-            class,
-            length,
-            width,
-            height,
-            state,
-            is_static,
-            history,
-            future,
-        });
-    }
+    let agents = (0..n).map(|_| d.agent()).collect::<R<Vec<_>>>()?;
     let n = d.len(27)?;
-    let mut lanes = Vec::with_capacity(n);
-    for _ in 0..n {
-        let id = d.u32()?;
-        let centerline = d.points()?;
-        let width = d.f()?;
-        let k = d.len(4)?;
-        let successors = (0..k).map(|_| d.u32()).collect::<R<Vec<_>>>()?;
-        let speed_limit = d.f()?;
-        let line = |v: u8| LineType::from_index(v).ok_or(format!("unknown line type {v}"));
-        let left_line = line(d.u8()?)?;
-        let right_line = line(d.u8()?)?;
-        let in_junction = d.u8()? != 0;
-        lanes.push(Lane {
-            id,
-            centerline,
-            width,
-            successors,
-            speed_limit,
-            left_line,
-            right_line,
-            in_junction,
-        });
-    }
+    let lanes = (0..n).map(|_| d.lane()).collect::<R<Vec<_>>>()?;
     let mut polys = [vec![], vec![], vec![]];
     for p in &mut polys {
         let n = d.len(4)?;
@@ -300,6 +236,73 @@ pub fn decode_version(bytes: &[u8], version: u32) -> Result<Scene, String> {
         route,
         tags,
     })
+}
+
+impl Dec<'_> {
+    /// The ego: its state, command, vehicle, history and future.
+    fn ego(&mut self) -> R<Ego> {
+        let pose = self.pose()?;
+        let velocity = [self.f()?, self.f()?];
+        let acceleration = [self.f()?, self.f()?];
+        let c = self.u8()?;
+        let command = Command::from_index(c as usize).ok_or(format!("unknown command {c}"))?;
+        let vehicle = VehicleParams {
+            wheelbase: self.f()?,
+            width: self.f()?,
+            front_length: self.f()?,
+            rear_length: self.f()?,
+        };
+        Ok(Ego {
+            pose,
+            velocity,
+            acceleration,
+            command,
+            vehicle,
+            history: self.states()?,
+            future: self.states()?,
+        })
+    }
+
+    /// One road user: its box, state, history and future.
+    fn agent(&mut self) -> R<Agent> {
+        let id = self.u32()?;
+        let c = self.u8()?;
+        let class = AgentClass::from_id(c).ok_or(format!("unknown agent class {c}"))?;
+        let (length, width, height) = (self.f()?, self.f()?, self.f()?);
+        let is_static = self.u8()? != 0;
+        Ok(Agent {
+            id,
+            class,
+            length,
+            width,
+            height,
+            is_static,
+            state: self.state()?,
+            history: self.states()?,
+            future: self.states()?,
+        })
+    }
+
+    /// One lane: centreline, width, successors, speed limit, painted lines, junction flag.
+    fn lane(&mut self) -> R<Lane> {
+        let id = self.u32()?;
+        let centerline = self.points()?;
+        let width = self.f()?;
+        let k = self.len(4)?;
+        let successors = (0..k).map(|_| self.u32()).collect::<R<Vec<_>>>()?;
+        let speed_limit = self.f()?;
+        let line = |v: u8| LineType::from_index(v).ok_or(format!("unknown line type {v}"));
+        Ok(Lane {
+            id,
+            centerline,
+            width,
+            successors,
+            speed_limit,
+            left_line: line(self.u8()?)?,
+            right_line: line(self.u8()?)?,
+            in_junction: self.u8()? != 0,
+        })
+    }
 }
 
 #[cfg(test)]
