@@ -193,8 +193,6 @@ struct Track {
     /// Whether the track counts as stopped at each frame: NAVSIM's `is_track_stopped` on the
     /// state at t for every frame, or each frame's own state for a closed-loop drive.
     stopped: Vec<bool>,
-    /// The box heading at t (NAVSIM uses the first-seen state's heading).
-    heading: f64,
     frames: Vec<Frame>,
 }
 
@@ -207,6 +205,43 @@ enum TrackReading {
     /// A closed-loop drive (nuPlan's at-fault rule): stopped as the track is at the moment of
     /// the contact, and every track counts.
     AtEachState,
+}
+
+/// The plan's footprint at each state, what the metrics test it against.
+struct Footprints {
+    corners: Vec<[P2; 4]>,
+    frames: Vec<Frame>,
+    off_road: Vec<bool>,
+    /// Whether it spans several lanes, worked out where a rule asks (it is the costly test).
+    multiple: Vec<Option<bool>>,
+}
+
+impl Footprints {
+    fn of(scorer: &SceneScorer, states: &[PlanState]) -> Footprints {
+        let corners: Vec<[P2; 4]> = states
+            .iter()
+            .map(|s| scorer.vehicle.corners(&s.pose).map(|p| [p.x, p.y]))
+            .collect();
+        Footprints {
+            frames: corners.iter().map(|c| frame(*c)).collect(),
+            off_road: corners.iter().map(|c| scorer.off_road(c)).collect(),
+            multiple: vec![None; corners.len()],
+            corners,
+        }
+    }
+
+    fn multiple_lanes(&mut self, scorer: &SceneScorer, i: usize) -> bool {
+        let corners = &self.corners[i];
+        *self.multiple[i].get_or_insert_with(|| scorer.multiple_lanes(corners))
+    }
+}
+
+/// The plan's at-fault collisions: the worst NC and the first one's time and road user.
+#[derive(Debug, Clone, Copy)]
+struct Collision {
+    nc: f64,
+    time: f64,
+    agent: usize,
 }
 
 /// One ego state of the plan, in the frame of t.
@@ -320,7 +355,6 @@ impl SceneScorer {
                 index,
                 agent,
                 stopped,
-                heading: first.heading,
                 frames,
             });
         }
@@ -419,67 +453,85 @@ impl SceneScorer {
     }
 
     pub fn raw_states(&self, states: &[PlanState]) -> RawMetrics {
-        let v = self.vehicle;
-        let n = states.len();
-        let corners: Vec<[P2; 4]> = states.iter().map(|s| v.corners(&s.pose).map(|p| [p.x, p.y])).collect();
-        let frames: Vec<Frame> = corners.iter().map(|c| frame(*c)).collect();
-        let off_road: Vec<bool> = corners.iter().map(|c| self.off_road(c)).collect();
-        let mut multi: Vec<Option<bool>> = vec![None; n];
-        let multi_at =
-            |i: usize, multi: &mut Vec<Option<bool>>| *multi[i].get_or_insert_with(|| self.multiple_lanes(&corners[i]));
+        let mut footprints = Footprints::of(self, states);
+        let collision = self.at_fault_collision(states, &mut footprints);
+        let off_road_time = footprints
+            .off_road
+            .iter()
+            .position(|&o| o)
+            .map(|i| i as f64 * self.cfg.dt);
+        let dac = if off_road_time.is_some() { 0.0 } else { 1.0 };
+        let ttc_time = self.ttc_infraction(states, &mut footprints);
+        RawMetrics {
+            nc: collision.map_or(1.0, |c| c.nc),
+            dac,
+            ttc: if ttc_time.is_some() { 0.0 } else { 1.0 },
+            comfort_checks: comfort_checks(states, self.cfg.dt),
+            progress: self.progress(states),
+            collision_time: collision.map(|c| c.time),
+            ttc_time,
+            collision_agent: collision.map(|c| c.agent),
+            off_road_time,
+        }
+    }
 
-        // No at-fault collisions.
-        let mut nc: f64 = 1.0;
-        let mut collision_time = None;
-        let mut collision_agent = None;
+    /// The at-fault collisions (NAVSIM's rules): the worst (0 with an agent, 0.5 with a static
+    /// object) and the first one's time and road user. A track touched without fault is not
+    /// looked at again.
+    fn at_fault_collision(&self, states: &[PlanState], fp: &mut Footprints) -> Option<Collision> {
+        let mut found: Option<Collision> = None;
         let mut ignored = vec![false; self.tracks.len()];
-        for i in 0..n {
-            let rear_axle = states[i].pose;
+        for (i, state) in states.iter().enumerate() {
+            let rear_axle = state.pose;
             for (k, tr) in self.tracks.iter().enumerate() {
                 if ignored[k] {
                     continue;
                 }
                 let Some(f) = tr.frames.get(i) else { continue };
-                if !boxes_touch(&frames[i], f) {
+                if !boxes_touch(&fp.frames[i], f) {
                     continue;
                 }
-                let at_fault = if states[i].speed <= self.cfg.collision_stopped_speed {
+                let at_fault = if state.speed <= self.cfg.collision_stopped_speed {
                     false // stopped ego
                 } else if tr.stopped[i] {
                     true // stopped track
                 } else if is_behind(&rear_axle, f.center) {
                     false // rear collision
-                } else if segment_hits_quad(corners[i][0], corners[i][3], &f.quad) {
+                } else if segment_hits_quad(fp.corners[i][0], fp.corners[i][3], &f.quad) {
                     true // active front
                 } else {
-                    off_road[i] || multi_at(i, &mut multi) // lateral
+                    fp.off_road[i] || fp.multiple_lanes(self, i) // lateral
                 };
                 if at_fault {
-                    nc = nc.min(if tr.agent { 0.0 } else { 0.5 });
-                    collision_time.get_or_insert(i as f64 * self.cfg.dt);
-                    collision_agent.get_or_insert(tr.index);
+                    let nc = if tr.agent { 0.0 } else { 0.5 };
+                    let first = found.get_or_insert(Collision {
+                        nc,
+                        time: i as f64 * self.cfg.dt,
+                        agent: tr.index,
+                    });
+                    first.nc = first.nc.min(nc);
                 } else {
                     ignored[k] = true;
                 }
             }
         }
-        let off_road_time = off_road.iter().position(|&o| o).map(|i| i as f64 * self.cfg.dt);
-        let dac = if off_road_time.is_some() { 0.0 } else { 1.0 };
+        found
+    }
 
-        // Time to collision.
-        let mut ttc: f64 = 1.0;
-        let mut ttc_time = None;
+    /// The time of the first time-to-collision infraction: the footprint moved on at its speed
+    /// for 0.3, 0.6 or 0.9 s touches a track ahead (or not behind, where the ego is off the
+    /// road, over several lanes or in a junction).
+    fn ttc_infraction(&self, states: &[PlanState], fp: &mut Footprints) -> Option<f64> {
         let mut ignored = vec![false; self.tracks.len()];
         let dt = self.cfg.dt;
-        'time: for i in 0..n {
-            let s = states[i];
+        for (i, s) in states.iter().enumerate() {
             if s.speed < self.cfg.ttc_stopped_speed {
                 continue;
             }
             let (sin, cos) = s.pose.heading.sin_cos();
             for f_idx in [0usize, 3, 6, 9] {
                 let shift = [cos * s.speed * f_idx as f64 * dt, sin * s.speed * f_idx as f64 * dt];
-                let moved = frame(corners[i].map(|c| [c[0] + shift[0], c[1] + shift[1]]));
+                let moved = frame(fp.corners[i].map(|c| [c[0] + shift[0], c[1] + shift[1]]));
                 for (k, tr) in self.tracks.iter().enumerate() {
                     if ignored[k] {
                         continue;
@@ -488,41 +540,28 @@ impl SceneScorer {
                     if !boxes_touch(&moved, f) {
                         continue;
                     }
-                    let _ = tr.heading;
                     let p = [s.pose.x, s.pose.y];
-                    let special = off_road[i] || multi_at(i, &mut multi) || self.in_intersection(p);
+                    let special = fp.off_road[i] || fp.multiple_lanes(self, i) || self.in_intersection(p);
                     if is_ahead(&s.pose, f.center) || (special && !is_behind(&s.pose, f.center)) {
-                        ttc = 0.0;
-                        ttc_time = Some(i as f64 * dt);
-                        break 'time;
+                        return Some(i as f64 * dt);
                     }
                     ignored[k] = true;
                 }
             }
         }
+        None
+    }
 
-        // Progress of the box centre along the centreline (projections clamped to its ends).
+    /// Progress of the box centre along the centreline (projections clamped to its ends).
+    fn progress(&self, states: &[PlanState]) -> f64 {
         let len = self.centerline.length();
         let proj = |s: &PlanState| {
-            let c = v.center(&s.pose);
+            let c = self.vehicle.center(&s.pose);
             self.centerline.project([c.x, c.y]).0.clamp(0.0, len)
         };
-        let progress = if n > 0 {
-            (proj(&states[n - 1]) - proj(&states[0])).max(0.0)
-        } else {
-            0.0
-        };
-
-        RawMetrics {
-            nc,
-            dac,
-            ttc,
-            comfort_checks: comfort_checks(states, dt),
-            progress,
-            collision_time,
-            ttc_time,
-            collision_agent,
-            off_road_time,
+        match (states.first(), states.last()) {
+            (Some(first), Some(last)) => (proj(last) - proj(first)).max(0.0),
+            _ => 0.0,
         }
     }
 
