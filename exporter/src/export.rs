@@ -151,54 +151,11 @@ pub fn export_model(model: &TisaPlanner, out_dir: &Path, opts: &ExportOptions) -
     }
 
     let t = Instant::now();
-    std::fs::create_dir_all(out_dir).map_err(|e| ExportError::io(out_dir, e))?;
-    // A stale manifest must not describe the new graphs while they are checked.
-    let manifest_path = out_dir.join(MANIFEST_FILE);
-    if manifest_path.exists() {
-        std::fs::remove_file(&manifest_path).map_err(|e| ExportError::io(&manifest_path, e))?;
-    }
-    for g in graphs.all() {
-        write_atomic(&out_dir.join(g.file), &g.bytes)?;
-    }
+    let manifest_path = write_graphs(out_dir, &graphs)?;
     let write_s = t.elapsed().as_secs_f64();
 
     let t = Instant::now();
-    progress.say("parity: loading the written graphs in tract and onnxruntime");
-    let read = |f: &str| std::fs::read(out_dir.join(f)).map_err(|e| ExportError::io(&out_dir.join(f), e));
-    let (enc, step, full) = (
-        read(graphs.encoder.file)?,
-        read(graphs.step.file)?,
-        read(graphs.decoder_full.file)?,
-    );
-    // The runtimes as the server builds them, over the bytes just written.
-    let bytes = GraphBytes {
-        config: &cfg,
-        encoder: &enc,
-        step: &step,
-        decoder_full: &full,
-    };
-    let served = ServedRuntimes::load(&bytes, opts.ort_lib.as_deref())?;
-    let scenes = if opts.scene_cases > 0 {
-        progress.say(&format!("parity: rendering {} test scenes", opts.scene_cases));
-        crate::scenes::scene_batches(&cfg, opts.scene_cases, opts.parity.seed, opts.parity.batch)?
-    } else {
-        Vec::new()
-    };
-    progress.say(&format!(
-        "parity: {} random cases, {} random greedy plans, {} scenes, in burn, tract and onnxruntime",
-        opts.parity.random_cases, opts.parity.plan_cases, opts.scene_cases
-    ));
-    let run = parity::check(&BurnRuntime::new(model), &served.checked(), &cfg, &opts.parity, &scenes)?;
-    for r in &run.parity.records {
-        progress.say(&format!(
-            "  {:<22} {:<12} {:<7} {:>4} cases  max |Δ| {:.2e}  max |ref| {:.2e}  rel {:.2e}",
-            r.graph, r.runtime, r.inputs, r.cases, r.max_abs_diff, r.max_abs_reference, r.max_rel_diff
-        ));
-    }
-    progress.say(&format!(
-        "  greedy plans agreeing: {}/{}",
-        run.parity.plans_agreeing, run.parity.plans_compared
-    ));
+    let run = check_written(model, out_dir, &graphs, opts, &progress)?;
     if let Err(e) = parity::enforce(&run) {
         for g in graphs.all() {
             let _ = std::fs::remove_file(out_dir.join(g.file));
@@ -213,20 +170,8 @@ pub fn export_model(model: &TisaPlanner, out_dir: &Path, opts: &ExportOptions) -
     write_atomic(&manifest_path, text.as_bytes())?;
     progress.say(&format!("wrote {} ({})", manifest_path.display(), id));
 
-    let mut files: Vec<FileReport> = graphs
-        .all()
-        .iter()
-        .map(|g| FileReport {
-            file: g.file.to_string(),
-            bytes: g.bytes.len() as u64,
-            sha256: sha256_hex(&g.bytes),
-        })
-        .collect();
-    files.push(FileReport {
-        file: MANIFEST_FILE.into(),
-        bytes: text.len() as u64,
-        sha256: sha256_hex(text.as_bytes()),
-    });
+    let mut files: Vec<FileReport> = graphs.all().iter().map(|g| file_report(g.file, &g.bytes)).collect();
+    files.push(file_report(MANIFEST_FILE, text.as_bytes()));
     let total_s = started.elapsed().as_secs_f64();
     Ok(ExportReport {
         out_dir: out_dir.to_path_buf(),
@@ -243,4 +188,77 @@ pub fn export_model(model: &TisaPlanner, out_dir: &Path, opts: &ExportOptions) -
             total_s,
         },
     })
+}
+
+/// Writes the graphs into `out_dir` (each atomically), first removing a manifest there so that
+/// a stale one never describes the new graphs while they are checked; returns the manifest's
+/// path.
+fn write_graphs(out_dir: &Path, graphs: &GraphSet) -> Result<PathBuf, ExportError> {
+    std::fs::create_dir_all(out_dir).map_err(|e| ExportError::io(out_dir, e))?;
+    let manifest_path = out_dir.join(MANIFEST_FILE);
+    if manifest_path.exists() {
+        std::fs::remove_file(&manifest_path).map_err(|e| ExportError::io(&manifest_path, e))?;
+    }
+    for g in graphs.all() {
+        write_atomic(&out_dir.join(g.file), &g.bytes)?;
+    }
+    Ok(manifest_path)
+}
+
+/// The parity check of the graphs as written in `out_dir`, read back and loaded as the server
+/// loads them (tract and ONNX Runtime), against `model` in burn: random inputs, greedy plans
+/// and rendered test scenes.
+fn check_written(
+    model: &TisaPlanner,
+    out_dir: &Path,
+    graphs: &GraphSet,
+    opts: &ExportOptions,
+    progress: &Progress,
+) -> Result<parity::ParityRun, ExportError> {
+    let cfg = model.config();
+    progress.say("parity: loading the written graphs in tract and onnxruntime");
+    let read = |f: &str| std::fs::read(out_dir.join(f)).map_err(|e| ExportError::io(&out_dir.join(f), e));
+    let (enc, step, full) = (
+        read(graphs.encoder.file)?,
+        read(graphs.step.file)?,
+        read(graphs.decoder_full.file)?,
+    );
+    // The runtimes as the server builds them, over the bytes just written.
+    let bytes = GraphBytes {
+        config: cfg,
+        encoder: &enc,
+        step: &step,
+        decoder_full: &full,
+    };
+    let served = ServedRuntimes::load(&bytes, opts.ort_lib.as_deref())?;
+    let scenes = if opts.scene_cases > 0 {
+        progress.say(&format!("parity: rendering {} test scenes", opts.scene_cases));
+        crate::scenes::scene_batches(cfg, opts.scene_cases, opts.parity.seed, opts.parity.batch)?
+    } else {
+        Vec::new()
+    };
+    progress.say(&format!(
+        "parity: {} random cases, {} random greedy plans, {} scenes, in burn, tract and onnxruntime",
+        opts.parity.random_cases, opts.parity.plan_cases, opts.scene_cases
+    ));
+    let run = parity::check(&BurnRuntime::new(model), &served.checked(), cfg, &opts.parity, &scenes)?;
+    for r in &run.parity.records {
+        progress.say(&format!(
+            "  {:<22} {:<12} {:<7} {:>4} cases  max |Δ| {:.2e}  max |ref| {:.2e}  rel {:.2e}",
+            r.graph, r.runtime, r.inputs, r.cases, r.max_abs_diff, r.max_abs_reference, r.max_rel_diff
+        ));
+    }
+    progress.say(&format!(
+        "  greedy plans agreeing: {}/{}",
+        run.parity.plans_agreeing, run.parity.plans_compared
+    ));
+    Ok(run)
+}
+
+fn file_report(file: &str, bytes: &[u8]) -> FileReport {
+    FileReport {
+        file: file.to_string(),
+        bytes: bytes.len() as u64,
+        sha256: sha256_hex(bytes),
+    }
 }
