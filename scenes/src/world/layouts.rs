@@ -401,130 +401,24 @@ fn junction(rng: &mut ChaCha8Rng, arms: &[usize]) -> BuiltMap {
     let speed = rng.random_range(9.0..14.0);
     let setback: f64 = rng.random_range(5.0..8.0);
     let hw = n as f64 * width;
-    let d0 = hw + setback;
-    let far = 120.0;
+    let j = Junction {
+        arms,
+        lanes: n,
+        width,
+        speed,
+        setback,
+        hw,
+        d0: hw + setback,
+        far: 120.0,
+    };
     let mut b = Builder::new();
-    // incoming[k][i], outgoing[k][i]; i = 0 next to the road centre.
-    let mut incoming = vec![vec![]; 4];
-    let mut outgoing = vec![vec![]; 4];
-    for &k in arms {
-        let u = rot([1.0, 0.0], k as f64 * FRAC_PI_2);
-        let nrm = rot(u, FRAC_PI_2);
-        for i in 0..n {
-            let off = (i as f64 + 0.5) * width;
-            let (l, r) = line_types(i, n);
-            let inc = vec![
-                add(add([0.0, 0.0], u, far), nrm, off),
-                add(add([0.0, 0.0], u, d0), nrm, off),
-            ];
-            incoming[k].push(b.lane(inc, width, speed, l, r, false));
-            let out = vec![
-                add(add([0.0, 0.0], u, d0), nrm, -off),
-                add(add([0.0, 0.0], u, far), nrm, -off),
-            ];
-            outgoing[k].push(b.lane(out, width, speed, l, r, false));
-        }
-    }
-    let mut routes = vec![];
-    let has = |k: usize| arms.contains(&k);
-    for &k in arms {
-        let h_in = k as f64 * FRAC_PI_2 + PI;
-        for i in 0..n {
-            let mut turns = vec![((k + 2) % 4, i, Command::Straight)];
-            if i == 0 {
-                turns.push(((k + 3) % 4, 0, Command::Left));
-            }
-            if i + 1 == n {
-                turns.push(((k + 1) % 4, n - 1, Command::Right));
-            }
-            for (m, j, cmd) in turns {
-                if !has(m) {
-                    continue;
-                }
-                let from = incoming[k][i];
-                let to = outgoing[m][j];
-                let p0 = *b
-                    .map
-                    .lane(from)
-                    .and_then(|l| l.centerline.last())
-                    .unwrap_or(&[0.0, 0.0]);
-                let p3 = *b.map.lane(to).and_then(|l| l.centerline.first()).unwrap_or(&[0.0, 0.0]);
-                let h_out = m as f64 * FRAC_PI_2;
-                let pts = if cmd == Command::Straight {
-                    vec![p0, p3]
-                } else {
-                    bezier(p0, h_in, p3, h_out, 16)
-                };
-                let via = b.lane(pts, width, speed, LineType::None, LineType::None, true);
-                b.link(from, via);
-                b.link(via, to);
-                routes.push(RouteSpec {
-                    lanes: vec![from, via, to],
-                    command: cmd,
-                    entry: k,
-                });
-            }
-        }
-        for j in 0..n {
-            routes.push(RouteSpec {
-                lanes: vec![outgoing[k][j]],
-                command: Command::Straight,
-                entry: 4 + k,
-            });
-        }
-    }
-    // Drivable: the union of the arms' strips and the junction box, with chamfered corners.
-    let cf = setback;
-    let mut poly = vec![];
-    for k in 0..4 {
-        let a = k as f64 * FRAC_PI_2;
-        let corner = |x: f64, y: f64| rot([x, y], a);
-        if has(k) {
-            poly.push(corner(far, -hw));
-            poly.push(corner(far, hw));
-        } else {
-            poly.push(corner(hw, -hw));
-            poly.push(corner(hw, hw));
-        }
-        // Inner corner between arm k and arm k+1.
-        if has(k) && has((k + 1) % 4) {
-            poly.push(corner(hw + cf, hw));
-            poly.push(corner(hw, hw + cf));
-        } else {
-            poly.push(corner(hw, hw));
-        }
-    }
-    // Consecutive duplicate corners (next to a missing arm) are harmless to the even-odd rule
-    // but drop them for cleanliness.
-    poly.dedup_by(|a, b| crate::geometry::dist(*a, *b) < 1e-9);
-    b.map.drivable.push(poly);
+    let (incoming, outgoing) = j.arm_lanes(&mut b);
+    let routes = j.routes(&mut b, &incoming, &outgoing);
+    b.map.drivable.push(j.drivable());
     b.map
         .intersections
-        .push(vec![[d0, -d0], [d0, d0], [-d0, d0], [-d0, -d0]]);
-    // Zebra crossings just outside the junction box, across some arms.
-    let cw: f64 = rng.random_range(3.0..4.5);
-    let mut crossings = vec![];
-    let mut sidewalks = vec![];
-    for &k in arms {
-        let u = rot([1.0, 0.0], k as f64 * FRAC_PI_2);
-        let nrm = rot(u, FRAC_PI_2);
-        let at = |along: f64, lat: f64| add(add([0.0, 0.0], u, along), nrm, lat);
-        sidewalks.push(vec![at(far, -hw - 1.8), at(d0 + 0.5, -hw - 1.8)]);
-        sidewalks.push(vec![at(d0 + 0.5, hw + 1.8), at(far, hw + 1.8)]);
-        if !rng.random_bool(0.6) {
-            continue;
-        }
-        let (a0, a1) = (d0 + 1.0, d0 + 1.0 + cw);
-        b.map
-            .crosswalks
-            .push(vec![at(a0, -hw), at(a1, -hw), at(a1, hw), at(a0, hw)]);
-        let mid = 0.5 * (a0 + a1);
-        crossings.push(Crossing {
-            polygon: b.map.crosswalks.len() - 1,
-            walk: [at(mid, -hw - 2.5), at(mid, hw + 2.5)],
-            kerbs: (2.5, 2.5 + 2.0 * hw),
-        });
-    }
+        .push(vec![[j.d0, -j.d0], [j.d0, j.d0], [-j.d0, j.d0], [-j.d0, -j.d0]]);
+    let (crossings, sidewalks) = j.crossings(&mut b, rng);
     // Kerb-side routes: from the outer incoming lane, straight on or turning right.
     let kerb_routes = routes
         .iter()
@@ -556,6 +450,170 @@ fn junction(rng: &mut ChaCha8Rng, arms: &[usize]) -> BuiltMap {
         kerb_routes,
         sidewalks,
         merge: None,
+    }
+}
+
+/// A junction of `arms` (0–3, counter-clockwise from +x) around the origin, each with `lanes`
+/// lanes per direction.
+struct Junction<'a> {
+    arms: &'a [usize],
+    lanes: usize,
+    width: f64,
+    speed: f64,
+    /// How far the stop lines are set back from the crossing road's edge (m); the drivable
+    /// area's corners are chamfered by as much.
+    setback: f64,
+    /// Half the road's width.
+    hw: f64,
+    /// Distance from the centre to the stop lines.
+    d0: f64,
+    /// Length of an arm.
+    far: f64,
+}
+
+impl Junction<'_> {
+    fn has(&self, k: usize) -> bool {
+        self.arms.contains(&k)
+    }
+
+    /// The lanes of each arm towards the junction and away from it: `incoming[k][i]`,
+    /// `outgoing[k][i]`, i = 0 next to the road centre.
+    fn arm_lanes(&self, b: &mut Builder) -> (Vec<Vec<u32>>, Vec<Vec<u32>>) {
+        let mut incoming = vec![vec![]; 4];
+        let mut outgoing = vec![vec![]; 4];
+        for &k in self.arms {
+            let u = rot([1.0, 0.0], k as f64 * FRAC_PI_2);
+            let nrm = rot(u, FRAC_PI_2);
+            for i in 0..self.lanes {
+                let off = (i as f64 + 0.5) * self.width;
+                let (l, r) = line_types(i, self.lanes);
+                let inc = vec![
+                    add(add([0.0, 0.0], u, self.far), nrm, off),
+                    add(add([0.0, 0.0], u, self.d0), nrm, off),
+                ];
+                incoming[k].push(b.lane(inc, self.width, self.speed, l, r, false));
+                let out = vec![
+                    add(add([0.0, 0.0], u, self.d0), nrm, -off),
+                    add(add([0.0, 0.0], u, self.far), nrm, -off),
+                ];
+                outgoing[k].push(b.lane(out, self.width, self.speed, l, r, false));
+            }
+        }
+        (incoming, outgoing)
+    }
+
+    /// The connectors through the junction (straight on from every lane, left from the inner
+    /// one, right from the outer one) and the routes over them, then each outgoing lane as a
+    /// route of its own.
+    fn routes(&self, b: &mut Builder, incoming: &[Vec<u32>], outgoing: &[Vec<u32>]) -> Vec<RouteSpec> {
+        let n = self.lanes;
+        let mut routes = vec![];
+        for &k in self.arms {
+            let h_in = k as f64 * FRAC_PI_2 + PI;
+            for i in 0..n {
+                let mut turns = vec![((k + 2) % 4, i, Command::Straight)];
+                if i == 0 {
+                    turns.push(((k + 3) % 4, 0, Command::Left));
+                }
+                if i + 1 == n {
+                    turns.push(((k + 1) % 4, n - 1, Command::Right));
+                }
+                for (m, j, cmd) in turns {
+                    if !self.has(m) {
+                        continue;
+                    }
+                    let from = incoming[k][i];
+                    let to = outgoing[m][j];
+                    let p0 = *b
+                        .map
+                        .lane(from)
+                        .and_then(|l| l.centerline.last())
+                        .unwrap_or(&[0.0, 0.0]);
+                    let p3 = *b.map.lane(to).and_then(|l| l.centerline.first()).unwrap_or(&[0.0, 0.0]);
+                    let h_out = m as f64 * FRAC_PI_2;
+                    let pts = if cmd == Command::Straight {
+                        vec![p0, p3]
+                    } else {
+                        bezier(p0, h_in, p3, h_out, 16)
+                    };
+                    let via = b.lane(pts, self.width, self.speed, LineType::None, LineType::None, true);
+                    b.link(from, via);
+                    b.link(via, to);
+                    routes.push(RouteSpec {
+                        lanes: vec![from, via, to],
+                        command: cmd,
+                        entry: k,
+                    });
+                }
+            }
+            for j in 0..n {
+                routes.push(RouteSpec {
+                    lanes: vec![outgoing[k][j]],
+                    command: Command::Straight,
+                    entry: 4 + k,
+                });
+            }
+        }
+        routes
+    }
+
+    /// The drivable area: the union of the arms' strips and the junction box, with chamfered
+    /// corners between neighbouring arms.
+    fn drivable(&self) -> Vec<P2> {
+        let (hw, cf, far) = (self.hw, self.setback, self.far);
+        let mut poly = vec![];
+        for k in 0..4 {
+            let a = k as f64 * FRAC_PI_2;
+            let corner = |x: f64, y: f64| rot([x, y], a);
+            if self.has(k) {
+                poly.push(corner(far, -hw));
+                poly.push(corner(far, hw));
+            } else {
+                poly.push(corner(hw, -hw));
+                poly.push(corner(hw, hw));
+            }
+            // Inner corner between arm k and arm k+1.
+            if self.has(k) && self.has((k + 1) % 4) {
+                poly.push(corner(hw + cf, hw));
+                poly.push(corner(hw, hw + cf));
+            } else {
+                poly.push(corner(hw, hw));
+            }
+        }
+        // Consecutive duplicate corners (next to a missing arm) are harmless to the even-odd rule
+        // but drop them for cleanliness.
+        poly.dedup_by(|a, b| crate::geometry::dist(*a, *b) < 1e-9);
+        poly
+    }
+
+    /// Zebra crossings just outside the junction box, across some arms, and the sidewalks
+    /// along every arm.
+    fn crossings(&self, b: &mut Builder, rng: &mut ChaCha8Rng) -> (Vec<Crossing>, Vec<Vec<P2>>) {
+        let (hw, d0, far) = (self.hw, self.d0, self.far);
+        let cw: f64 = rng.random_range(3.0..4.5);
+        let mut crossings = vec![];
+        let mut sidewalks = vec![];
+        for &k in self.arms {
+            let u = rot([1.0, 0.0], k as f64 * FRAC_PI_2);
+            let nrm = rot(u, FRAC_PI_2);
+            let at = |along: f64, lat: f64| add(add([0.0, 0.0], u, along), nrm, lat);
+            sidewalks.push(vec![at(far, -hw - 1.8), at(d0 + 0.5, -hw - 1.8)]);
+            sidewalks.push(vec![at(d0 + 0.5, hw + 1.8), at(far, hw + 1.8)]);
+            if !rng.random_bool(0.6) {
+                continue;
+            }
+            let (a0, a1) = (d0 + 1.0, d0 + 1.0 + cw);
+            b.map
+                .crosswalks
+                .push(vec![at(a0, -hw), at(a1, -hw), at(a1, hw), at(a0, hw)]);
+            let mid = 0.5 * (a0 + a1);
+            crossings.push(Crossing {
+                polygon: b.map.crosswalks.len() - 1,
+                walk: [at(mid, -hw - 2.5), at(mid, hw + 2.5)],
+                kerbs: (2.5, 2.5 + 2.0 * hw),
+            });
+        }
+        (crossings, sidewalks)
     }
 }
 
