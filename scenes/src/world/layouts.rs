@@ -510,7 +510,7 @@ impl Junction<'_> {
         let mut routes = vec![];
         for &k in self.arms {
             let h_in = k as f64 * FRAC_PI_2 + PI;
-            for i in 0..n {
+            for (i, &from) in incoming[k].iter().enumerate() {
                 let mut turns = vec![((k + 2) % 4, i, Command::Straight)];
                 if i == 0 {
                     turns.push(((k + 3) % 4, 0, Command::Left));
@@ -522,7 +522,6 @@ impl Junction<'_> {
                     if !self.has(m) {
                         continue;
                     }
-                    let from = incoming[k][i];
                     let to = outgoing[m][j];
                     let p0 = *b
                         .map
@@ -546,9 +545,9 @@ impl Junction<'_> {
                     });
                 }
             }
-            for j in 0..n {
+            for &lane in &outgoing[k] {
                 routes.push(RouteSpec {
-                    lanes: vec![outgoing[k][j]],
+                    lanes: vec![lane],
                     command: Command::Straight,
                     entry: 4 + k,
                 });
