@@ -131,6 +131,102 @@ pub fn downsample_seg(seg: &[u8], size: usize, stride: usize, classes: usize, po
     out
 }
 
+/// Example `i`'s status vector, once its BEV, labels and status are checked against `cfg`.
+fn checked_status(ex: &Example, i: usize, cfg: &ModelConfig) -> Result<[f32; tisa_core::STATUS_DIM], BatchError> {
+    let (c, size, t) = (cfg.bev.channels(), cfg.bev.size, cfg.horizon.steps);
+    check(
+        ex.bev.channels == c && ex.bev.size == size && ex.bev.data.len() == c * size * size,
+        i,
+        || {
+            format!(
+                "BEV is {}×{}×{} ({} values), the model wants {c}×{size}×{size}",
+                ex.bev.channels,
+                ex.bev.size,
+                ex.bev.size,
+                ex.bev.data.len()
+            )
+        },
+    )?;
+    check(ex.bev.data.iter().all(|v| v.is_finite()), i, || {
+        "BEV has non-finite values".into()
+    })?;
+    check(
+        ex.labels.actions.len() >= t && ex.labels.reconstructed.len() >= t,
+        i,
+        || format!("{} labels for a horizon of {t}", ex.labels.actions.len()),
+    )?;
+    let status = ex.status.to_array();
+    check(status.iter().all(|v| v.is_finite()), i, || {
+        "status has non-finite values".into()
+    })?;
+    Ok(status)
+}
+
+/// Appends example `i`'s camera image to a batch's images of `shape` ([b, 3, h, w]).
+fn push_camera(data: &mut Vec<f32>, shape: &[usize; 4], ex: &Example, i: usize) -> Result<(), BatchError> {
+    let img = ex.camera.as_ref().ok_or_else(|| BatchError::Example {
+        index: i,
+        message: "the model takes a camera image, the example has none".into(),
+    })?;
+    check(
+        img.width == shape[3] && img.height == shape[2] && img.data.len() == 3 * img.width * img.height,
+        i,
+        || {
+            format!(
+                "camera is {}×{}, the model wants {}×{}",
+                img.width, img.height, shape[3], shape[2]
+            )
+        },
+    )?;
+    data.extend_from_slice(&img.data);
+    Ok(())
+}
+
+/// Appends example `i`'s map-segmentation target, pooled to the backbone's grid (weight 0
+/// where the example has none).
+fn push_seg(
+    seg: &mut SegTargets,
+    ex: &Example,
+    i: usize,
+    cfg: &ModelConfig,
+    pooling: SegPooling,
+) -> Result<(), BatchError> {
+    let (size, stride) = (cfg.bev.size, cfg.backbone.stride());
+    let cells = seg.grid * seg.grid;
+    match &ex.seg_target {
+        Some(target) => {
+            check(target.len() == size * size, i, || {
+                format!("segmentation target has {} cells, not {}", target.len(), size * size)
+            })?;
+            seg.classes
+                .extend(downsample_seg(target, size, stride, cfg.seg_classes, pooling));
+            seg.weights.extend(std::iter::repeat_n(1.0, cells));
+        }
+        None => {
+            seg.classes.extend(std::iter::repeat_n(0, cells));
+            seg.weights.extend(std::iter::repeat_n(0.0, cells));
+        }
+    }
+    Ok(())
+}
+
+/// Example `i`'s object boxes as detection targets within `range`.
+fn det_targets(ex: &Example, i: usize, range: f64) -> Result<Vec<DetTarget>, BatchError> {
+    ex.objects
+        .iter()
+        .map(|o| {
+            let finite = [o.center.x, o.center.y, o.center.heading, o.length, o.width]
+                .iter()
+                .all(|v| v.is_finite());
+            check(finite, i, || format!("object box {o:?} is not finite"))?;
+            DetTarget::new(o, range).ok_or_else(|| BatchError::Example {
+                index: i,
+                message: format!("object class {} is not one of the detection head's", o.class),
+            })
+        })
+        .collect()
+}
+
 fn check(cond: bool, index: usize, message: impl FnOnce() -> String) -> Result<(), BatchError> {
     if cond {
         Ok(())
@@ -187,31 +283,7 @@ impl HostBatch {
             weights: Vec::new(),
         });
         for (i, ex) in examples.iter().enumerate() {
-            check(
-                ex.bev.channels == c && ex.bev.size == size && ex.bev.data.len() == c * size * size,
-                i,
-                || {
-                    format!(
-                        "BEV is {}×{}×{} ({} values), the model wants {c}×{size}×{size}",
-                        ex.bev.channels,
-                        ex.bev.size,
-                        ex.bev.size,
-                        ex.bev.data.len()
-                    )
-                },
-            )?;
-            check(ex.bev.data.iter().all(|v| v.is_finite()), i, || {
-                "BEV has non-finite values".into()
-            })?;
-            check(
-                ex.labels.actions.len() >= t && ex.labels.reconstructed.len() >= t,
-                i,
-                || format!("{} labels for a horizon of {t}", ex.labels.actions.len()),
-            )?;
-            let status = ex.status.to_array();
-            check(status.iter().all(|v| v.is_finite()), i, || {
-                "status has non-finite values".into()
-            })?;
+            let status = checked_status(ex, i, cfg)?;
             out.bev.extend_from_slice(&ex.bev.data);
             out.status.extend_from_slice(&status);
             for s in teacher_states(ex, t) {
@@ -223,55 +295,13 @@ impl HostBatch {
             out.targets
                 .extend(ex.labels.actions.iter().take(t).map(|a| a.joint() as i64));
             if let Some((data, shape)) = camera.as_mut() {
-                let img = ex.camera.as_ref().ok_or_else(|| BatchError::Example {
-                    index: i,
-                    message: "the model takes a camera image, the example has none".into(),
-                })?;
-                check(
-                    img.width == shape[3] && img.height == shape[2] && img.data.len() == 3 * img.width * img.height,
-                    i,
-                    || {
-                        format!(
-                            "camera is {}×{}, the model wants {}×{}",
-                            img.width, img.height, shape[3], shape[2]
-                        )
-                    },
-                )?;
-                data.extend_from_slice(&img.data);
+                push_camera(data, shape, ex, i)?;
             }
             if let Some(seg) = seg.as_mut() {
-                match &ex.seg_target {
-                    Some(target) => {
-                        check(target.len() == size * size, i, || {
-                            format!("segmentation target has {} cells, not {}", target.len(), size * size)
-                        })?;
-                        seg.classes
-                            .extend(downsample_seg(target, size, stride, cfg.seg_classes, pooling));
-                        seg.weights.extend(std::iter::repeat_n(1.0, grid * grid));
-                    }
-                    None => {
-                        seg.classes.extend(std::iter::repeat_n(0, grid * grid));
-                        seg.weights.extend(std::iter::repeat_n(0.0, grid * grid));
-                    }
-                }
+                push_seg(seg, ex, i, cfg, pooling)?;
             }
             if let Some(det) = out.det.as_mut() {
-                let range = cfg.bev.range();
-                let targets = ex
-                    .objects
-                    .iter()
-                    .map(|o| {
-                        let finite = [o.center.x, o.center.y, o.center.heading, o.length, o.width]
-                            .iter()
-                            .all(|v| v.is_finite());
-                        check(finite, i, || format!("object box {o:?} is not finite"))?;
-                        DetTarget::new(o, range).ok_or_else(|| BatchError::Example {
-                            index: i,
-                            message: format!("object class {} is not one of the detection head's", o.class),
-                        })
-                    })
-                    .collect::<Result<Vec<_>, _>>()?;
-                det.push(targets);
+                det.push(det_targets(ex, i, cfg.bev.range())?);
             }
         }
         out.camera = camera;
@@ -363,6 +393,38 @@ mod tests {
         ];
         assert_eq!(downsample_seg(&seg, 4, 2, 4, SegPooling::Majority), vec![1, 0, 2, 0]);
         assert_eq!(downsample_seg(&seg, 4, 2, 4, SegPooling::AgentsFirst), vec![3, 0, 2, 0]);
+    }
+
+    #[test]
+    fn camera_images_are_stacked_and_a_missing_or_misshapen_one_is_named() {
+        let mut cfg = crate::Preset::builtin("tiny").expect("tiny").model;
+        cfg.camera = Some(tisa_core::CameraConfig {
+            width: 8,
+            height: 4,
+            backbone: cfg.backbone.clone(),
+        });
+        let image = |v: f32, width: usize| tisa_core::example::CameraImage {
+            width,
+            height: 4,
+            data: vec![v; 3 * width * 4],
+        };
+        let mut examples = crate::synthetic::examples(&cfg, 3, 2);
+        examples[0].camera = Some(image(0.25, 8));
+        examples[1].camera = Some(image(0.75, 8));
+        let refs: Vec<&Example> = examples.iter().collect();
+        let batch = HostBatch::from_examples(&refs, &cfg).expect("a batch");
+        let (data, shape) = batch.camera.expect("camera images");
+        assert_eq!(shape, [2, 3, 4, 8]);
+        assert_eq!(data.len(), 2 * 3 * 4 * 8);
+        assert!(data[..96].iter().all(|&v| v == 0.25) && data[96..].iter().all(|&v| v == 0.75));
+        examples[1].camera = Some(image(0.5, 6));
+        let refs: Vec<&Example> = examples.iter().collect();
+        let e = HostBatch::from_examples(&refs, &cfg).unwrap_err().to_string();
+        assert!(e.contains("camera is 6×4, the model wants 8×4"), "{e}");
+        examples[1].camera = None;
+        let refs: Vec<&Example> = examples.iter().collect();
+        let e = HostBatch::from_examples(&refs, &cfg).unwrap_err().to_string();
+        assert!(e.contains("the example has none"), "{e}");
     }
 
     #[test]
