@@ -1,21 +1,11 @@
 //! MOBIL lane changes and scripted cut-ins: the route beside its own a vehicle changes onto now,
 //! and who becomes its new follower there.
 
+use super::decision::RouteChange;
 use super::perception::Neighbour;
 use super::simulation::Simulation;
 use super::vehicle::Driver;
 use tisa_core::se2::wrap_angle;
-
-/// A lane change a vehicle decides on.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub(super) struct RouteChange {
-    /// The route changed onto.
-    pub(super) to: usize,
-    /// The id of the vehicle it changes in front of, if any.
-    pub(super) follower: Option<u32>,
-    /// A scripted change (`ForcedChange`) rather than a MOBIL one.
-    pub(super) forced: bool,
-}
 
 /// Steps between two lane changes of one vehicle.
 const LANE_CHANGE_COOLDOWN: usize = 60;

@@ -11,13 +11,14 @@
 //!
 //! The parts: the driver's parameters and speed rules (`driver`), a road user and what it
 //! carries (`vehicle`, with the generator's `scripts`), the conflict points of two paths
-//! (`conflicts`), and the simulation that steps them all (`simulation`). Each decision of a
-//! step has its file: whom a driver perceives (`perception`), right of way at conflicts
+//! (`conflicts`), and the simulation that steps them all (`simulation`), applying what each road
+//! user decided before the step (`decision`). Each decision of a step has its file: whom a driver perceives (`perception`), right of way at conflicts
 //! (`right_of_way`), the acceleration and steering commands (`control`), lane changes
 //! (`lane_change`), nudges (`nudge`), and pedestrians at zebra crossings (`pedestrians`).
 
 mod conflicts;
 mod control;
+mod decision;
 mod driver;
 mod lane_change;
 mod nudge;

@@ -2,22 +2,12 @@
 //! lane, kept on the drivable area and, where it reaches into the next lane, made only while
 //! that lane stays free.
 
+use super::decision::NudgeChange;
 use super::simulation::Simulation;
 use super::vehicle::{Driver, Nudge, Vehicle};
 use crate::geometry::{box_corners, dist, point_in_polygon, quads_overlap};
 use crate::scene::AgentClass;
 use tisa_core::Pose2;
-
-/// What a vehicle's decision does to the nudge it is making.
-#[derive(Debug, Clone, PartialEq)]
-pub(super) enum NudgeChange {
-    /// Leaves it as it is (none, or the one under way).
-    Keep,
-    /// Starts this nudge, or extends the one under way to it.
-    Set(Nudge),
-    /// Ends the one under way: every obstacle in it is behind.
-    End,
-}
 
 /// How far into the neighbouring lane a nudge may reach (m).
 const MAX_ENCROACH: f64 = 1.3;

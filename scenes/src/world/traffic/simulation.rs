@@ -3,8 +3,7 @@
 //! are applied last.
 
 use super::conflicts::{conflict_pair, conflicts_of, Conflict};
-use super::lane_change::RouteChange;
-use super::nudge::NudgeChange;
+use super::decision::{Decision, NudgeChange, RouteChange};
 use super::vehicle::{Behaviour, Replay, RoutePath, Vehicle};
 use crate::geometry::P2;
 use crate::scene::SCENE_DT;
@@ -47,17 +46,6 @@ pub struct Simulation {
     pub drivable: Vec<Vec<P2>>,
     /// What happened, in order.
     pub events: Vec<Event>,
-}
-
-/// What one road user decides before a step (for a pedestrian, `accel` is its next speed).
-struct Decision {
-    accel: f64,
-    yaw_rate: f64,
-    change: Option<RouteChange>,
-    nudge: NudgeChange,
-    wait_back: Vec<usize>,
-    yielding: bool,
-    walker_waiting: bool,
 }
 
 impl Simulation {
