@@ -1,8 +1,7 @@
-//! Watching a long job (training, DPO, preference mining, evaluation): how far it is, what went
-//! wrong on the side, and each checkpoint a run writes. The library reports through [`Watch`]
-//! and draws nothing itself: the `trainer` binary shows progress bars and redraws a run's PNG
-//! curves at each checkpoint, [`Lines`] prints a status line now and then (for logs and
-//! library callers), and the default, [`Unwatched`], says nothing but warnings.
+//! Watching a long job (training, DPO, preference mining, evaluation): how far it is, and each
+//! checkpoint a run writes. The library reports through [`Watch`] and draws nothing itself: the
+//! `trainer` binary shows progress bars and redraws a run's PNG curves at each checkpoint, [`Lines`] prints a status line now and then (for logs and
+//! library callers), and the default, [`Unwatched`], says nothing.
 
 use std::fmt;
 use std::path::Path;
@@ -25,8 +24,8 @@ pub enum RunKind {
     Dpo,
 }
 
-/// Someone watching a job. Every method has a default that does nothing (warnings go to
-/// stderr), so a watcher implements only what it shows. Jobs call `start`, then `progress` or
+/// Someone watching a job. Every method has a default that does nothing, so a watcher
+/// implements only what it shows. Jobs call `start`, then `progress` or
 /// `advance` as they go, `checkpoint` after each checkpoint of a run, and `finish`.
 pub trait Watch: Send + Sync {
     /// A job of `total` units starts, `done` of them already done (a resumed job).
@@ -35,17 +34,13 @@ pub trait Watch: Send + Sync {
     fn progress(&self, _done: usize, _status: &str) {}
     /// `n` more units are done.
     fn advance(&self, _n: usize) {}
-    /// Something a person should read that does not stop the job.
-    fn warn(&self, message: &str) {
-        eprintln!("warning: {message}");
-    }
     /// The run in `run_dir` wrote a checkpoint; its metrics file is up to date.
     fn checkpoint(&self, _run_dir: &Path, _kind: RunKind) {}
     /// The job ended.
     fn finish(&self) {}
 }
 
-/// Nobody watches: nothing is shown but warnings.
+/// Nobody watches: nothing is shown.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Unwatched;
 

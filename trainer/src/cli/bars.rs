@@ -25,6 +25,15 @@ impl Bars {
         }
     }
 
+    /// A warning line, above the bar where one is drawn.
+    fn warn(&self, message: &str) {
+        let line = format!("warning: {message}");
+        match self.bar.lock().ok().and_then(|guard| guard.clone()) {
+            Some(bar) => bar.println(line),
+            None => eprintln!("{line}"),
+        }
+    }
+
     fn with_bar(&self, f: impl FnOnce(&ProgressBar)) {
         if let Ok(guard) = self.bar.lock() {
             if let Some(bar) = guard.as_ref() {
@@ -72,15 +81,6 @@ impl Watch for Bars {
             return lines.advance(n);
         }
         self.with_bar(|bar| bar.inc(n as u64));
-    }
-
-    fn warn(&self, message: &str) {
-        let line = format!("warning: {message}");
-        // Above the bar where one is drawn.
-        match self.bar.lock().ok().and_then(|guard| guard.clone()) {
-            Some(bar) => bar.println(line),
-            None => eprintln!("{line}"),
-        }
     }
 
     fn checkpoint(&self, run_dir: &Path, kind: RunKind) {
