@@ -30,6 +30,18 @@ pub struct BackboneConfig {
 }
 
 impl BackboneConfig {
+    /// ResNet-34's layout (a 7×7 stem with max-pool, then 3, 4, 6 and 3 blocks) at the given
+    /// stage widths, the stem as wide as the first stage.
+    pub fn resnet34_layout(stage_channels: [usize; 4]) -> BackboneConfig {
+        BackboneConfig {
+            stem_channels: stage_channels[0],
+            stem_kernel: 7,
+            stem_max_pool: true,
+            stage_channels: stage_channels.to_vec(),
+            blocks_per_stage: vec![3, 4, 6, 3],
+        }
+    }
+
     /// The stride of the first block of stage `s`.
     pub fn stage_stride(&self, s: usize) -> usize {
         if s == 0 && self.stem_max_pool {
@@ -351,13 +363,7 @@ mod tests {
 
     #[test]
     fn resnet34_stride_is_32() {
-        let r34 = BackboneConfig {
-            stem_channels: 64,
-            stem_kernel: 7,
-            stem_max_pool: true,
-            stage_channels: vec![64, 128, 256, 512],
-            blocks_per_stage: vec![3, 4, 6, 3],
-        };
+        let r34 = BackboneConfig::resnet34_layout([64, 128, 256, 512]);
         assert_eq!(r34.stride(), 32);
         assert_eq!(r34.out_channels(), 512);
         let small = BackboneConfig {

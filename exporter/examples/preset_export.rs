@@ -6,6 +6,7 @@
 use burn::tensor::Device;
 use std::process::ExitCode;
 use std::time::Instant;
+use tisa_core::manifest::ParityRecord;
 use tisa_exporter::parity::ParityOptions;
 use tisa_exporter::{export_model, ExportOptions};
 use tisa_trainer::{Preset, TisaPlanner};
@@ -16,40 +17,30 @@ fn main() -> ExitCode {
         eprintln!("usage: preset_export PRESET OUT [PLANS RANDOM SCENES [OPSET [calibrated|init]]]");
         return ExitCode::FAILURE;
     }
-    let num = |i: usize, d: usize| args.get(i).and_then(|s| s.parse().ok()).unwrap_or(d);
-    let preset = match Preset::builtin(&args[0]) {
-        Ok(p) => p,
-        Err(e) => {
-            eprintln!("{e}");
-            return ExitCode::FAILURE;
+    match run(&args) {
+        Ok(report) => {
+            println!("{report}");
+            ExitCode::SUCCESS
         }
-    };
-    let t = Instant::now();
-    let mut model = match TisaPlanner::new(&preset.model, &Device::flex(), 0) {
-        Ok(m) => m,
         Err(e) => {
-            eprintln!("{e}");
-            return ExitCode::FAILURE;
-        }
-    };
-    let calibrated = args.get(6).map(String::as_str) != Some("init");
-    let mut calibration = serde_json::Value::Null;
-    if calibrated {
-        let r = tisa_exporter::calibrate::calibration_inputs(&preset.model, 8)
-            .and_then(|x| tisa_exporter::calibrate::calibrate_batch_norm(&mut model, &x));
-        match r {
-            Ok(c) => {
-                calibration = serde_json::json!(c
-                    .iter()
-                    .map(|c| serde_json::json!({"backbone": c.backbone, "layers": c.layers, "max_abs_before": c.max_abs_before, "max_abs_after": c.max_abs_after}))
-                    .collect::<Vec<_>>())
-            }
-            Err(e) => {
-                eprintln!("calibration: {e}");
-                return ExitCode::FAILURE;
-            }
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
         }
     }
+}
+
+/// Builds, calibrates and exports the preset; the figures as one JSON object.
+fn run(args: &[String]) -> Result<serde_json::Value, String> {
+    let num = |i: usize, d: usize| args.get(i).and_then(|s| s.parse().ok()).unwrap_or(d);
+    let preset = Preset::builtin(&args[0]).map_err(|e| e.to_string())?;
+    let t = Instant::now();
+    let mut model = TisaPlanner::new(&preset.model, &Device::flex(), 0).map_err(|e| e.to_string())?;
+    let calibrated = args.get(6).map(String::as_str) != Some("init");
+    let calibration = if calibrated {
+        calibrate(&preset, &mut model).map_err(|e| format!("calibration: {e}"))?
+    } else {
+        serde_json::Value::Null
+    };
     let init_s = t.elapsed().as_secs_f64();
     let opts = ExportOptions {
         opset: num(5, 17) as i64,
@@ -63,52 +54,37 @@ fn main() -> ExitCode {
         progress: true,
         ort_lib: None,
     };
-    match export_model(&model, std::path::Path::new(&args[1]), &opts) {
-        Ok(r) => {
-            let worst = r
-                .manifest
-                .parity
-                .records
-                .iter()
-                .filter(|p| p.is_logits())
-                .map(|p| p.max_abs_diff)
-                .fold(0.0, f64::max);
-            let enc = r
-                .manifest
-                .parity
-                .records
-                .iter()
-                .filter(|p| !p.is_logits())
-                .map(|p| p.max_abs_diff)
-                .fold(0.0, f64::max);
-            let enc_rel = r
-                .manifest
-                .parity
-                .records
-                .iter()
-                .filter(|p| !p.is_logits())
-                .map(|p| p.max_rel_diff)
-                .fold(0.0, f64::max);
-            let files: Vec<_> = r
-                .files
-                .iter()
-                .map(|f| serde_json::json!({"file": f.file, "bytes": f.bytes}))
-                .collect();
-            println!(
-                "{}",
-                serde_json::json!({
-                    "preset": args[0], "parameters": r.parameters, "files": files, "init_s": init_s,
-                    "build_s": r.timings.build_s, "write_s": r.timings.write_s, "parity_s": r.timings.parity_s, "total_s": r.timings.total_s,
-                    "calibrated": calibrated, "calibration": calibration,
-                    "max_abs_diff_logits": worst, "max_abs_diff_encoder": enc, "max_rel_diff_encoder": enc_rel,
-                    "plans_agreeing": r.manifest.parity.plans_agreeing, "plans_compared": r.manifest.parity.plans_compared,
-                })
-            );
-            ExitCode::SUCCESS
-        }
-        Err(e) => {
-            eprintln!("error: {e}");
-            ExitCode::FAILURE
-        }
-    }
+    let r = export_model(&model, std::path::Path::new(&args[1]), &opts).map_err(|e| e.to_string())?;
+    let records = &r.manifest.parity.records;
+    let worst = |logits: bool, diff: fn(&ParityRecord) -> f64| {
+        records
+            .iter()
+            .filter(|p| p.is_logits() == logits)
+            .map(diff)
+            .fold(0.0, f64::max)
+    };
+    let files: Vec<_> = r
+        .files
+        .iter()
+        .map(|f| serde_json::json!({"file": f.file, "bytes": f.bytes}))
+        .collect();
+    Ok(serde_json::json!({
+        "preset": args[0], "parameters": r.parameters, "files": files, "init_s": init_s,
+        "build_s": r.timings.build_s, "write_s": r.timings.write_s, "parity_s": r.timings.parity_s, "total_s": r.timings.total_s,
+        "calibrated": calibrated, "calibration": calibration,
+        "max_abs_diff_logits": worst(true, |p| p.max_abs_diff),
+        "max_abs_diff_encoder": worst(false, |p| p.max_abs_diff),
+        "max_rel_diff_encoder": worst(false, |p| p.max_rel_diff),
+        "plans_agreeing": r.manifest.parity.plans_agreeing, "plans_compared": r.manifest.parity.plans_compared,
+    }))
+}
+
+/// Gives the batch norms the statistics of 8 rendered scenes; what changed, per backbone.
+fn calibrate(preset: &Preset, model: &mut TisaPlanner) -> Result<serde_json::Value, String> {
+    let inputs = tisa_exporter::calibrate::calibration_inputs(&preset.model, 8).map_err(|e| e.to_string())?;
+    let changes = tisa_exporter::calibrate::calibrate_batch_norm(model, &inputs).map_err(|e| e.to_string())?;
+    Ok(serde_json::json!(changes
+        .iter()
+        .map(|c| serde_json::json!({"backbone": c.backbone, "layers": c.layers, "max_abs_before": c.max_abs_before, "max_abs_after": c.max_abs_after}))
+        .collect::<Vec<_>>()))
 }

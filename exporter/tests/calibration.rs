@@ -16,13 +16,7 @@ use tisa_trainer::{Preset, TisaPlanner};
 /// small widths.
 fn deep_tiny() -> ModelConfig {
     let mut c = Preset::builtin("tiny").expect("tiny").model;
-    c.backbone = BackboneConfig {
-        stem_channels: 8,
-        stem_kernel: 7,
-        stem_max_pool: true,
-        stage_channels: vec![8, 16, 16, 32],
-        blocks_per_stage: vec![3, 4, 6, 3],
-    };
+    c.backbone = BackboneConfig::resnet34_layout([8, 16, 16, 32]);
     c
 }
 

@@ -11,7 +11,7 @@ use crate::vector_map::VectorMap;
 use tisa_core::{Pose2, VehicleParams};
 use tisa_scenes::geometry::{dist, point_in_polygon};
 use tisa_scenes::scene::{FUTURE_STEPS, HISTORY_STEPS};
-use tisa_scenes::{Agent, AgentClass, Ego, Layout, Scene, SceneTag, TrackState};
+use tisa_scenes::{Agent, AgentClass, Body, Ego, Layout, Scene, SceneTag, TrackState};
 
 /// Samples of the ego velocity fit (1.1 s): localisation poses are smooth, the window only
 /// irons out the 10 Hz quantisation.
@@ -38,12 +38,7 @@ pub fn av2_vehicle() -> VehicleParams {
 /// One tracked object over the run of grid steps it was seen in.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ObjectTrack {
-    pub id: u32,
-    pub class: AgentClass,
-    pub length: f64,
-    pub width: f64,
-    pub height: f64,
-    pub is_static: bool,
+    pub body: Body,
     /// The grid step of `states[0]`.
     pub first: usize,
     pub states: Vec<TrackState>,
@@ -80,12 +75,14 @@ impl ObjectTrack {
                 .collect()
         };
         ObjectTrack {
-            id,
-            class,
-            length: size[0],
-            width: size[1],
-            height: size[2],
-            is_static,
+            body: Body {
+                id,
+                class,
+                length: size[0],
+                width: size[1],
+                height: size[2],
+                is_static,
+            },
             first,
             states: states
                 .into_iter()
@@ -268,17 +265,7 @@ impl Recording {
                 }
                 let past = (k.saturating_sub(HISTORY_STEPS).max(o.first)..k).filter_map(|i| o.state(i).copied());
                 let ahead = (k + 1..=k + FUTURE_STEPS).map_while(|i| o.state(i).copied());
-                Some(Agent {
-                    id: o.id,
-                    class: o.class,
-                    length: o.length,
-                    width: o.width,
-                    height: o.height,
-                    state,
-                    is_static: o.is_static,
-                    history: past.collect(),
-                    future: ahead.collect(),
-                })
+                Some(Agent::new(o.body, state, past.collect(), ahead.collect()))
             })
             .collect();
         let map = self.map.scene_map(at, opts.map_radius, &route);
@@ -343,18 +330,18 @@ mod tests {
             .map(|k| Pose2::new(5.0 + 0.05 * (k % 3) as f64, 1.0, 0.2))
             .collect();
         let parked = ObjectTrack::new(1, AgentClass::Vehicle, [4.0, 2.0, 1.5], 3, &jitter, 0.1);
-        assert!(parked.is_static);
+        assert!(parked.body.is_static);
         assert!(parked
             .states
             .iter()
             .all(|s| s.velocity == [0.0, 0.0] && (s.pose.x - 5.05).abs() < 0.02));
         let moving: Vec<Pose2> = (0..20).map(|k| Pose2::new(0.8 * k as f64, 0.0, 0.0)).collect();
         let car = ObjectTrack::new(2, AgentClass::Vehicle, [4.0, 2.0, 1.5], 0, &moving, 0.1);
-        assert!(!car.is_static);
+        assert!(!car.body.is_static);
         assert!(car.states.iter().all(|s| (s.velocity[0] - 8.0).abs() < 1e-9));
         // A pedestrian standing still is still a pedestrian that may walk off: not static.
         let ped = ObjectTrack::new(3, AgentClass::Pedestrian, [0.7, 0.7, 1.8], 0, &jitter, 0.1);
-        assert!(!ped.is_static);
+        assert!(!ped.body.is_static);
         assert_eq!(car.state(19).map(|s| s.pose.x), Some(0.8 * 19.0));
         assert!(parked.state(2).is_none() && parked.state(23).is_none());
     }

@@ -79,19 +79,9 @@ impl SensorLog {
     pub fn read(&self) -> Result<(Recording, LogCounts)> {
         let city_poses = read_city_poses(&self.poses)?;
         let table = Table::read_feather(&self.annotations)?;
+        let rows = Annotations::of(&table)?;
         let path = &self.annotations;
-        let times = table.i64s("timestamp_ns")?;
-        let uuids = table.strings("track_uuid")?;
-        let categories = table.strings("category")?;
-        let dims = [table.f64s("length_m")?, table.f64s("width_m")?, table.f64s("height_m")?];
-        let q = [
-            table.f64s("qw")?,
-            table.f64s("qx")?,
-            table.f64s("qy")?,
-            table.f64s("qz")?,
-        ];
-        let t = [table.f64s("tx_m")?, table.f64s("ty_m")?, table.f64s("tz_m")?];
-        let (Some(&start), Some(&end)) = (times.iter().min(), times.iter().max()) else {
+        let (Some(&start), Some(&end)) = (rows.times.iter().min(), rows.times.iter().max()) else {
             return Err(ImportError::format(path, "holds no annotations"));
         };
         let grid = Grid::spanning(start, end, 100_000_000);
@@ -107,56 +97,7 @@ impl SensorLog {
             let p = r.ground_pose();
             Pose2::new(p.x - origin[0], p.y - origin[1], p.heading)
         };
-
-        // Boxes by track, in the city frame, in order of first appearance.
-        struct Raw {
-            class: tisa_scenes::AgentClass,
-            samples: Vec<(i64, Pose2)>,
-            sizes: Vec<[f64; 3]>,
-        }
-        let mut tracks: Vec<Raw> = Vec::new();
-        let mut index: HashMap<&str, usize> = HashMap::new();
-        let mut frames = std::collections::HashSet::new();
-        let mut order: Vec<usize> = (0..table.len()).collect();
-        order.sort_by_key(|&i| (times[i], i));
-        for i in order {
-            frames.insert(times[i]);
-            let class = match sensor_category(&categories[i]) {
-                Some(Role::Ego) => continue,
-                Some(Role::Agent(c)) => c,
-                None => {
-                    *counts.unknown_categories.entry(categories[i].clone()).or_default() += 1;
-                    continue;
-                }
-            };
-            let size = [dims[0][i], dims[1][i], dims[2][i]];
-            if !size.iter().all(|v| v.is_finite() && *v > 0.0) {
-                return Err(ImportError::format(
-                    path,
-                    format!("row {i}: box size {size:?} is not positive"),
-                ));
-            }
-            let in_ego = Rigid3::from_quaternion([q[0][i], q[1][i], q[2][i], q[3][i]], [t[0][i], t[1][i], t[2][i]])
-                .map_err(|e| ImportError::format(path, format!("row {i}: {e}")))?;
-            let city_ego = pose_at(&city_poses, times[i]).ok_or_else(|| {
-                ImportError::format(
-                    &self.poses,
-                    format!("no ego pose within 50 ms of the sweep at {} ns", times[i]),
-                )
-            })?;
-            let k = *index.entry(uuids[i].as_str()).or_insert_with(|| {
-                tracks.push(Raw {
-                    class,
-                    samples: Vec::new(),
-                    sizes: Vec::new(),
-                });
-                tracks.len() - 1
-            });
-            tracks[k].samples.push((times[i], ground(&city_ego.compose(&in_ego))));
-            tracks[k].sizes.push(size);
-        }
-        counts.frames = frames.len();
-        counts.tracks = tracks.len();
+        let tracks = self.boxes_by_track(&rows, &city_poses, &ground, &mut counts)?;
 
         let ego_series = PoseSeries::new(city_poses.iter().map(|(t, r)| (*t, ground(r))).collect())
             .map_err(|e| ImportError::format(&self.poses, e))?;
@@ -179,6 +120,114 @@ impl SensorLog {
         let map = VectorMap::read(&self.map)?.shifted(origin);
         Ok((Recording::assemble(&self.id, grid, origin, ego, &tracks, map), counts))
     }
+
+    /// Every annotated box of a known road-user category by track, on the ground in the city
+    /// frame (`ground`), the tracks in order of first appearance; counts the frames, the tracks
+    /// and the rows of unknown categories (left out).
+    fn boxes_by_track(
+        &self,
+        rows: &Annotations,
+        city_poses: &[(i64, Rigid3)],
+        ground: &dyn Fn(&Rigid3) -> Pose2,
+        counts: &mut LogCounts,
+    ) -> Result<Vec<TrackBoxes>> {
+        let path = &self.annotations;
+        let mut tracks: Vec<TrackBoxes> = Vec::new();
+        let mut index: HashMap<&str, usize> = HashMap::new();
+        let mut frames = std::collections::HashSet::new();
+        let mut order: Vec<usize> = (0..rows.times.len()).collect();
+        order.sort_by_key(|&i| (rows.times[i], i));
+        for i in order {
+            let time = rows.times[i];
+            frames.insert(time);
+            let category = &rows.categories[i];
+            let class = match sensor_category(category) {
+                Some(Role::Ego) => continue,
+                Some(Role::Agent(c)) => c,
+                None => {
+                    *counts.unknown_categories.entry(category.clone()).or_default() += 1;
+                    continue;
+                }
+            };
+            let size = rows.size(i);
+            if !size.iter().all(|v| v.is_finite() && *v > 0.0) {
+                return Err(ImportError::format(
+                    path,
+                    format!("row {i}: box size {size:?} is not positive"),
+                ));
+            }
+            let in_ego = rows
+                .in_ego(i)
+                .map_err(|e| ImportError::format(path, format!("row {i}: {e}")))?;
+            let city_ego = pose_at(city_poses, time).ok_or_else(|| {
+                ImportError::format(
+                    &self.poses,
+                    format!("no ego pose within 50 ms of the sweep at {time} ns"),
+                )
+            })?;
+            let k = *index.entry(rows.uuids[i].as_str()).or_insert_with(|| {
+                tracks.push(TrackBoxes {
+                    class,
+                    samples: Vec::new(),
+                    sizes: Vec::new(),
+                });
+                tracks.len() - 1
+            });
+            tracks[k].samples.push((time, ground(&city_ego.compose(&in_ego))));
+            tracks[k].sizes.push(size);
+        }
+        counts.frames = frames.len();
+        counts.tracks = tracks.len();
+        Ok(tracks)
+    }
+}
+
+/// The columns of an annotation file the import reads: row i is one box, in the ego frame of
+/// the sweep at `times[i]`.
+struct Annotations {
+    times: Vec<i64>,
+    uuids: Vec<String>,
+    categories: Vec<String>,
+    /// Length, width, height (m).
+    dims: [Vec<f64>; 3],
+    /// Rotation (w, x, y, z) and translation (m) of the box in the ego frame.
+    rotation: [Vec<f64>; 4],
+    translation: [Vec<f64>; 3],
+}
+
+impl Annotations {
+    fn of(table: &Table) -> Result<Annotations> {
+        Ok(Annotations {
+            times: table.i64s("timestamp_ns")?,
+            uuids: table.strings("track_uuid")?,
+            categories: table.strings("category")?,
+            dims: [table.f64s("length_m")?, table.f64s("width_m")?, table.f64s("height_m")?],
+            rotation: [
+                table.f64s("qw")?,
+                table.f64s("qx")?,
+                table.f64s("qy")?,
+                table.f64s("qz")?,
+            ],
+            translation: [table.f64s("tx_m")?, table.f64s("ty_m")?, table.f64s("tz_m")?],
+        })
+    }
+
+    fn size(&self, i: usize) -> [f64; 3] {
+        self.dims.each_ref().map(|d| d[i])
+    }
+
+    /// Row i's box pose in the ego frame (an error for a rotation that is no rotation).
+    fn in_ego(&self, i: usize) -> std::result::Result<Rigid3, String> {
+        let (q, t) = (&self.rotation, &self.translation);
+        Rigid3::from_quaternion([q[0][i], q[1][i], q[2][i], q[3][i]], [t[0][i], t[1][i], t[2][i]])
+    }
+}
+
+/// One track's boxes in time order: its class, ground poses and sizes.
+struct TrackBoxes {
+    class: tisa_scenes::AgentClass,
+    samples: Vec<(i64, Pose2)>,
+    sizes: Vec<[f64; 3]>,
 }
 
 /// Each dimension's median over the track's frames (annotators resize boxes now and then).

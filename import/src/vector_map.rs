@@ -214,109 +214,150 @@ fn finite(pts: &[P2]) -> bool {
     pts.iter().flatten().all(|v| v.is_finite())
 }
 
+/// A vehicle or bus lane as its boundaries give it, before its links are resolved.
+struct DrawnLane<'a> {
+    json: &'a LaneJson,
+    centerline: Vec<P2>,
+    width: f64,
+    polygon: Vec<P2>,
+    left_line: LineType,
+    right_line: LineType,
+}
+
+/// The lane segment `key` of the map file `path`: its centre line (midway between the
+/// boundaries, resampled about every [`CENTERLINE_SPACING`] m), mean width and polygon, or
+/// `None` for a bike lane.
+fn drawn_lane<'a>(path: &Path, key: &str, l: &'a LaneJson) -> Result<Option<DrawnLane<'a>>> {
+    let bad = |why: &str| ImportError::format(path, format!("lane_segments.{key}: {why}"));
+    if l.lane_type == "BIKE" {
+        return Ok(None);
+    }
+    if !matches!(l.lane_type.as_str(), "VEHICLE" | "BUS") {
+        return Err(bad(&format!("unknown lane_type {:?}", l.lane_type)));
+    }
+    let (left, right) = (points(&l.left_lane_boundary), points(&l.right_lane_boundary));
+    if left.is_empty() || right.is_empty() || !finite(&left) || !finite(&right) {
+        return Err(bad("a boundary is empty or not finite"));
+    }
+    let kind = |m: &str| line_type(m).ok_or_else(|| bad(&format!("unknown lane mark type {m:?}")));
+    let (left_line, right_line) = (kind(&l.left_lane_mark_type)?, kind(&l.right_lane_mark_type)?);
+    let n = ((length(&left).max(length(&right)) / CENTERLINE_SPACING).ceil() as usize + 1).clamp(2, 400);
+    let (l_even, r_even) = (resample(&left, n), resample(&right, n));
+    let centerline: Vec<P2> = l_even
+        .iter()
+        .zip(&r_even)
+        .map(|(a, b)| [0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1])])
+        .collect();
+    let width = l_even.iter().zip(&r_even).map(|(a, b)| dist(*a, *b)).sum::<f64>() / n as f64;
+    if length(&centerline) < 1e-3 || width <= 0.0 {
+        return Err(bad("boundaries enclose no lane (zero length or width)"));
+    }
+    let mut polygon = left;
+    polygon.extend(right.iter().rev());
+    Ok(Some(DrawnLane {
+        json: l,
+        centerline,
+        width,
+        polygon,
+        left_line,
+        right_line,
+    }))
+}
+
+/// The lanes with their successors and neighbours, those outside the map (or bike lanes)
+/// dropped, in id order; two lanes of one id are refused.
+fn linked(path: &Path, drawn: Vec<DrawnLane<'_>>) -> Result<Vec<LaneSegment>> {
+    let ids: HashSet<i64> = drawn.iter().map(|d| d.json.id).collect();
+    let known = |id: &Option<i64>| -> Result<Option<u32>> {
+        match id {
+            Some(i) if ids.contains(i) => lane_id(path, *i).map(Some),
+            _ => Ok(None),
+        }
+    };
+    let mut lanes = Vec::with_capacity(drawn.len());
+    for d in drawn {
+        let l = d.json;
+        let successors = l
+            .successors
+            .iter()
+            .filter(|s| ids.contains(s))
+            .map(|s| lane_id(path, *s))
+            .collect::<Result<Vec<_>>>()?;
+        lanes.push(LaneSegment {
+            lane: Lane {
+                id: lane_id(path, l.id)?,
+                centerline: d.centerline,
+                width: d.width,
+                successors,
+                speed_limit: DEFAULT_SPEED_LIMIT,
+                left_line: d.left_line,
+                right_line: d.right_line,
+                in_junction: l.is_intersection,
+            },
+            polygon: d.polygon,
+            left_neighbor: known(&l.left_neighbor_id)?,
+            right_neighbor: known(&l.right_neighbor_id)?,
+        });
+    }
+    lanes.sort_by_key(|l| l.lane.id);
+    if let Some(w) = lanes.windows(2).find(|w| w[0].lane.id == w[1].lane.id) {
+        return Err(ImportError::format(
+            path,
+            format!("two lane segments have the id {}", w[0].lane.id),
+        ));
+    }
+    Ok(lanes)
+}
+
+/// The drivable-area polygons, each of at least 3 finite points.
+fn drivable_areas(path: &Path, json: &MapJson) -> Result<Vec<Vec<P2>>> {
+    let mut drivable = Vec::new();
+    for (key, a) in &json.drivable_areas {
+        let p = points(&a.area_boundary);
+        if p.len() < 3 || !finite(&p) {
+            return Err(ImportError::format(
+                path,
+                format!("drivable_areas.{key}: a polygon needs at least 3 finite points"),
+            ));
+        }
+        drivable.push(p);
+    }
+    Ok(drivable)
+}
+
+/// The pedestrian crossings as polygons, from their two edges of 2 finite points each.
+fn crosswalks(path: &Path, json: &MapJson) -> Result<Vec<Vec<P2>>> {
+    let mut crosswalks = Vec::new();
+    for (key, c) in &json.pedestrian_crossings {
+        let (e1, e2) = (points(&c.edge1), points(&c.edge2));
+        if e1.len() != 2 || e2.len() != 2 || !finite(&e1) || !finite(&e2) {
+            return Err(ImportError::format(
+                path,
+                format!("pedestrian_crossings.{key}: each edge needs 2 finite points"),
+            ));
+        }
+        // Both edges run the same way: one forward and the other back close the polygon.
+        crosswalks.push(vec![e1[0], e1[1], e2[1], e2[0]]);
+    }
+    Ok(crosswalks)
+}
+
 impl VectorMap {
     /// Reads a map file (city frame).
     pub fn read(path: &Path) -> Result<VectorMap> {
         let bytes = std::fs::read(path).map_err(|e| ImportError::io(path, e))?;
         let json: MapJson = serde_json::from_slice(&bytes)
             .map_err(|e| ImportError::format(path, format!("not an Argoverse 2 map: {e}")))?;
-        let mut kept = Vec::new();
+        let mut drawn = Vec::new();
         for (key, l) in &json.lane_segments {
-            let bad = |why: &str| ImportError::format(path, format!("lane_segments.{key}: {why}"));
-            if l.lane_type == "BIKE" {
-                continue;
-            }
-            if !matches!(l.lane_type.as_str(), "VEHICLE" | "BUS") {
-                return Err(bad(&format!("unknown lane_type {:?}", l.lane_type)));
-            }
-            let (left, right) = (points(&l.left_lane_boundary), points(&l.right_lane_boundary));
-            if left.is_empty() || right.is_empty() || !finite(&left) || !finite(&right) {
-                return Err(bad("a boundary is empty or not finite"));
-            }
-            let kind = |m: &str| line_type(m).ok_or_else(|| bad(&format!("unknown lane mark type {m:?}")));
-            let (left_line, right_line) = (kind(&l.left_lane_mark_type)?, kind(&l.right_lane_mark_type)?);
-            let n = ((length(&left).max(length(&right)) / CENTERLINE_SPACING).ceil() as usize + 1).clamp(2, 400);
-            let (l_even, r_even) = (resample(&left, n), resample(&right, n));
-            let centerline: Vec<P2> = l_even
-                .iter()
-                .zip(&r_even)
-                .map(|(a, b)| [0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1])])
-                .collect();
-            let width = l_even.iter().zip(&r_even).map(|(a, b)| dist(*a, *b)).sum::<f64>() / n as f64;
-            if length(&centerline) < 1e-3 || width <= 0.0 {
-                return Err(bad("boundaries enclose no lane (zero length or width)"));
-            }
-            let mut polygon = left.clone();
-            polygon.extend(right.iter().rev());
-            kept.push((l, centerline, width, polygon, left_line, right_line));
+            drawn.extend(drawn_lane(path, key, l)?);
         }
-        let mut lanes = Vec::with_capacity(kept.len());
-        let ids: HashSet<i64> = kept.iter().map(|k| k.0.id).collect();
-        for (l, centerline, width, polygon, left_line, right_line) in kept {
-            // Successors and neighbours outside this map (or bike lanes) are dropped.
-            let known = |id: &Option<i64>| -> Result<Option<u32>> {
-                match id {
-                    Some(i) if ids.contains(i) => lane_id(path, *i).map(Some),
-                    _ => Ok(None),
-                }
-            };
-            let successors = l
-                .successors
-                .iter()
-                .filter(|s| ids.contains(s))
-                .map(|s| lane_id(path, *s))
-                .collect::<Result<Vec<_>>>()?;
-            lanes.push(LaneSegment {
-                lane: Lane {
-                    id: lane_id(path, l.id)?,
-                    centerline,
-                    width,
-                    successors,
-                    speed_limit: DEFAULT_SPEED_LIMIT,
-                    left_line,
-                    right_line,
-                    in_junction: l.is_intersection,
-                },
-                polygon,
-                left_neighbor: known(&l.left_neighbor_id)?,
-                right_neighbor: known(&l.right_neighbor_id)?,
-            });
-        }
-        lanes.sort_by_key(|l| l.lane.id);
-        if let Some(w) = lanes.windows(2).find(|w| w[0].lane.id == w[1].lane.id) {
-            return Err(ImportError::format(
-                path,
-                format!("two lane segments have the id {}", w[0].lane.id),
-            ));
-        }
-        let mut drivable = Vec::new();
-        for (key, a) in &json.drivable_areas {
-            let p = points(&a.area_boundary);
-            if p.len() < 3 || !finite(&p) {
-                return Err(ImportError::format(
-                    path,
-                    format!("drivable_areas.{key}: a polygon needs at least 3 finite points"),
-                ));
-            }
-            drivable.push(p);
-        }
-        let mut crosswalks = Vec::new();
-        for (key, c) in &json.pedestrian_crossings {
-            let (e1, e2) = (points(&c.edge1), points(&c.edge2));
-            if e1.len() != 2 || e2.len() != 2 || !finite(&e1) || !finite(&e2) {
-                return Err(ImportError::format(
-                    path,
-                    format!("pedestrian_crossings.{key}: each edge needs 2 finite points"),
-                ));
-            }
-            // Both edges run the same way: one forward and the other back close the polygon.
-            crosswalks.push(vec![e1[0], e1[1], e2[1], e2[0]]);
-        }
+        let lanes = linked(path, drawn)?;
         let intersections = junction_areas(&lanes);
         Ok(VectorMap {
             lanes,
-            drivable,
-            crosswalks,
+            drivable: drivable_areas(path, &json)?,
+            crosswalks: crosswalks(path, &json)?,
             intersections,
         })
     }

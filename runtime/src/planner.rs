@@ -17,6 +17,7 @@ use crate::candidate::{Candidate, MostLikely, Select};
 use crate::encoding::EncoderInput;
 use crate::error::RuntimeError;
 use crate::runtime::{Runtime, StepDecoder};
+use rand_chacha::ChaCha8Rng;
 use std::ops::Range;
 use std::time::Instant;
 use tisa_core::actions::{ActionBins, ActionIndex, JOINT_ACTIONS};
@@ -234,6 +235,46 @@ impl Planner {
         start: Instant,
         observe: &mut dyn FnMut(usize, &[f32]),
     ) -> Result<Vec<Result<PlanOutput, PlanError>>, PlanError> {
+        let steps = self.horizon.steps;
+        let mut rollout = Rollout::new(tasks, steps);
+        let n = rollout.states.len();
+        let mut inputs: Vec<[f32; 4]> = Vec::with_capacity(n);
+        let mut sampler = Sampler::new();
+        for k in 0..steps {
+            rollout.poll_cancelled(tasks, k);
+            if rollout.scenes.iter().all(|s| s.stopped.is_some()) {
+                break;
+            }
+            inputs.clear();
+            inputs.extend(rollout.states.iter().map(EgoState::to_input));
+            let t_step = Instant::now();
+            let logits = decoder.step(&inputs)?;
+            timing.steps_ms.push(ms(t_step));
+            if logits.len() != n * JOINT_ACTIONS {
+                return Err(PlanError::BadOutput(format!(
+                    "{} logits for {n} rows of {JOINT_ACTIONS}",
+                    logits.len()
+                )));
+            }
+            observe(k, logits);
+            rollout.advance(self, tasks, k, logits, &mut sampler)?;
+        }
+        timing.total_ms = ms(start);
+        Ok(rollout.into_plans(tasks, timing))
+    }
+}
+
+/// Every row's state, random stream and candidate while the plan loop runs, grouped by scene.
+struct Rollout {
+    scenes: Vec<SceneRows>,
+    states: Vec<EgoState>,
+    rngs: Vec<ChaCha8Rng>,
+    candidates: Vec<Candidate>,
+}
+
+impl Rollout {
+    /// Each task's rows at its initial speed, sample i of a task drawing from `sample_rng(seed, i)`.
+    fn new(tasks: &[SceneTask<'_>], steps: usize) -> Rollout {
         let mut scenes = Vec::with_capacity(tasks.len());
         let mut states = Vec::new();
         let mut rngs = Vec::new();
@@ -250,69 +291,73 @@ impl Planner {
                 sampling_ms: 0.0,
             });
         }
-        let n = states.len();
-        let steps = self.horizon.steps;
-        let mut candidates: Vec<Candidate> = states.iter().map(|s| Candidate::starting(*s, steps)).collect();
-        let mut inputs: Vec<[f32; 4]> = Vec::with_capacity(n);
-        let mut sampler = Sampler::new();
-        for k in 0..steps {
-            for (t, scene) in tasks.iter().zip(&mut scenes) {
-                if scene.stopped.is_none() && (t.cancelled)() {
-                    scene.stopped = Some(PlanError::Cancelled(k));
-                }
-            }
-            if scenes.iter().all(|s| s.stopped.is_some()) {
-                break;
-            }
-            inputs.clear();
-            inputs.extend(states.iter().map(EgoState::to_input));
-            let t_step = Instant::now();
-            let logits = decoder.step(&inputs)?;
-            timing.steps_ms.push(ms(t_step));
-            if logits.len() != n * JOINT_ACTIONS {
-                return Err(PlanError::BadOutput(format!(
-                    "{} logits for {n} rows of {JOINT_ACTIONS}",
-                    logits.len()
-                )));
-            }
-            observe(k, logits);
-            for (t, scene) in tasks.iter().zip(&mut scenes) {
-                if scene.stopped.is_some() {
-                    continue;
-                }
-                let t_choose = Instant::now();
-                for i in scene.rows.clone() {
-                    let row = &logits[i * JOINT_ACTIONS..(i + 1) * JOINT_ACTIONS];
-                    // Branch-free, so it vectorises; it also brings the row into cache for the sampler.
-                    if !row.iter().fold(true, |ok, l| ok & l.is_finite()) {
-                        scene.stopped = Some(PlanError::BadOutput(format!("non-finite logits at step {k}")));
-                        break;
-                    }
-                    let sampling = t.spec.sampling_of(i - scene.rows.start);
-                    let choice = sampler.choose(row, sampling, &mut rngs[i]);
-                    let index = ActionIndex::new(choice.index).ok_or_else(|| {
-                        PlanError::BadOutput(format!("action {} outside the vocabulary", choice.index))
-                    })?;
-                    let action = self.bins.action(index);
-                    states[i] = step(&states[i], action, self.horizon.dt);
-                    let c = &mut candidates[i];
-                    c.log_prob += choice.log_prob;
-                    c.states.push(states[i]);
-                    c.actions.push(action);
-                    c.action_indices.push(index);
-                }
-                scene.sampling_ms += ms(t_choose);
+        let candidates = states.iter().map(|s| Candidate::starting(*s, steps)).collect();
+        Rollout {
+            scenes,
+            states,
+            rngs,
+            candidates,
+        }
+    }
+
+    /// Stops the scenes whose callers have given up before step `k`.
+    fn poll_cancelled(&mut self, tasks: &[SceneTask<'_>], k: usize) {
+        for (t, scene) in tasks.iter().zip(&mut self.scenes) {
+            if scene.stopped.is_none() && (t.cancelled)() {
+                scene.stopped = Some(PlanError::Cancelled(k));
             }
         }
-        timing.total_ms = ms(start);
+    }
+
+    /// Step `k`'s action for every row of the scenes still sampled, from its row of `logits`,
+    /// and the state it leads to.
+    fn advance(
+        &mut self,
+        planner: &Planner,
+        tasks: &[SceneTask<'_>],
+        k: usize,
+        logits: &[f32],
+        sampler: &mut Sampler,
+    ) -> Result<(), PlanError> {
+        for (t, scene) in tasks.iter().zip(&mut self.scenes) {
+            if scene.stopped.is_some() {
+                continue;
+            }
+            let t_choose = Instant::now();
+            for i in scene.rows.clone() {
+                let row = &logits[i * JOINT_ACTIONS..(i + 1) * JOINT_ACTIONS];
+                // Branch-free, so it vectorises; it also brings the row into cache for the sampler.
+                if !row.iter().fold(true, |ok, l| ok & l.is_finite()) {
+                    scene.stopped = Some(PlanError::BadOutput(format!("non-finite logits at step {k}")));
+                    break;
+                }
+                let sampling = t.spec.sampling_of(i - scene.rows.start);
+                let choice = sampler.choose(row, sampling, &mut self.rngs[i]);
+                let index = ActionIndex::new(choice.index)
+                    .ok_or_else(|| PlanError::BadOutput(format!("action {} outside the vocabulary", choice.index)))?;
+                let action = planner.bins.action(index);
+                self.states[i] = step(&self.states[i], action, planner.horizon.dt);
+                let c = &mut self.candidates[i];
+                c.log_prob += choice.log_prob;
+                c.states.push(self.states[i]);
+                c.actions.push(action);
+                c.action_indices.push(index);
+            }
+            scene.sampling_ms += ms(t_choose);
+        }
+        Ok(())
+    }
+
+    /// Each scene's plan: the candidate its [`Select`] chose, or why it has none.
+    fn into_plans(self, tasks: &[SceneTask<'_>], timing: PlanTiming) -> Vec<Result<PlanOutput, PlanError>> {
         let batch = BatchShare {
             requests: tasks.len(),
-            rows: n,
+            rows: self.states.len(),
         };
-        let mut rest = candidates.into_iter();
-        Ok(tasks
+        let mut rest = self.candidates.into_iter();
+        tasks
             .iter()
-            .zip(scenes)
+            .zip(self.scenes)
             .map(|(t, scene)| {
                 let candidates: Vec<Candidate> = rest.by_ref().take(scene.rows.len()).collect();
                 if let Some(e) = scene.stopped {
@@ -335,7 +380,7 @@ impl Planner {
                     batch,
                 })
             })
-            .collect())
+            .collect()
     }
 }
 

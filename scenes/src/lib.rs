@@ -29,6 +29,6 @@ pub use error::SceneError;
 pub use example::{build_example, ExampleConfig};
 pub use generate::{generate, generate_with, GenConfig};
 pub use pdm_score::PdmScorer;
-pub use scene::{Agent, AgentClass, Ego, Lane, Layout, LineType, Map, Scene, SceneTag, TrackState};
-pub use score::{PdmResult, PdmSummary, SceneScorer};
+pub use scene::{Agent, AgentClass, Body, Ego, Lane, Layout, LineType, Map, Scene, SceneTag, TrackState};
+pub use score::{PdmResult, PdmScores, PdmSummary, SceneScorer};
 pub use shard::{Dataset, ShardReader, ShardWriter, Split};

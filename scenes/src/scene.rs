@@ -155,7 +155,34 @@ fn default_height() -> f64 {
     1.6
 }
 
+/// What a road user is, apart from where it is: its id, class and box, and whether it ever
+/// moves. An [`Agent`] is a body with its track.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Body {
+    pub id: u32,
+    pub class: AgentClass,
+    pub length: f64,
+    pub width: f64,
+    pub height: f64,
+    pub is_static: bool,
+}
+
 impl Agent {
+    /// `body` at `state` (t), with its states before t and its recorded future after.
+    pub fn new(body: Body, state: TrackState, history: Vec<TrackState>, future: Vec<TrackState>) -> Agent {
+        Agent {
+            id: body.id,
+            class: body.class,
+            length: body.length,
+            width: body.width,
+            height: body.height,
+            state,
+            is_static: body.is_static,
+            history,
+            future,
+        }
+    }
+
     /// The state `k` steps of 0.1 s after t (k < 0: history). Beyond the stored track the last
     /// known state is extrapolated at constant velocity.
     pub fn state_at(&self, k: i64) -> TrackState {

@@ -12,7 +12,7 @@ use tisa_runtime::{
     Candidate, EncoderInput, ModelFiles, MostLikely, PlanError, PlanSpec, Planner, Runtime, SceneTask, Select,
 };
 use tisa_scenes::forecast::SeenForecast;
-use tisa_scenes::{PdmResult, PdmScorer, Scene};
+use tisa_scenes::{PdmScorer, PdmScores, Scene};
 
 /// How a plan is chosen among a scene's candidates.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -35,36 +35,12 @@ impl Rule {
     }
 }
 
-/// A plan's ground-truth PDM score (NAVSIM's sub-metrics).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct GroundTruth {
-    pub pdms: f64,
-    pub nc: f64,
-    pub dac: f64,
-    pub ttc: f64,
-    pub ep: f64,
-    pub comfort: f64,
-}
-
-impl From<&PdmResult> for GroundTruth {
-    fn from(r: &PdmResult) -> Self {
-        GroundTruth {
-            pdms: r.pdms,
-            nc: r.nc,
-            dac: r.dac,
-            ttc: r.ttc,
-            ep: r.ep,
-            comfort: r.comfort,
-        }
-    }
-}
-
 /// One N of a scene: the plan each rule chose among the same candidates, and the costs.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SampledRecord {
     pub samples: usize,
-    pub likelihood: GroundTruth,
-    pub score: GroundTruth,
+    pub likelihood: PdmScores,
+    pub score: PdmScores,
     /// The candidate scoring chose (0: the greedy plan).
     pub chosen: usize,
     /// The plan loop (encoder, steps, sampling), ms.
@@ -78,7 +54,7 @@ pub struct SampledRecord {
 pub struct SceneRecord {
     /// The scene's index in its store.
     pub index: usize,
-    pub greedy: GroundTruth,
+    pub greedy: PdmScores,
     pub sampled: Vec<SampledRecord>,
 }
 
@@ -185,7 +161,7 @@ impl<'a> Evaluator<'a> {
             .map_err(|e| EvalError::Score(e.to_string()))?;
         let truth = |c: &Candidate| {
             gt.score(&c.trajectory(self.dt()))
-                .map(|r| GroundTruth::from(&r))
+                .map(|r| PdmScores::from(&r))
                 .map_err(|e| EvalError::Score(e.to_string()))
         };
         let (input, status) = render_scene(scene, self.model);
@@ -218,23 +194,10 @@ impl<'a> Evaluator<'a> {
 pub struct RuleSummary {
     pub rule: String,
     pub scenes: usize,
-    pub mean: GroundTruth,
+    pub mean: PdmScores,
     /// Median plan-loop and scoring times, ms (sampled rules only).
     pub plan_ms_p50: Option<f64>,
     pub scoring_ms_p50: Option<f64>,
-}
-
-fn mean(scores: &[GroundTruth]) -> GroundTruth {
-    let n = scores.len().max(1) as f64;
-    let m = |f: fn(&GroundTruth) -> f64| scores.iter().map(f).sum::<f64>() / n;
-    GroundTruth {
-        pdms: m(|g| g.pdms),
-        nc: m(|g| g.nc),
-        dac: m(|g| g.dac),
-        ttc: m(|g| g.ttc),
-        ep: m(|g| g.ep),
-        comfort: m(|g| g.comfort),
-    }
 }
 
 fn median(mut v: Vec<f64>) -> Option<f64> {
@@ -244,11 +207,11 @@ fn median(mut v: Vec<f64>) -> Option<f64> {
 
 /// Every rule's means over `records`: greedy, then for each N the likelihood-best and score-best.
 pub fn summarise(records: &[SceneRecord]) -> Vec<RuleSummary> {
-    let greedy: Vec<GroundTruth> = records.iter().map(|r| r.greedy).collect();
+    let greedy: Vec<PdmScores> = records.iter().map(|r| r.greedy).collect();
     let mut rows = vec![RuleSummary {
         rule: Rule::Greedy.name(),
         scenes: records.len(),
-        mean: mean(&greedy),
+        mean: PdmScores::mean(&greedy),
         plan_ms_p50: None,
         scoring_ms_p50: None,
     }];
@@ -266,15 +229,15 @@ pub fn summarise(records: &[SceneRecord]) -> Vec<RuleSummary> {
         for (rule, pick) in [
             (
                 Rule::Likelihood { samples: n },
-                (|s: &SampledRecord| s.likelihood) as fn(&SampledRecord) -> GroundTruth,
+                (|s: &SampledRecord| s.likelihood) as fn(&SampledRecord) -> PdmScores,
             ),
             (Rule::Score { samples: n }, |s: &SampledRecord| s.score),
         ] {
-            let scores: Vec<GroundTruth> = of_n.iter().map(|s| pick(s)).collect();
+            let scores: Vec<PdmScores> = of_n.iter().map(|s| pick(s)).collect();
             rows.push(RuleSummary {
                 rule: rule.name(),
                 scenes: scores.len(),
-                mean: mean(&scores),
+                mean: PdmScores::mean(&scores),
                 plan_ms_p50: plan_ms,
                 scoring_ms_p50: scoring_ms,
             });

@@ -44,9 +44,31 @@ pub fn example(cfg: &ModelConfig, seed: u64, index: u64) -> Example {
         },
     );
 
-    // Kerbs 4 m either side of a dense rollout of the same manoeuvre, continued backwards.
+    let (fine, mut points) = kerbs(&initial, yaw);
+    let objects = obstacles(&mut rng, cfg, &mut points);
+    let bev = build_bev(&points, &cfg.bev);
+    let seg = corridor(cfg, &fine);
+    let status = StatusVector {
+        command,
+        velocity: [v0, 0.0],
+        acceleration: [accel, v0 * yaw],
+    };
+    Example {
+        bev,
+        camera: None,
+        status,
+        gt_future,
+        labels,
+        seg_target: Some(seg),
+        objects,
+    }
+}
+
+/// Kerbs 4 m either side of a dense rollout of the manoeuvre (8 s at 0.1 s), continued
+/// backwards, and returns along its middle: the rollout and the points.
+fn kerbs(initial: &EgoState, yaw: f64) -> (Vec<EgoState>, Vec<LidarPoint>) {
     let fine: Vec<EgoState> = rollout(
-        &EgoState::initial(v0.max(4.0)),
+        &EgoState::initial(initial.v.max(4.0)),
         &vec![
             Action {
                 accel: 0.0,
@@ -59,7 +81,7 @@ pub fn example(cfg: &ModelConfig, seed: u64, index: u64) -> Example {
     let mut points = Vec::new();
     let back = (0..40).map(|i| EgoState {
         x: -(i as f64) * 0.5,
-        ..initial
+        ..*initial
     });
     for s in back.chain(fine.iter().copied()) {
         let (sn, cs) = s.heading.sin_cos();
@@ -78,6 +100,12 @@ pub fn example(cfg: &ModelConfig, seed: u64, index: u64) -> Example {
             intensity: 0.8,
         });
     }
+    (fine, points)
+}
+
+/// Three rows of returns 1.5 m long at random places, and as detection targets those the BEV
+/// covers (vehicles, heading 0).
+fn obstacles(rng: &mut ChaCha8Rng, cfg: &ModelConfig, points: &mut Vec<LidarPoint>) -> Vec<ObjectBox> {
     let mut objects = Vec::new();
     for _ in 0..3 {
         let (x, y) = (rng.random_range(-20.0..30.0f32), rng.random_range(-20.0..20.0f32));
@@ -100,8 +128,11 @@ pub fn example(cfg: &ModelConfig, seed: u64, index: u64) -> Example {
             });
         }
     }
-    let bev = build_bev(&points, &cfg.bev);
+    objects
+}
 
+/// The segmentation target: drivable within 4 m of the rollout and on the road behind.
+fn corridor(cfg: &ModelConfig, fine: &[EgoState]) -> Vec<u8> {
     let n = cfg.bev.size;
     let mut seg = vec![SEG_BACKGROUND; n * n];
     for row in 0..n {
@@ -113,20 +144,7 @@ pub fn example(cfg: &ModelConfig, seed: u64, index: u64) -> Example {
             }
         }
     }
-    let status = StatusVector {
-        command,
-        velocity: [v0, 0.0],
-        acceleration: [accel, v0 * yaw],
-    };
-    Example {
-        bev,
-        camera: None,
-        status,
-        gt_future,
-        labels,
-        seg_target: Some(seg),
-        objects,
-    }
+    seg
 }
 
 /// `count` synthetic examples.

@@ -15,7 +15,9 @@ use tisa_bench::latency::{
     cached_decode, encode_batch, encoder, median_of, one_step, plan, recomputed_decode, samples_spec,
 };
 use tisa_bench::load::{mean_batch, percentile, run, LoadConfig};
-use tisa_runtime::{ModelFiles, Planner, Runtime, RuntimeKind, RuntimeOptions};
+use tisa_core::manifest::ModelConfig;
+use tisa_core::status::StatusVector;
+use tisa_runtime::{EncoderInput, ModelFiles, Planner, Runtime, RuntimeKind, RuntimeOptions};
 use tisa_server::config::{BatchConfig, ServerConfig};
 use tisa_server::http::serve::RunningServer;
 use tisa_server::http::App;
@@ -168,26 +170,84 @@ fn tisa_on_off(
     Ok(())
 }
 
+/// What every table of the report measures: the model, its runtimes and one scene's input.
+struct Bench {
+    cli: Cli,
+    dir: PathBuf,
+    model: ModelFiles,
+    runtimes: Vec<Box<dyn Runtime>>,
+    input: EncoderInput,
+    status: StatusVector,
+}
+
+impl Bench {
+    fn cfg(&self) -> &ModelConfig {
+        &self.model.manifest.config
+    }
+
+    fn steps(&self) -> usize {
+        self.model.manifest.horizon.steps
+    }
+}
+
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     let dir = cli.model.clone().unwrap_or_else(tisa_bench::model_dir);
     let model = ModelFiles::load(&dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
-    let cfg = model.manifest.config.clone();
-    let steps = model.manifest.horizon.steps;
     let (input, status) = tisa_bench::inputs::encoder_input(&model, 0);
-    let rts: Vec<Box<dyn Runtime>> = [RuntimeKind::Tract, RuntimeKind::Ort]
+    let runtimes: Vec<Box<dyn Runtime>> = [RuntimeKind::Tract, RuntimeKind::Ort]
         .into_iter()
         .filter_map(|k| load_runtime(&model, k, 1))
         .collect();
-    let names: Vec<&str> = rts.iter().map(|r| r.name()).collect();
-    eprintln!("measuring {} ({}) in {:?}", model.model_id(), cfg.preset, names);
+    let bench = Bench {
+        cli,
+        dir,
+        model,
+        runtimes,
+        input,
+        status,
+    };
+    let names: Vec<&str> = bench.runtimes.iter().map(|r| r.name()).collect();
+    eprintln!(
+        "measuring {} ({}) in {names:?}",
+        bench.model.model_id(),
+        bench.cfg().preset
+    );
 
     let peak = peak_flops();
-    let burn_model = tisa_bench::burn_model(&cfg).map_err(|e| anyhow::anyhow!(e))?;
-    let burn = BurnRuntime::new(&burn_model);
+    let mut md = header(&bench, peak)?;
+    per_step_latency(&mut md, &bench, peak)?;
+    if let Some(off_dir) = &bench.cli.tisa_off {
+        tisa_on_off(&mut md, &bench.model, off_dir, &bench.input, bench.cli.reps)?;
+    }
+    cache_vs_recompute(&mut md, &bench)?;
+    encoder_and_plans(&mut md, &bench)?;
+    if bench.cli.load_seconds > 0.0 {
+        http_load(&mut md, &bench)?;
+    }
+    if bench.cli.batch_windows_us.is_empty() {
+        writeln!(md, "\n## Not measured here\n\n- dynamic batching (give `--batch-windows-us`; tract batches inexactly: see `tisa_server::planning::invariance`).")?;
+    }
+    let out = bench
+        .cli
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("bench/RESULTS-{}.md", bench.cfg().preset)));
+    if let Some(parent) = out.parent() {
+        std::fs::create_dir_all(parent)?;
+    }
+    std::fs::write(&out, &md)?;
+    println!("{md}");
+    eprintln!("wrote {}", out.display());
+    Ok(())
+}
+
+/// The report's title and how it was measured: date, machine, model, command, probes, profile.
+fn header(bench: &Bench, peak: f64) -> anyhow::Result<String> {
+    let (cli, model, cfg) = (&bench.cli, &bench.model, bench.cfg());
     let mut md = String::new();
     writeln!(md, "# tisa-bench results: preset `{}`\n", cfg.preset)?;
-    writeln!(md, "- date: {}\n- machine: {}\n- model: `{}` (preset `{}`, d = {}, {} layers, cross-attention {}, TISA {}, {} env tokens) from `{}`", today(), machine(), model.model_id(), cfg.preset, cfg.d_model, cfg.decoder_layers, cfg.cross_attention, cfg.tisa, cfg.env_tokens(), dir.display())?;
+    writeln!(md, "- date: {}\n- machine: {}\n- model: `{}` (preset `{}`, d = {}, {} layers, cross-attention {}, TISA {}, {} env tokens) from `{}`", today(), machine(), model.model_id(), cfg.preset, cfg.d_model, cfg.decoder_layers, cfg.cross_attention, cfg.tisa, cfg.env_tokens(), bench.dir.display())?;
     writeln!(
         md,
         "- command: `cargo run --release -p tisa-bench --bin tisa-bench-report -- {}`",
@@ -211,8 +271,16 @@ fn main() -> anyhow::Result<()> {
         md,
         "- profile: {profile}; other builds may have shared the 2 cores during the run\n"
     )?;
+    Ok(md)
+}
 
-    // 1. Per-step latency.
+/// Table 1: per-step latency of the step graph with the KV cache, batch 1/16/128, every past
+/// length, against the step's floor and burn's step.
+fn per_step_latency(md: &mut String, bench: &Bench, peak: f64) -> anyhow::Result<()> {
+    let (cli, cfg, rts, input, steps) = (&bench.cli, bench.cfg(), &bench.runtimes, &bench.input, bench.steps());
+    let names: Vec<&str> = rts.iter().map(|r| r.name()).collect();
+    let burn_model = tisa_bench::burn_model(cfg).map_err(|e| anyhow::anyhow!(e))?;
+    let burn = BurnRuntime::new(&burn_model);
     writeln!(md, "## Per-step latency of step.onnx (µs), KV cache\n")?;
     let mut head = String::from("| batch | past |");
     let mut rule = String::from("|---|---|");
@@ -227,12 +295,12 @@ fn main() -> anyhow::Result<()> {
     for batch in [1usize, 16, 128] {
         let encoded: Vec<_> = rts
             .iter()
-            .map(|r| encode_batch(&**r, &input, batch))
+            .map(|r| encode_batch(&**r, input, batch))
             .collect::<Result<_, _>>()?;
-        let burn_encoded = encode_batch(&burn, &input, batch)?;
+        let burn_encoded = encode_batch(&burn, input, batch)?;
         // One bandwidth probe per batch, at the smallest working set of its rows (past 0): a
         // larger set reads no faster, so the floor stays a lower bound for every row.
-        let bandwidth = read_bandwidth(step_cost(&cfg, batch, 0).bytes as usize);
+        let bandwidth = read_bandwidth(step_cost(cfg, batch, 0).bytes as usize);
         for past in 0..steps {
             let t: Vec<f64> = rts
                 .iter()
@@ -240,7 +308,7 @@ fn main() -> anyhow::Result<()> {
                 .map(|(r, e)| median_of(cli.reps, || one_step(&**r, e, past)).map(us))
                 .collect::<Result<_, _>>()?;
             let burn_us = us(median_of(cli.reps, || one_step(&burn, &burn_encoded, past))?);
-            let cost = step_cost(&cfg, batch, past);
+            let cost = step_cost(cfg, batch, past);
             // The slower of doing the FLOPs at the FMA peak and reading the bytes at the
             // bandwidth measured above.
             let floor = floor_seconds(cost, peak, bandwidth) * 1e6;
@@ -279,20 +347,20 @@ fn main() -> anyhow::Result<()> {
             a / b
         )?;
     }
+    Ok(())
+}
 
-    if let Some(off_dir) = &cli.tisa_off {
-        tisa_on_off(&mut md, &model, off_dir, &input, cli.reps)?;
-    }
-
-    // 2. Cache vs recompute.
+/// Table 2: the decoder work of a plan with the KV cache against recomputing with `decoder_full`.
+fn cache_vs_recompute(md: &mut String, bench: &Bench) -> anyhow::Result<()> {
+    let (cli, steps) = (&bench.cli, bench.steps());
     writeln!(
         md,
         "\n## The decoder work of a plan: KV cache vs recomputing with decoder_full (µs)\n"
     )?;
     writeln!(md, "| runtime | batch | cache ({steps} steps) | recompute ({steps} decoder_full runs) | cache/recompute |\n|---|---|---|---|---|")?;
-    for r in &rts {
+    for r in &bench.runtimes {
         for batch in [1usize, 16] {
-            let e = encode_batch(&**r, &input, batch)?;
+            let e = encode_batch(&**r, &bench.input, batch)?;
             let c = us(median_of(cli.reps, || cached_decode(&**r, &e, steps))?);
             let f = us(median_of(cli.reps, || recomputed_decode(&**r, &e, steps))?);
             writeln!(
@@ -303,18 +371,22 @@ fn main() -> anyhow::Result<()> {
             )?;
         }
     }
+    Ok(())
+}
 
-    // 3. Encoder and whole plans.
+/// Table 3: the encoder alone and whole plans of 1, 16 and 128 samples.
+fn encoder_and_plans(md: &mut String, bench: &Bench) -> anyhow::Result<()> {
+    let (cli, input) = (&bench.cli, &bench.input);
     writeln!(md, "\n## Encoder and whole plans (ms)\n")?;
     writeln!(md, "| runtime | encoder | plan, 1 sample (greedy) | plan, 16 samples | plan, 128 samples | 128 / 1 |\n|---|---|---|---|---|---|")?;
-    let planner = Planner::of(&model.manifest);
-    for r in &rts {
-        let enc = median_of(cli.reps, || encoder(&**r, &input))?.as_secs_f64() * 1e3;
+    let planner = Planner::of(&bench.model.manifest);
+    for r in &bench.runtimes {
+        let enc = median_of(cli.reps, || encoder(&**r, input))?.as_secs_f64() * 1e3;
         let mut row = format!("| {} | {enc:.2} |", r.name());
         let mut plans = Vec::new();
         for samples in [1usize, 16, 128] {
-            let spec = samples_spec(samples, status.speed());
-            let p = median_of(cli.reps.min(7), || plan(&**r, &planner, &input, &spec))
+            let spec = samples_spec(samples, bench.status.speed());
+            let p = median_of(cli.reps.min(7), || plan(&**r, &planner, input, &spec))
                 .map_err(|e| anyhow::anyhow!(e))?
                 .as_secs_f64()
                 * 1e3;
@@ -323,91 +395,81 @@ fn main() -> anyhow::Result<()> {
         }
         writeln!(md, "{row} {:.1} (goal ≤ 8) |", plans[2] / plans[0])?;
     }
+    Ok(())
+}
 
-    // 4. HTTP throughput.
-    if cli.load_seconds > 0.0 {
-        writeln!(
-            md,
-            "\n## `POST /v1/plan` at 16 concurrent loopback clients ({:.0} s each, features input, greedy)\n",
-            cli.load_seconds
-        )?;
-        writeln!(
-            md,
-            "| runtime | workers | batching | plans/s | p50 ms | p95 ms | p99 ms | errors | mean batch |\n|---|---|---|---|---|---|---|---|---|"
-        )?;
-        let tokio_rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
-        let mut batchings = vec![BatchConfig::OFF];
-        batchings.extend(cli.batch_windows_us.iter().map(|&w| BatchConfig {
-            window: Duration::from_micros(w),
-            max_rows: cli.max_batch.max(2),
-        }));
-        for (kind, batching) in [RuntimeKind::Tract, RuntimeKind::Ort]
-            .into_iter()
-            .flat_map(|k| batchings.iter().map(move |b| (k, *b)))
-        {
-            let config = ServerConfig {
-                addr: "127.0.0.1:0".parse()?,
-                batching,
-                ..ServerConfig::default()
-            };
-            let Some(rt) = load_runtime(&model, kind, config.workers) else {
-                continue;
-            };
-            let app = App::new(model.clone(), rt, config.clone());
-            let server = tokio_rt.block_on(RunningServer::start(Arc::clone(&app), config.addr))?;
-            let body = serde_json::to_vec(&tisa_bench::inputs::features_request(&model.manifest, 1, 0))?;
-            let load = LoadConfig {
-                addr: server.addr,
-                path: "/v1/plan".into(),
-                concurrency: 16,
-                duration: Duration::from_secs_f64(cli.load_seconds),
-                max_requests: 1_000_000,
-                bodies: vec![body],
-            }
-            .checked()
-            .map_err(|e| anyhow::anyhow!(e))?;
-            let metrics = || {
-                tisa_server::http::client::get(server.addr, "/metrics")
-                    .map(|r| r.text())
-                    .unwrap_or_default()
-            };
-            let before = metrics();
-            let rep = run(&load);
-            let batch = mean_batch(&before, &metrics()).map_or("–".into(), |b| format!("{b:.2}"));
-            let label = if batching.enabled() {
-                format!("≤ {} rows, {} µs", batching.max_rows, batching.window.as_micros())
-            } else {
-                "off".into()
-            };
-            let mut l = rep.latencies.clone();
-            l.sort();
-            let ms = |p| percentile(&l, p).as_secs_f64() * 1e3;
-            writeln!(
-                md,
-                "| {} | {} | {label} | {:.1} | {:.2} | {:.2} | {:.2} | {} | {batch} |",
-                kind.name(),
-                config.workers,
-                rep.throughput(),
-                ms(50.0),
-                ms(95.0),
-                ms(99.0),
-                rep.failed()
-            )?;
-            tokio_rt.block_on(server.shutdown())?;
+/// Table 4: `POST /v1/plan` throughput and latency at 16 loopback clients, each runtime with
+/// batching off and at each of `--batch-windows-us`.
+fn http_load(md: &mut String, bench: &Bench) -> anyhow::Result<()> {
+    let (cli, model) = (&bench.cli, &bench.model);
+    writeln!(
+        md,
+        "\n## `POST /v1/plan` at 16 concurrent loopback clients ({:.0} s each, features input, greedy)\n",
+        cli.load_seconds
+    )?;
+    writeln!(
+        md,
+        "| runtime | workers | batching | plans/s | p50 ms | p95 ms | p99 ms | errors | mean batch |\n|---|---|---|---|---|---|---|---|---|"
+    )?;
+    let tokio_rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
+    let mut batchings = vec![BatchConfig::OFF];
+    batchings.extend(cli.batch_windows_us.iter().map(|&w| BatchConfig {
+        window: Duration::from_micros(w),
+        max_rows: cli.max_batch.max(2),
+    }));
+    for (kind, batching) in [RuntimeKind::Tract, RuntimeKind::Ort]
+        .into_iter()
+        .flat_map(|k| batchings.iter().map(move |b| (k, *b)))
+    {
+        let config = ServerConfig {
+            addr: "127.0.0.1:0".parse()?,
+            batching,
+            ..ServerConfig::default()
+        };
+        let Some(rt) = load_runtime(model, kind, config.workers) else {
+            continue;
+        };
+        let app = App::new(model.clone(), rt, config.clone());
+        let server = tokio_rt.block_on(RunningServer::start(Arc::clone(&app), config.addr))?;
+        let body = serde_json::to_vec(&tisa_bench::inputs::features_request(&model.manifest, 1, 0))?;
+        let load = LoadConfig {
+            addr: server.addr,
+            path: "/v1/plan".into(),
+            concurrency: 16,
+            duration: Duration::from_secs_f64(cli.load_seconds),
+            max_requests: 1_000_000,
+            bodies: vec![body],
         }
+        .checked()
+        .map_err(|e| anyhow::anyhow!(e))?;
+        let metrics = || {
+            tisa_server::http::client::get(server.addr, "/metrics")
+                .map(|r| r.text())
+                .unwrap_or_default()
+        };
+        let before = metrics();
+        let rep = run(&load);
+        let batch = mean_batch(&before, &metrics()).map_or("–".into(), |b| format!("{b:.2}"));
+        let label = if batching.enabled() {
+            format!("≤ {} rows, {} µs", batching.max_rows, batching.window.as_micros())
+        } else {
+            "off".into()
+        };
+        let mut l = rep.latencies.clone();
+        l.sort();
+        let ms = |p| percentile(&l, p).as_secs_f64() * 1e3;
+        writeln!(
+            md,
+            "| {} | {} | {label} | {:.1} | {:.2} | {:.2} | {:.2} | {} | {batch} |",
+            kind.name(),
+            config.workers,
+            rep.throughput(),
+            ms(50.0),
+            ms(95.0),
+            ms(99.0),
+            rep.failed()
+        )?;
+        tokio_rt.block_on(server.shutdown())?;
     }
-    if cli.batch_windows_us.is_empty() {
-        writeln!(md, "\n## Not measured here\n\n- dynamic batching (give `--batch-windows-us`; tract batches inexactly: see `tisa_server::planning::invariance`).")?;
-    }
-    let out = cli
-        .out
-        .clone()
-        .unwrap_or_else(|| PathBuf::from(format!("bench/RESULTS-{}.md", cfg.preset)));
-    if let Some(parent) = out.parent() {
-        std::fs::create_dir_all(parent)?;
-    }
-    std::fs::write(&out, &md)?;
-    println!("{md}");
-    eprintln!("wrote {}", out.display());
     Ok(())
 }

@@ -197,7 +197,8 @@ fn frame(episode: &Episode, expert: &Episode, base: &Scene, tick: usize, cfg: &A
     }
     for u in &episode.road_users {
         if let Some(s) = u.states.get(tick) {
-            canvas.fill_box(&s.pose, u.length, u.width, colour(u.class, u.is_static));
+            let b = &u.body;
+            canvas.fill_box(&s.pose, b.length, b.width, colour(b.class, b.is_static));
         }
     }
     if let Some(p) = plan_at(&episode.plans, tick) {

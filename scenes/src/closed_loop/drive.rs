@@ -41,17 +41,7 @@ impl Drive {
             if !near {
                 continue;
             }
-            agents.push(Agent {
-                id: u.id,
-                class: u.class,
-                length: u.length,
-                width: u.width,
-                height: u.height,
-                state: *first,
-                is_static: u.is_static,
-                history: vec![],
-                future: rest.to_vec(),
-            });
+            agents.push(Agent::new(u.body, *first, vec![], rest.to_vec()));
             users.push(i);
         }
         let scene = Scene {

@@ -54,8 +54,8 @@ pub fn first_end(
             let u = &episode.road_users[drive.users[a]];
             ends.push(EpisodeEnd::Collision {
                 tick: tick_of(t),
-                id: u.id,
-                class: u.class,
+                id: u.body.id,
+                class: u.body.class,
             });
         }
         if let Some(t) = raw.off_road_time {

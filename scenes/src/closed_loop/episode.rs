@@ -100,12 +100,7 @@ fn begin(start: &EpisodeStart, planner: String, agents: AgentMode) -> Episode {
         .zip(&start.past)
         .skip(1)
         .map(|(v, past)| RoadUser {
-            id: v.id,
-            class: v.class,
-            length: v.length,
-            width: v.width,
-            height: v.height,
-            is_static: v.is_static(),
+            body: v.body(),
             states: past.last().copied().into_iter().collect(),
         })
         .collect();

@@ -53,17 +53,7 @@ pub fn observe(start: &EpisodeStart, sim: &Simulation, tracks: &[Vec<TrackState>
         if !near {
             continue;
         }
-        agents.push(Agent {
-            id: v.id,
-            class: v.class,
-            length: v.length,
-            width: v.width,
-            height: v.height,
-            state: *state,
-            is_static: v.is_static(),
-            history: history.to_vec(),
-            future: vec![],
-        });
+        agents.push(Agent::new(v.body(), *state, history.to_vec(), vec![]));
     }
     Scene {
         id: start.scene.id.wrapping_add((tick as u64) << 40),

@@ -2,7 +2,7 @@
 //! path, the plans it executed, and what ended it. Metrics, pictures and the replay test read
 //! only this.
 
-use crate::scene::{AgentClass, TrackState, SCENE_DT};
+use crate::scene::{AgentClass, Body, TrackState, SCENE_DT};
 use serde::{Deserialize, Serialize};
 use tisa_core::Pose2;
 
@@ -29,12 +29,8 @@ impl AgentMode {
 /// A road user other than the ego, with its box-centre state at each tick of the episode.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RoadUser {
-    pub id: u32,
-    pub class: AgentClass,
-    pub length: f64,
-    pub width: f64,
-    pub height: f64,
-    pub is_static: bool,
+    #[serde(flatten)]
+    pub body: Body,
     pub states: Vec<TrackState>,
 }
 

@@ -235,107 +235,144 @@ fn share(s: &Summary, end: &str) -> f64 {
 /// reactive columns), what ended the episodes, the score per scenario tag, and the
 /// correlation between open-loop PDMS and the closed-loop score.
 pub fn comparison(summaries: &[Summary], unavailable: &[(&str, &str)]) -> String {
-    let mut planners: Vec<&str> = vec![];
-    for s in summaries {
-        if !planners.contains(&s.planner.as_str()) {
-            planners.push(&s.planner);
-        }
-    }
-    let find = |p: &str, a: AgentMode| summaries.iter().find(|s| s.planner == p && s.agents == a);
-    let both = |p: &str| [find(p, AgentMode::NonReactive), find(p, AgentMode::Reactive)];
-    let cell = |s: Option<&Summary>, f: &dyn Fn(&Summary) -> String| s.map_or("–".to_string(), f);
-    let pct = |x: f64| format!("{:.0} %", 100.0 * x);
+    let runs = Runs::of(summaries);
     let mut out = String::new();
-    let _ = writeln!(
-        out,
-        "| planner | open-loop PDMS | CLS-NR | CLS-R | at-fault collision NR / R | off road NR / R | stalled NR / R | EP NR / R | episodes |"
-    );
-    let _ = writeln!(out, "| --- | --- | --- | --- | --- | --- | --- | --- | --- |");
-    for p in &planners {
-        let [nr, r] = both(p);
-        let any = nr.or(r);
-        let pair = |f: &dyn Fn(&Summary) -> String| format!("{} / {}", cell(nr, f), cell(r, f));
-        let _ = writeln!(
-            out,
-            "| {p} | {} | {} | {} | {} | {} | {} | {} | {} |",
-            cell(any, &|s| s.open_loop_pdms.map_or("–".into(), |v| format!("{v:.3}"))),
-            cell(nr, &|s| format!("{:.3}", s.score)),
-            cell(r, &|s| format!("{:.3}", s.score)),
-            pair(&|s| pct(share(s, "collision"))),
-            pair(&|s| pct(share(s, "off_road"))),
-            pair(&|s| pct(share(s, "stalled"))),
-            pair(&|s| format!("{:.3}", s.ep)),
-            pair(&|s| s.episodes.to_string()),
-        );
-    }
-    if let Some(s) = summaries.first() {
-        let _ = writeln!(
-            out,
-            "| expert (its own log) | – | {:.3} | {:.3} | | | | | {} |",
-            s.expert_score, s.expert_score, s.episodes
-        );
-    }
-    for (p, why) in unavailable {
-        let _ = writeln!(out, "| {p} | {why} | | | | | | | |");
-    }
+    runs.score_table(&mut out, unavailable);
     let _ = writeln!(out, "\nScore per scenario tag and layout (NR / R; n = episodes):\n");
-    // (layout?, name) of every row, layouts first.
-    let mut keys: Vec<(bool, String)> = vec![];
-    for s in summaries {
-        let rows = s
-            .by_layout
-            .keys()
-            .map(|k| (true, k))
-            .chain(s.by_tag.keys().map(|k| (false, k)));
-        for (layout, k) in rows {
-            if !keys.iter().any(|(l, n)| *l == layout && n == k) {
-                keys.push((layout, k.clone()));
+    runs.scenario_table(&mut out);
+    let _ = writeln!(out, "\nOpen-loop PDMS against the closed-loop score:\n");
+    runs.correlations(&mut out);
+    out
+}
+
+/// The summaries of a comparison and its planners, in order of first appearance.
+struct Runs<'a> {
+    summaries: &'a [Summary],
+    planners: Vec<&'a str>,
+}
+
+impl<'a> Runs<'a> {
+    fn of(summaries: &'a [Summary]) -> Runs<'a> {
+        let mut planners: Vec<&str> = vec![];
+        for s in summaries {
+            if !planners.contains(&s.planner.as_str()) {
+                planners.push(&s.planner);
             }
         }
+        Runs { summaries, planners }
     }
-    keys.sort_by(|a, b| b.0.cmp(&a.0).then_with(|| a.1.cmp(&b.1)));
-    let _ = writeln!(out, "| scenario | n | {} |", planners.join(" | "));
-    let _ = writeln!(out, "| --- | --- |{}", " --- |".repeat(planners.len()));
-    for (layout, k) in &keys {
-        let get = |s: &Summary| if *layout { s.by_layout.get(k) } else { s.by_tag.get(k) }.copied();
-        let n = summaries.iter().filter_map(get).map(|m| m.n).max().unwrap_or(0);
-        let cols: Vec<String> = planners
-            .iter()
-            .map(|p| {
-                let [nr, r] = both(p);
-                let f = |s: Option<&Summary>| s.and_then(get).map_or("–".into(), |m| format!("{:.2}", m.mean));
-                format!("{} / {}", f(nr), f(r))
-            })
-            .collect();
-        let what = if *layout { "layout" } else { "tag" };
-        let _ = writeln!(out, "| {what} {k} | {n} | {} |", cols.join(" | "));
+
+    /// The planner's non-reactive and reactive summaries, where run.
+    fn both(&self, p: &str) -> [Option<&'a Summary>; 2] {
+        let find = |a: AgentMode| self.summaries.iter().find(|s| s.planner == p && s.agents == a);
+        [find(AgentMode::NonReactive), find(AgentMode::Reactive)]
     }
-    let _ = writeln!(out, "\nOpen-loop PDMS against the closed-loop score:\n");
-    for a in [AgentMode::NonReactive, AgentMode::Reactive] {
-        let rows: Vec<&Summary> = summaries
-            .iter()
-            .filter(|s| s.agents == a && s.open_loop_pdms.is_some())
-            .collect();
-        let across: Vec<(f64, f64)> = rows
-            .iter()
-            .filter_map(|s| s.open_loop_pdms.map(|p| (p, s.score)))
-            .collect();
-        let within: Vec<String> = rows
-            .iter()
-            .map(|s| {
-                let r = s.pdms_score_correlation.map_or("n/a".into(), |r| format!("{r:.2}"));
-                format!("{} r = {r}", s.planner)
-            })
-            .collect();
-        let r = pearson(&across).map_or("n/a (under 3 planners)".into(), |r| format!("{r:.2}"));
+
+    /// One row per planner: open-loop PDMS, CLS-NR and CLS-R, what ended the episodes, EP; the
+    /// expert's own log; the planners that could not run and why.
+    fn score_table(&self, out: &mut String, unavailable: &[(&str, &str)]) {
+        let (summaries, planners) = (self.summaries, &self.planners);
+        let cell = |s: Option<&Summary>, f: &dyn Fn(&Summary) -> String| s.map_or("–".to_string(), f);
+        let pct = |x: f64| format!("{:.0} %", 100.0 * x);
         let _ = writeln!(
             out,
-            "- {}: across planners (means) Pearson r = {r}; across episodes, per planner: {}",
-            a.name(),
-            within.join(", ")
+            "| planner | open-loop PDMS | CLS-NR | CLS-R | at-fault collision NR / R | off road NR / R | stalled NR / R | EP NR / R | episodes |"
         );
+        let _ = writeln!(out, "| --- | --- | --- | --- | --- | --- | --- | --- | --- |");
+        for p in planners {
+            let [nr, r] = self.both(p);
+            let any = nr.or(r);
+            let pair = |f: &dyn Fn(&Summary) -> String| format!("{} / {}", cell(nr, f), cell(r, f));
+            let _ = writeln!(
+                out,
+                "| {p} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                cell(any, &|s| s.open_loop_pdms.map_or("–".into(), |v| format!("{v:.3}"))),
+                cell(nr, &|s| format!("{:.3}", s.score)),
+                cell(r, &|s| format!("{:.3}", s.score)),
+                pair(&|s| pct(share(s, "collision"))),
+                pair(&|s| pct(share(s, "off_road"))),
+                pair(&|s| pct(share(s, "stalled"))),
+                pair(&|s| format!("{:.3}", s.ep)),
+                pair(&|s| s.episodes.to_string()),
+            );
+        }
+        if let Some(s) = summaries.first() {
+            let _ = writeln!(
+                out,
+                "| expert (its own log) | – | {:.3} | {:.3} | | | | | {} |",
+                s.expert_score, s.expert_score, s.episodes
+            );
+        }
+        for (p, why) in unavailable {
+            let _ = writeln!(out, "| {p} | {why} | | | | | | | |");
+        }
     }
-    out
+
+    /// The score per layout and per scenario tag, a column per planner (NR / R).
+    fn scenario_table(&self, out: &mut String) {
+        let (summaries, planners) = (self.summaries, &self.planners);
+        // (layout?, name) of every row, layouts first.
+        let mut keys: Vec<(bool, String)> = vec![];
+        for s in summaries {
+            let rows = s
+                .by_layout
+                .keys()
+                .map(|k| (true, k))
+                .chain(s.by_tag.keys().map(|k| (false, k)));
+            for (layout, k) in rows {
+                if !keys.iter().any(|(l, n)| *l == layout && n == k) {
+                    keys.push((layout, k.clone()));
+                }
+            }
+        }
+        keys.sort_by(|a, b| b.0.cmp(&a.0).then_with(|| a.1.cmp(&b.1)));
+        let _ = writeln!(out, "| scenario | n | {} |", planners.join(" | "));
+        let _ = writeln!(out, "| --- | --- |{}", " --- |".repeat(planners.len()));
+        for (layout, k) in &keys {
+            let get = |s: &Summary| if *layout { s.by_layout.get(k) } else { s.by_tag.get(k) }.copied();
+            let n = summaries.iter().filter_map(get).map(|m| m.n).max().unwrap_or(0);
+            let cols: Vec<String> = planners
+                .iter()
+                .map(|p| {
+                    let [nr, r] = self.both(p);
+                    let f = |s: Option<&Summary>| s.and_then(get).map_or("–".into(), |m| format!("{:.2}", m.mean));
+                    format!("{} / {}", f(nr), f(r))
+                })
+                .collect();
+            let what = if *layout { "layout" } else { "tag" };
+            let _ = writeln!(out, "| {what} {k} | {n} | {} |", cols.join(" | "));
+        }
+    }
+
+    /// Pearson's r between open-loop PDMS and closed-loop score, across planners and across
+    /// each planner's episodes.
+    fn correlations(&self, out: &mut String) {
+        let summaries = self.summaries;
+        for a in [AgentMode::NonReactive, AgentMode::Reactive] {
+            let rows: Vec<&Summary> = summaries
+                .iter()
+                .filter(|s| s.agents == a && s.open_loop_pdms.is_some())
+                .collect();
+            let across: Vec<(f64, f64)> = rows
+                .iter()
+                .filter_map(|s| s.open_loop_pdms.map(|p| (p, s.score)))
+                .collect();
+            let within: Vec<String> = rows
+                .iter()
+                .map(|s| {
+                    let r = s.pdms_score_correlation.map_or("n/a".into(), |r| format!("{r:.2}"));
+                    format!("{} r = {r}", s.planner)
+                })
+                .collect();
+            let r = pearson(&across).map_or("n/a (under 3 planners)".into(), |r| format!("{r:.2}"));
+            let _ = writeln!(
+                out,
+                "- {}: across planners (means) Pearson r = {r}; across episodes, per planner: {}",
+                a.name(),
+                within.join(", ")
+            );
+        }
+    }
 }
 
 #[cfg(test)]

@@ -274,7 +274,7 @@ fn the_start_is_the_stored_scene_and_the_log_continues_its_futures() {
     for k in 1..=50 {
         assert!(same(&log.ego[k], &s.ego.future[k - 1]), "ego at {k}");
         for a in &s.agents {
-            let u = log.road_users.iter().find(|u| u.id == a.id).unwrap();
+            let u = log.road_users.iter().find(|u| u.body.id == a.id).unwrap();
             assert!(same(&u.states[k], &a.future[k - 1]), "agent {} at {k}", a.id);
         }
     }
@@ -300,10 +300,14 @@ fn an_episode_replays_bit_for_bit() {
             let log = simulate_log(&start, cfg.ticks());
             // (Poses exactly; the velocity is rebuilt from speed and heading, to rounding.)
             for (u, logged) in a.episode.road_users.iter().zip(&log.road_users) {
-                assert_eq!(u.id, logged.id);
+                assert_eq!(u.body.id, logged.body.id);
                 for (k, (s, l)) in u.states.iter().zip(&logged.states).enumerate() {
-                    assert_eq!(s.pose, l.pose, "road user {} at tick {k}", u.id);
-                    assert!((s.speed() - l.speed()).abs() < 1e-9, "road user {} at tick {k}", u.id);
+                    assert_eq!(s.pose, l.pose, "road user {} at tick {k}", u.body.id);
+                    assert!(
+                        (s.speed() - l.speed()).abs() < 1e-9,
+                        "road user {} at tick {k}",
+                        u.body.id
+                    );
                 }
             }
         }

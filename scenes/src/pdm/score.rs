@@ -747,16 +747,64 @@ pub struct PdmSummary {
 
 impl PdmSummary {
     pub fn of(results: &[PdmResult]) -> PdmSummary {
-        let n = results.len().max(1) as f64;
-        let mean = |f: fn(&PdmResult) -> f64| results.iter().map(f).sum::<f64>() / n;
+        let m = PdmScores::mean(&results.iter().map(PdmScores::from).collect::<Vec<_>>());
         PdmSummary {
             scenes: results.len(),
-            nc: mean(|r| r.nc),
-            dac: mean(|r| r.dac),
-            ttc: mean(|r| r.ttc),
-            c: mean(|r| r.comfort),
-            ep: mean(|r| r.ep),
-            pdms: mean(|r| r.pdms),
+            nc: m.nc,
+            dac: m.dac,
+            ttc: m.ttc,
+            c: m.comfort,
+            ep: m.ep,
+            pdms: m.pdms,
+        }
+    }
+}
+
+/// A plan's PDM score and sub-metrics as NAVSIM reports them (each in [0, 1]), or their means
+/// over plans: what a reply or a per-plan record keeps of a [`PdmResult`].
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(utoipa::ToSchema))]
+pub struct PdmScores {
+    /// The PDM score: the product of the multiplicative metrics times the weighted mean of the
+    /// others.
+    pub pdms: f64,
+    /// No at-fault collision.
+    pub nc: f64,
+    /// Drivable-area compliance.
+    pub dac: f64,
+    /// Time to collision within bounds.
+    pub ttc: f64,
+    /// Ego progress, relative to the best candidate's (PDM-Closed's in the ground-truth score).
+    pub ep: f64,
+    /// Within NAVSIM's comfort bounds (acceleration, jerk, yaw rate and acceleration).
+    pub comfort: f64,
+}
+
+impl From<&PdmResult> for PdmScores {
+    fn from(r: &PdmResult) -> Self {
+        PdmScores {
+            pdms: r.pdms,
+            nc: r.nc,
+            dac: r.dac,
+            ttc: r.ttc,
+            ep: r.ep,
+            comfort: r.comfort,
+        }
+    }
+}
+
+impl PdmScores {
+    /// Each number's mean over `scores`, as NAVSIM averages over scenes (zeros for none).
+    pub fn mean(scores: &[PdmScores]) -> PdmScores {
+        let n = scores.len().max(1) as f64;
+        let mean = |f: fn(&PdmScores) -> f64| scores.iter().map(f).sum::<f64>() / n;
+        PdmScores {
+            pdms: mean(|s| s.pdms),
+            nc: mean(|s| s.nc),
+            dac: mean(|s| s.dac),
+            ttc: mean(|s| s.ttc),
+            ep: mean(|s| s.ep),
+            comfort: mean(|s| s.comfort),
         }
     }
 }

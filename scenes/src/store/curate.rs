@@ -7,8 +7,8 @@
 use crate::baselines::{constant_velocity, expert};
 use crate::error::SceneError;
 use crate::pdm_score::PdmScorer;
-use crate::scene::SceneTag;
-use crate::shard::{Dataset, ShardWriter, EXTENSION, SCENES_PER_SHARD};
+use crate::scene::{Scene, SceneTag};
+use crate::shard::{Dataset, ShardHeader, ShardWriter, EXTENSION, SCENES_PER_SHARD};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -108,34 +108,15 @@ pub fn curate(
     progress: &(dyn Fn(u64) + Sync),
 ) -> Result<CurationReport, SceneError> {
     use rayon::prelude::*;
-    std::fs::create_dir_all(out).map_err(|e| SceneError::io(out, e))?;
-    let existing = std::fs::read_dir(out)
-        .map_err(|e| SceneError::io(out, e))?
-        .filter_map(|e| e.ok())
-        .any(|e| e.path().extension().is_some_and(|x| x == EXTENSION));
-    if existing {
-        return Err(SceneError::shard(
-            out,
-            "already holds shards: curate into an empty folder".to_string(),
-        ));
-    }
+    refuse_shards_in(out)?;
     let scorer = PdmScorer::default();
     let done = std::sync::atomic::AtomicU64::new(0);
-    let header = source.shards()[0].header;
-    let mut report = CurationReport {
-        source: source.dir().to_path_buf(),
-        rule: rule.clone(),
-        scenes: source.len(),
-        kept: 0,
-        dropped_constant_velocity_solves: 0,
-        dropped_expert_fails: 0,
-        dropped_untagged: 0,
-        tags: BTreeMap::new(),
-        kept_constant_velocity_pdms: 0.0,
-        kept_expert_pdms: 0.0,
-        files: vec![],
+    let mut report = CurationReport::empty(source, rule);
+    let mut shards = CuratedShards {
+        out,
+        header: source.shards()[0].header,
+        writer: None,
     };
-    let mut writer: Option<ShardWriter> = None;
     let full = |report: &CurationReport| rule.max_kept.is_some_and(|m| report.kept >= m);
     'shards: for start in (0..source.len()).step_by(SCENES_PER_SHARD) {
         if full(&report) {
@@ -158,41 +139,16 @@ pub fn curate(
                 report.scenes = start + j;
                 break 'shards;
             }
-            for tag in &scene.tags {
-                let e = report.tags.entry(tag_name(*tag)).or_default();
-                e.0 += 1;
-                e.1 += usize::from(verdict == Verdict::Kept);
-            }
-            match verdict {
-                Verdict::ConstantVelocitySolves => report.dropped_constant_velocity_solves += 1,
-                Verdict::ExpertFails => report.dropped_expert_fails += 1,
-                Verdict::Untagged => report.dropped_untagged += 1,
-                Verdict::Kept => {
-                    if writer
-                        .as_ref()
-                        .is_none_or(|_| report.kept.is_multiple_of(SCENES_PER_SHARD))
-                    {
-                        if let Some(w) = writer.take() {
-                            report.files.push(w.finish()?);
-                        }
-                        let k = report.kept / SCENES_PER_SHARD;
-                        let path = out.join(format!("{}-curated-{k:05}.{EXTENSION}", header.split.name()));
-                        let mut w = ShardWriter::create(&path, header.split, header.seed, report.kept as u64)?;
-                        w.set_origin(header.world, true);
-                        writer = Some(w);
-                    }
-                    if let Some(w) = writer.as_mut() {
-                        w.push(&scene)?;
-                    }
-                    report.kept += 1;
-                    report.kept_constant_velocity_pdms += cv;
-                    report.kept_expert_pdms += ex;
+            if verdict == Verdict::Kept {
+                if let Some(file) = shards.push(&scene, report.kept)? {
+                    report.files.push(file);
                 }
             }
+            report.count(&scene, verdict, cv, ex);
         }
     }
-    if let Some(w) = writer.take() {
-        report.files.push(w.finish()?);
+    if let Some(file) = shards.finish()? {
+        report.files.push(file);
     }
     if report.kept > 0 {
         report.kept_constant_velocity_pdms /= report.kept as f64;
@@ -202,6 +158,95 @@ pub fn curate(
     let summary = out.join("curation.json");
     std::fs::write(&summary, json).map_err(|e| SceneError::io(&summary, e))?;
     Ok(report)
+}
+
+/// Creates `out` if need be, and refuses it if it holds shards already.
+fn refuse_shards_in(out: &Path) -> Result<(), SceneError> {
+    std::fs::create_dir_all(out).map_err(|e| SceneError::io(out, e))?;
+    let existing = std::fs::read_dir(out)
+        .map_err(|e| SceneError::io(out, e))?
+        .filter_map(|e| e.ok())
+        .any(|e| e.path().extension().is_some_and(|x| x == EXTENSION));
+    if existing {
+        return Err(SceneError::shard(
+            out,
+            "already holds shards: curate into an empty folder".to_string(),
+        ));
+    }
+    Ok(())
+}
+
+/// The kept scenes' shards, a new one every [`SCENES_PER_SHARD`] scenes, each with the source's
+/// split, seed and world and marked curated.
+struct CuratedShards<'a> {
+    out: &'a Path,
+    header: ShardHeader,
+    writer: Option<ShardWriter>,
+}
+
+impl CuratedShards<'_> {
+    /// Writes the `kept`-th kept scene; returns the shard it finished to start a new one, if any.
+    fn push(&mut self, scene: &Scene, kept: usize) -> Result<Option<PathBuf>, SceneError> {
+        let mut finished = None;
+        if self.writer.is_none() || kept.is_multiple_of(SCENES_PER_SHARD) {
+            if let Some(w) = self.writer.take() {
+                finished = Some(w.finish()?);
+            }
+            let k = kept / SCENES_PER_SHARD;
+            let split = self.header.split;
+            let path = self.out.join(format!("{}-curated-{k:05}.{EXTENSION}", split.name()));
+            let mut w = ShardWriter::create(&path, split, self.header.seed, kept as u64)?;
+            w.set_origin(self.header.world, true);
+            self.writer = Some(w);
+        }
+        if let Some(w) = self.writer.as_mut() {
+            w.push(scene)?;
+        }
+        Ok(finished)
+    }
+
+    /// Finishes the last shard, if there is one.
+    fn finish(self) -> Result<Option<PathBuf>, SceneError> {
+        self.writer.map(ShardWriter::finish).transpose()
+    }
+}
+
+impl CurationReport {
+    /// Nothing judged yet.
+    fn empty(source: &Dataset, rule: &CurationRule) -> CurationReport {
+        CurationReport {
+            source: source.dir().to_path_buf(),
+            rule: rule.clone(),
+            scenes: source.len(),
+            kept: 0,
+            dropped_constant_velocity_solves: 0,
+            dropped_expert_fails: 0,
+            dropped_untagged: 0,
+            tags: BTreeMap::new(),
+            kept_constant_velocity_pdms: 0.0,
+            kept_expert_pdms: 0.0,
+            files: vec![],
+        }
+    }
+
+    /// Counts one judged scene: its tags, its verdict, and for a kept one its two scores.
+    fn count(&mut self, scene: &Scene, verdict: Verdict, cv: f64, ex: f64) {
+        for tag in &scene.tags {
+            let e = self.tags.entry(tag_name(*tag)).or_default();
+            e.0 += 1;
+            e.1 += usize::from(verdict == Verdict::Kept);
+        }
+        match verdict {
+            Verdict::ConstantVelocitySolves => self.dropped_constant_velocity_solves += 1,
+            Verdict::ExpertFails => self.dropped_expert_fails += 1,
+            Verdict::Untagged => self.dropped_untagged += 1,
+            Verdict::Kept => {
+                self.kept += 1;
+                self.kept_constant_velocity_pdms += cv;
+                self.kept_expert_pdms += ex;
+            }
+        }
+    }
 }
 
 fn tag_name(tag: SceneTag) -> String {

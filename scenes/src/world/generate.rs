@@ -1289,17 +1289,12 @@ fn scene_of(seed: u64, layout: Layout, cast: Cast, run: Recording) -> GeneratedR
         if !near {
             continue;
         }
-        agents.push(Agent {
-            id: v.id,
-            class: v.class,
-            length: v.length,
-            width: v.width,
-            height: v.height,
-            state: track[T0],
-            is_static: v.is_static(),
-            history: track[WARMUP_STEPS..T0].to_vec(),
-            future: track[T0 + 1..].to_vec(),
-        });
+        agents.push(Agent::new(
+            v.body(),
+            track[T0],
+            track[WARMUP_STEPS..T0].to_vec(),
+            track[T0 + 1..].to_vec(),
+        ));
     }
     let kept = |id: u32| agents.iter().any(|a| a.id == id);
     let mut tags = vec![];

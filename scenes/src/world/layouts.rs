@@ -118,6 +118,49 @@ fn line_types(i: usize, n: usize) -> (LineType, LineType) {
     (left, right)
 }
 
+/// Lanes `lanes` of a carriageway of `of` lanes along `reference`, each its own straight
+/// route: forward lanes to the right of the line (entry 0), backward lanes to its left, running
+/// against it (entry 1). Lane 0 is the one next to the line.
+#[allow(clippy::too_many_arguments)]
+fn carriageway(
+    b: &mut Builder,
+    routes: &mut Vec<RouteSpec>,
+    reference: &[P2],
+    lanes: std::ops::Range<usize>,
+    of: usize,
+    forward: bool,
+    width: f64,
+    speed: f64,
+) {
+    for i in lanes {
+        let (l, r) = line_types(i, of);
+        let side = if forward { -1.0 } else { 1.0 };
+        let mut c = offset_polyline(reference, side * (i as f64 + 0.5) * width);
+        if !forward {
+            c.reverse();
+        }
+        let id = b.lane(c, width, speed, l, r, false);
+        routes.push(RouteSpec {
+            lanes: vec![id],
+            command: Command::Straight,
+            entry: if forward { 0 } else { 1 },
+        });
+    }
+}
+
+/// A lane's centre drifting from `from_y` to `to_y` between `x_start` and `x_start + len` along
+/// a smoothstep, a point every 2 m or less.
+fn taper(x_start: f64, len: f64, from_y: f64, to_y: f64) -> Vec<P2> {
+    let steps = (len / 2.0).ceil() as usize;
+    (0..=steps)
+        .map(|j| {
+            let u = j as f64 / steps as f64;
+            let sm = u * u * (3.0 - 2.0 * u);
+            [x_start + u * len, from_y + (to_y - from_y) * sm]
+        })
+        .collect()
+}
+
 /// Straight or curved two-way road: reference line = road centre, forward lanes on its right.
 fn road(rng: &mut ChaCha8Rng, curved: bool) -> BuiltMap {
     let mut reference: Vec<P2> = vec![[-150.0, 0.0]];
@@ -153,27 +196,8 @@ fn road(rng: &mut ChaCha8Rng, curved: bool) -> BuiltMap {
 
     let mut b = Builder::new();
     let mut routes = vec![];
-    for i in 0..n_fwd {
-        let (l, r) = line_types(i, n_fwd);
-        let c = offset_polyline(&reference, -(i as f64 + 0.5) * width);
-        let id = b.lane(c, width, speed, l, r, false);
-        routes.push(RouteSpec {
-            lanes: vec![id],
-            command: Command::Straight,
-            entry: 0,
-        });
-    }
-    for i in 0..n_bwd {
-        let (l, r) = line_types(i, n_bwd);
-        let mut c = offset_polyline(&reference, (i as f64 + 0.5) * width);
-        c.reverse();
-        let id = b.lane(c, width, speed, l, r, false);
-        routes.push(RouteSpec {
-            lanes: vec![id],
-            command: Command::Straight,
-            entry: 1,
-        });
-    }
+    carriageway(&mut b, &mut routes, &reference, 0..n_fwd, n_fwd, true, width, speed);
+    carriageway(&mut b, &mut routes, &reference, 0..n_bwd, n_bwd, false, width, speed);
     let mut parking = vec![];
     let right_edge = -(n_fwd as f64 * width + if parking_right { PARK_W } else { 0.0 });
     let left_edge = n_bwd as f64 * width + if parking_left { PARK_W } else { 0.0 };
@@ -231,15 +255,7 @@ fn merge_road(rng: &mut ChaCha8Rng) -> BuiltMap {
     let mut b = Builder::new();
     let mut routes = vec![];
     // Lanes that run through untouched.
-    for i in 0..n_fwd - 2 {
-        let (l, r) = line_types(i, n_fwd);
-        let id = b.lane(vec![[x0, y_of(i)], [x_end, y_of(i)]], width, speed, l, r, false);
-        routes.push(RouteSpec {
-            lanes: vec![id],
-            command: Command::Straight,
-            entry: 0,
-        });
-    }
+    carriageway(&mut b, &mut routes, &reference, 0..n_fwd - 2, n_fwd, true, width, speed);
     // The neighbour, in three stretches: beside the ending lane, beside the taper, after it.
     let k = n_fwd - 2;
     let (left_k, _) = line_types(k, n_fwd);
@@ -259,14 +275,7 @@ fn merge_road(rng: &mut ChaCha8Rng) -> BuiltMap {
     // The ending lane and its taper: a smoothstep from its own centre onto the neighbour's.
     let ye = y_of(k + 1);
     let e0 = b.lane(vec![[x0, ye], [taper_start, ye]], width, speed, dashed, solid, false);
-    let steps = (taper_len / 2.0).ceil() as usize;
-    let taper: Vec<P2> = (0..=steps)
-        .map(|j| {
-            let u = j as f64 / steps as f64;
-            let sm = u * u * (3.0 - 2.0 * u);
-            [taper_start + u * taper_len, ye + (yk - ye) * sm]
-        })
-        .collect();
+    let taper = taper(taper_start, taper_len, ye, yk);
     let e1 = b.lane(taper.clone(), width, speed, none, solid, false);
     b.link(e0, e1);
     b.link(e1, n2);
@@ -282,16 +291,7 @@ fn merge_road(rng: &mut ChaCha8Rng) -> BuiltMap {
         command: Command::Straight,
         entry: 0,
     });
-    for i in 0..n_bwd {
-        let (l, r) = line_types(i, n_bwd);
-        let y = (i as f64 + 0.5) * width;
-        let id = b.lane(vec![[x_end, y], [x0, y]], width, speed, l, r, false);
-        routes.push(RouteSpec {
-            lanes: vec![id],
-            command: Command::Straight,
-            entry: 1,
-        });
-    }
+    carriageway(&mut b, &mut routes, &reference, 0..n_bwd, n_bwd, false, width, speed);
     // Drivable: the full road up to the taper, the taper's outer edge, the narrowed road.
     let right_full = -(n_fwd as f64) * width;
     let left_edge = n_bwd as f64 * width;

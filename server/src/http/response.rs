@@ -6,6 +6,7 @@ use tisa_core::sampling::Sampling;
 use tisa_core::trajectory::{Horizon, Trajectory};
 use tisa_core::Pose2;
 use tisa_runtime::{Candidate, PlanOutput};
+use tisa_scenes::PdmScores;
 use utoipa::ToSchema;
 
 use crate::planning::selection::{Scored, SelectRule};
@@ -91,53 +92,23 @@ impl SamplingReply {
     }
 }
 
-/// One candidate's PDM score against the scene at t (NAVSIM's sub-metrics, each in [0, 1]).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct CandidateScore {
-    /// The PDM score: the product of the multiplicative metrics times the weighted mean of the
-    /// others.
-    pub pdms: f64,
-    /// No at-fault collision.
-    pub nc: f64,
-    /// Drivable-area compliance.
-    pub dac: f64,
-    /// Time to collision within bounds.
-    pub ttc: f64,
-    /// Ego progress, relative to the best candidate's.
-    pub ep: f64,
-    /// Within NAVSIM's comfort bounds (acceleration, jerk, yaw rate and acceleration).
-    pub comfort: f64,
-}
-
 /// How the plan was chosen among the candidates.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 #[schema(as = Selection)]
 pub struct SelectionReply {
     /// `likelihood` or `score`.
     pub rule: String,
-    /// With `score`: each candidate's score, in candidate order (the plan is `best`; candidate 0
-    /// is the greedy plan).
+    /// With `score`: each candidate's PDM score against the scene at t, in candidate order (the
+    /// plan is `best`; candidate 0 is the greedy plan).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub scores: Option<Vec<CandidateScore>>,
+    pub scores: Option<Vec<PdmScores>>,
 }
 
 impl SelectionReply {
     pub fn new(rule: SelectRule, scored: Option<&Scored>) -> SelectionReply {
         SelectionReply {
             rule: rule.name().to_string(),
-            scores: scored.map(|s| {
-                s.scores
-                    .iter()
-                    .map(|r| CandidateScore {
-                        pdms: r.pdms,
-                        nc: r.nc,
-                        dac: r.dac,
-                        ttc: r.ttc,
-                        ep: r.ep,
-                        comfort: r.comfort,
-                    })
-                    .collect()
-            }),
+            scores: scored.map(|s| s.scores.iter().map(PdmScores::from).collect()),
         }
     }
 }

@@ -115,13 +115,7 @@ mod tests {
 
     #[test]
     fn resnet34_shapes_and_stride() {
-        let cfg = BackboneConfig {
-            stem_channels: 8,
-            stem_kernel: 7,
-            stem_max_pool: true,
-            stage_channels: vec![8, 16, 16, 32],
-            blocks_per_stage: vec![3, 4, 6, 3],
-        };
+        let cfg = BackboneConfig::resnet34_layout([8, 16, 16, 32]);
         let device = Device::flex();
         let mut init = Init::new(0, &device);
         let net = Backbone::new(&mut init, 2, &cfg);

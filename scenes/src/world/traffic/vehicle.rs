@@ -5,7 +5,7 @@
 use super::driver::{speed_caps, Idm, LaneChange};
 use super::scripts::{BrakeScript, ForcedChange, Unseen};
 use crate::geometry::{box_corners, Path, P2};
-use crate::scene::{AgentClass, TrackState};
+use crate::scene::{AgentClass, Body, TrackState};
 use tisa_core::kinematics::Action;
 use tisa_core::se2::wrap_angle;
 use tisa_core::Pose2;
@@ -336,6 +336,18 @@ impl Vehicle {
 
     /// Stands for the whole scene (what the simulation reports as `is_static`), or replays a
     /// road user that did.
+    /// What a scene or an episode records of it besides its states.
+    pub fn body(&self) -> Body {
+        Body {
+            id: self.id,
+            class: self.class,
+            length: self.length,
+            width: self.width,
+            height: self.height,
+            is_static: self.is_static(),
+        }
+    }
+
     pub fn is_static(&self) -> bool {
         matches!(
             self.behaviour,
