@@ -1,20 +1,21 @@
-//! The decoder work of a plan with the KV cache against recomputing with `decoder_full`, and the
-//! whole plan (encoder + T steps + sampling + kinematics), in tract and ORT.
-//! `TISA_BENCH_MODEL=DIR cargo bench -p tisa-bench --bench plan`.
+//! The decoder work of a plan with the KV cache against recomputing with `decoder_full`, the
+//! whole plan (encoder + T steps + sampling + kinematics), in tract and ORT, and the server's
+//! preparation of the largest `scene` request its limits allow.
+//! `TISA_BENCH_MODEL=DIR cargo bench --workspace --bench plan`.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use std::time::Duration;
+use tisa_bench::inputs::largest_scene_request;
 use tisa_bench::latency::{cached_decode, encode_batch, plan, recomputed_decode, samples_spec};
-use tisa_runtime::Planner;
+use tisa_runtime::{InputShapes, ModelFiles, Planner};
+use tisa_server::config::ServerConfig;
+use tisa_server::http::request::parse;
+use tisa_server::inputs::scene::render_scene;
+use tisa_server::limits::RequestLimits;
 
 fn benches(c: &mut Criterion) {
-    let model = match tisa_bench::load_model() {
-        Ok(m) => m,
-        Err(e) => {
-            eprintln!("{e}");
-            return;
-        }
-    };
+    // A bench without its model fails rather than measuring nothing.
+    let model = tisa_bench::load_model().unwrap_or_else(|e| panic!("{e}"));
     let (input, status) = tisa_bench::inputs::encoder_input(&model, 0);
     let steps = model.manifest.horizon.steps;
     let planner = Planner::of(&model.manifest);
@@ -64,5 +65,35 @@ fn benches(c: &mut Criterion) {
     }
 }
 
-criterion_group!(plan_benches, benches);
+/// Parsing and checking the largest `scene` body the limits allow, then rendering its scene
+/// into the model's inputs: the work a request does before the model runs. It must take under a
+/// quarter of the default request deadline, or the bench fails.
+fn scene_at_the_limits(c: &mut Criterion) {
+    let model = tisa_bench::load_model().unwrap_or_else(|e| panic!("{e}"));
+    let limits = RequestLimits::default();
+    let body = serde_json::to_vec(&largest_scene_request(&limits)).expect("a JSON body");
+    let prepare = |model: &ModelFiles| {
+        let shapes = InputShapes::of(&model.manifest.config);
+        let request = parse(&body, &shapes, &limits).unwrap_or_else(|e| panic!("the largest scene is refused: {e:?}"));
+        let scene = request.scoring_scene().expect("a scene request carries its scene");
+        render_scene(scene, model)
+    };
+    let deadline = ServerConfig::default().request_timeout;
+    let t = std::time::Instant::now();
+    prepare(&model);
+    let took = t.elapsed();
+    assert!(
+        took < deadline / 4,
+        "the largest scene ({} bytes) took {took:?} to parse and render, over a quarter of the {deadline:?} deadline",
+        body.len()
+    );
+    let mut g = c.benchmark_group("scene_at_the_limits");
+    g.sample_size(10)
+        .warm_up_time(Duration::from_millis(300))
+        .measurement_time(Duration::from_secs(5));
+    g.bench_function("parse_and_render", |b| b.iter(|| prepare(&model)));
+    g.finish();
+}
+
+criterion_group!(plan_benches, benches, scene_at_the_limits);
 criterion_main!(plan_benches);

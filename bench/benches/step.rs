@@ -1,6 +1,6 @@
 //! Per-step latency of `step.onnx` in tract and ORT, and of burn's own cached step (the trainer's
 //! model at the preset's initial weights), at batch 1, 16, 128 and past lengths 0…7, and the
-//! encoder. `TISA_BENCH_MODEL=DIR cargo bench -p tisa-bench --bench step`.
+//! encoder. `TISA_BENCH_MODEL=DIR cargo bench --workspace --bench step`.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use std::time::Duration;
@@ -8,13 +8,8 @@ use tisa_bench::latency::{encode_batch, encoder, one_step};
 use tisa_trainer::infer::BurnRuntime;
 
 fn benches(c: &mut Criterion) {
-    let model = match tisa_bench::load_model() {
-        Ok(m) => m,
-        Err(e) => {
-            eprintln!("{e}");
-            return;
-        }
-    };
+    // A bench without its model fails rather than measuring nothing.
+    let model = tisa_bench::load_model().unwrap_or_else(|e| panic!("{e}"));
     let (input, _) = tisa_bench::inputs::encoder_input(&model, 0);
     let steps = model.manifest.horizon.steps;
     for rt in tisa_bench::runtimes(&model) {

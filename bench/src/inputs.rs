@@ -1,9 +1,11 @@
 //! Deterministic inputs of the model's shapes for measurements.
 
+use serde_json::{json, Value};
 use tisa_core::status::{Command, StatusVector};
 use tisa_runtime::{EncoderInput, InputShapes, ModelFiles, Tensor};
 use tisa_server::http::json_fields::encode_f32;
 use tisa_server::inputs::status::status_tensor;
+use tisa_server::limits::RequestLimits;
 
 /// A small linear congruential stream in [0, 1): the same numbers on every machine.
 pub fn uniform(seed: u64, n: usize) -> Vec<f32> {
@@ -90,6 +92,56 @@ pub fn features_request(manifest: &tisa_core::Manifest, samples: usize, seed: u6
         body["samples"] = samples.into();
     }
     body
+}
+
+/// A `scene` request of the world's scene grown to the size limits: `max_agents` agents spread
+/// around the ego, each with a full history, and lanes holding `max_vertices` centreline points.
+pub fn largest_scene_request(limits: &RequestLimits) -> Value {
+    let sc = tisa_scenes::forecast::present_only(&tisa_scenes::generate(3));
+    let mut v = serde_json::to_value(&sc).expect("scene JSON");
+    let agents: Vec<Value> = (0..limits.max_agents)
+        .map(|i| {
+            let (x, y) = ((i % 16) as f64 * 6.0 - 45.0, (i / 16) as f64 * 4.0 - 30.0);
+            let history: Vec<Value> = (0..limits.max_track_states)
+                .map(|k| json!({"pose": {"x": x - 0.1 * (limits.max_track_states - k) as f64, "y": y, "heading": 0.0}, "velocity": [1.0, 0.0]}))
+                .collect();
+            json!({"id": i, "length": 4.5, "width": 1.9, "state": {"pose": {"x": x, "y": y, "heading": 0.3}, "velocity": [1.0, 0.0]}, "history": history})
+        })
+        .collect();
+    v["agents"] = json!(agents);
+    let used: usize = v["map"]["drivable"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .chain(v["map"]["crosswalks"].as_array().into_iter().flatten())
+        .chain(v["map"]["intersections"].as_array().into_iter().flatten())
+        .map(|p| p.as_array().map_or(0, Vec::len))
+        .sum();
+    let lanes = v["map"]["lanes"].as_array().map_or(0, Vec::len);
+    let per_lane = (limits.max_vertices - used) / lanes.max(1);
+    if let Some(ls) = v["map"]["lanes"].as_array_mut() {
+        for l in ls {
+            let pts: Vec<[f64; 2]> = l["centerline"]
+                .as_array()
+                .into_iter()
+                .flatten()
+                .filter_map(|p| Some([p[0].as_f64()?, p[1].as_f64()?]))
+                .collect();
+            // The same polyline, resampled to `per_lane` points.
+            let dense: Vec<[f64; 2]> = (0..per_lane)
+                .map(|k| {
+                    let t = k as f64 / (per_lane - 1) as f64 * (pts.len() - 1) as f64;
+                    let (i, f) = ((t.floor() as usize).min(pts.len() - 2), t - t.floor());
+                    [
+                        pts[i][0] + f * (pts[i + 1][0] - pts[i][0]),
+                        pts[i][1] + f * (pts[i + 1][1] - pts[i][1]),
+                    ]
+                })
+                .collect();
+            l["centerline"] = json!(dense);
+        }
+    }
+    json!({ "scene": v })
 }
 
 #[cfg(test)]

@@ -9,6 +9,7 @@ use std::io::{Read, Write};
 use std::net::{SocketAddr, TcpStream};
 use std::path::Path;
 use std::time::{Duration, Instant};
+use tisa_bench::inputs::largest_scene_request;
 use tisa_e2e::fixture;
 use tisa_e2e::harness::{test_config, TestServer};
 use tisa_e2e::requests::{features_request, scene_request, sensors_request, with};
@@ -846,60 +847,12 @@ fn the_http_layer_refuses_long_uris_and_large_heads_with_a_json_error() {
     assert_eq!(s.get("/healthz").status, 200);
 }
 
-/// The world's scene grown to the size limits: `max_agents` agents spread around the ego, each
-/// with a full history, and lanes holding `max_vertices` centreline points.
-fn largest_scene(limits: &RequestLimits) -> Value {
-    let sc = tisa_scenes::forecast::present_only(&tisa_scenes::generate(3));
-    let mut v = serde_json::to_value(&sc).expect("scene JSON");
-    let agents: Vec<Value> = (0..limits.max_agents)
-        .map(|i| {
-            let (x, y) = ((i % 16) as f64 * 6.0 - 45.0, (i / 16) as f64 * 4.0 - 30.0);
-            let history: Vec<Value> = (0..limits.max_track_states)
-                .map(|k| json!({"pose": pose(x - 0.1 * (limits.max_track_states - k) as f64, y, 0.0), "velocity": [1.0, 0.0]}))
-                .collect();
-            json!({"id": i, "length": 4.5, "width": 1.9, "state": {"pose": pose(x, y, 0.3), "velocity": [1.0, 0.0]}, "history": history})
-        })
-        .collect();
-    v["agents"] = json!(agents);
-    let used: usize = v["map"]["drivable"]
-        .as_array()
-        .into_iter()
-        .flatten()
-        .chain(v["map"]["crosswalks"].as_array().into_iter().flatten())
-        .chain(v["map"]["intersections"].as_array().into_iter().flatten())
-        .map(|p| p.as_array().map_or(0, Vec::len))
-        .sum();
-    let lanes = v["map"]["lanes"].as_array().map_or(0, Vec::len);
-    let per_lane = (limits.max_vertices - used) / lanes.max(1);
-    if let Some(ls) = v["map"]["lanes"].as_array_mut() {
-        for l in ls {
-            let pts: Vec<[f64; 2]> = l["centerline"]
-                .as_array()
-                .into_iter()
-                .flatten()
-                .filter_map(|p| Some([p[0].as_f64()?, p[1].as_f64()?]))
-                .collect();
-            // The same polyline, resampled to `per_lane` points.
-            let dense: Vec<[f64; 2]> = (0..per_lane)
-                .map(|k| {
-                    let t = k as f64 / (per_lane - 1) as f64 * (pts.len() - 1) as f64;
-                    let (i, f) = ((t.floor() as usize).min(pts.len() - 2), t - t.floor());
-                    [
-                        pts[i][0] + f * (pts[i + 1][0] - pts[i][0]),
-                        pts[i][1] + f * (pts[i + 1][1] - pts[i][1]),
-                    ]
-                })
-                .collect();
-            l["centerline"] = json!(dense);
-        }
-    }
-    json!({ "scene": v })
-}
-
+/// How long it takes is measured by `cargo bench --bench plan` (`scene_at_the_limits`), which
+/// fails when the server's part is not well under its deadline.
 #[test]
-fn a_scene_at_the_size_limits_renders_well_under_the_deadline_and_counts_against_max_in_flight() {
+fn a_scene_at_the_size_limits_is_planned_and_counts_against_max_in_flight() {
     let limits = RequestLimits::default();
-    let body = largest_scene(&limits);
+    let body = largest_scene_request(&limits);
     let deadline = test_config().request_timeout;
     let mut prepare_ms = f64::INFINITY;
     for kind in [RuntimeKind::Tract, RuntimeKind::Ort] {
@@ -918,7 +871,6 @@ fn a_scene_at_the_size_limits_renders_well_under_the_deadline_and_counts_against
             kind.name(),
             body.to_string().len()
         );
-        assert!(took < deadline / 4, "{}: {took:?}", kind.name());
         prepare_ms = prepare_ms.min(decode + features);
     }
     // One place in flight and a deadline at half the parsing and rendering: the request is
