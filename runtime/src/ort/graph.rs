@@ -10,7 +10,7 @@ use crate::tensor::Tensor as HostTensor;
 use ort::environment::Environment;
 use ort::session::builder::GraphOptimizationLevel;
 use ort::session::{Session, SessionInputValue};
-use ort::value::{DynValue, Tensor};
+use ort::value::{DynValue, Tensor, TensorRef};
 use std::path::PathBuf;
 use std::sync::{Arc, OnceLock};
 
@@ -138,6 +138,11 @@ pub(super) fn to_ort(name: &'static str, t: &HostTensor) -> Result<DynValue, Run
     Tensor::from_array((t.shape.clone(), t.data.clone()))
         .map(|t| t.into_dyn())
         .map_err(|e| RuntimeError::new(name, e.to_string()))
+}
+
+/// A view of `t` that ORT reads in place, without the copy [`to_ort`] makes.
+pub(super) fn ort_view<'t>(name: &'static str, t: &'t HostTensor) -> Result<TensorRef<'t, f32>, RuntimeError> {
+    TensorRef::from_array_view((t.shape.clone(), &t.data[..])).map_err(|e| RuntimeError::new(name, e.to_string()))
 }
 
 pub(super) fn f32_view<'v>(name: &'static str, v: &'v DynValue) -> Result<(Vec<usize>, &'v [f32]), RuntimeError> {

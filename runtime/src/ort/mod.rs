@@ -13,7 +13,7 @@ use crate::error::RuntimeError;
 use crate::pool::PoolGuard;
 use crate::runtime::{GraphBytes, Runtime, RuntimeOptions, StepDecoder};
 use crate::tensor::Tensor as HostTensor;
-use graph::{f32_view, from_ort, to_ort};
+use graph::{f32_view, from_ort, ort_view, to_ort};
 use ort::session::{Session, SessionInputValue};
 use ort::value::{DynValue, Tensor};
 use tisa_core::graph::{self as contract, GraphContract, DECODER_FULL_FILE, ENCODER_FILE, STEP_FILE};
@@ -78,18 +78,17 @@ impl Runtime for OrtRuntime {
 
     fn encode(&self, input: &EncoderInput) -> Result<Encoded, RuntimeError> {
         let g = ENCODER_FILE;
-        let lidar = to_ort(g, &input.lidar_bev)?;
-        let status = to_ort(g, &input.status)?;
+        // Views of the request's buffers: the raster is the largest input, and ORT only reads it.
+        let lidar = ort_view(g, &input.lidar_bev)?;
+        let status = ort_view(g, &input.status)?;
         let camera = match (&input.camera, self.config.camera.is_some()) {
-            (Some(c), true) => Some(to_ort(g, c)?),
+            (Some(c), true) => Some(ort_view(g, c)?),
             (None, true) => return Err(RuntimeError::new(g, "the model takes a camera image")),
             _ => None,
         };
-        let mut inputs: Vec<(&str, SessionInputValue<'_>)> = vec![
-            (contract::LIDAR_BEV, (&lidar).into()),
-            (contract::STATUS, (&status).into()),
-        ];
-        if let Some(c) = &camera {
+        let mut inputs: Vec<(&str, SessionInputValue<'_>)> =
+            vec![(contract::LIDAR_BEV, lidar.into()), (contract::STATUS, status.into())];
+        if let Some(c) = camera {
             inputs.push((contract::CAMERA, c.into()));
         }
         let mut session = self.encoder.sessions.take()?;
