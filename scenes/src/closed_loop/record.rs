@@ -130,3 +130,29 @@ impl Episode {
         self.plans.retain(|p| p.tick <= tick);
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The episode files keep a road user's body fields beside its states, as before `Body`.
+    #[test]
+    fn a_road_user_is_written_with_its_body_fields_flat() {
+        let user = RoadUser {
+            body: Body {
+                id: 7,
+                class: AgentClass::Cyclist,
+                length: 1.8,
+                width: 0.6,
+                height: 1.7,
+                is_static: false,
+            },
+            states: vec![TrackState::default()],
+        };
+        let json = serde_json::to_string(&user).expect("JSON");
+        let flat = r#"{"id":7,"class":"cyclist","length":1.8,"width":0.6,"height":1.7,"is_static":false,"states":["#;
+        assert!(json.starts_with(flat), "{json}");
+        let back: RoadUser = serde_json::from_str(&json).expect("read back");
+        assert_eq!(back, user);
+    }
+}

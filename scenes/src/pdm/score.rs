@@ -1141,4 +1141,37 @@ mod tests {
             .to_string();
         assert!(e.contains("candidates[1]"), "{e}");
     }
+
+    #[test]
+    fn pdm_scores_mean_each_number_and_are_zero_for_no_plans() {
+        let a = PdmScores {
+            pdms: 1.0,
+            nc: 1.0,
+            dac: 0.0,
+            ttc: 0.5,
+            ep: 0.25,
+            comfort: 1.0,
+        };
+        let b = PdmScores {
+            pdms: 0.0,
+            nc: 0.5,
+            dac: 1.0,
+            ttc: 0.0,
+            ep: 0.75,
+            comfort: 0.0,
+        };
+        let m = PdmScores::mean(&[a, b]);
+        assert_eq!(
+            m,
+            PdmScores {
+                pdms: 0.5,
+                nc: 0.75,
+                dac: 0.5,
+                ttc: 0.25,
+                ep: 0.5,
+                comfort: 0.5,
+            }
+        );
+        assert_eq!(PdmScores::mean(&[]), PdmScores::default());
+    }
 }
