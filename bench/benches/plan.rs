@@ -63,24 +63,24 @@ fn benches(c: &mut Criterion) {
         }
         g.finish();
     }
+    scene_at_the_limits(c, &model);
 }
 
 /// Parsing and checking the largest `scene` body the limits allow, then rendering its scene
 /// into the model's inputs: the work a request does before the model runs. It must take under a
 /// quarter of the default request deadline, or the bench fails.
-fn scene_at_the_limits(c: &mut Criterion) {
-    let model = tisa_bench::load_model().unwrap_or_else(|e| panic!("{e}"));
+fn scene_at_the_limits(c: &mut Criterion, model: &ModelFiles) {
     let limits = RequestLimits::default();
     let body = serde_json::to_vec(&largest_scene_request(&limits)).expect("a JSON body");
-    let prepare = |model: &ModelFiles| {
-        let shapes = InputShapes::of(&model.manifest.config);
+    let shapes = InputShapes::of(&model.manifest.config);
+    let prepare = || {
         let request = parse(&body, &shapes, &limits).unwrap_or_else(|e| panic!("the largest scene is refused: {e:?}"));
         let scene = request.scoring_scene().expect("a scene request carries its scene");
         render_scene(scene, model)
     };
     let deadline = ServerConfig::default().request_timeout;
     let t = std::time::Instant::now();
-    prepare(&model);
+    prepare();
     let took = t.elapsed();
     assert!(
         took < deadline / 4,
@@ -91,9 +91,9 @@ fn scene_at_the_limits(c: &mut Criterion) {
     g.sample_size(10)
         .warm_up_time(Duration::from_millis(300))
         .measurement_time(Duration::from_secs(5));
-    g.bench_function("parse_and_render", |b| b.iter(|| prepare(&model)));
+    g.bench_function("parse_and_render", |b| b.iter(&prepare));
     g.finish();
 }
 
-criterion_group!(plan_benches, benches, scene_at_the_limits);
+criterion_group!(plan_benches, benches);
 criterion_main!(plan_benches);

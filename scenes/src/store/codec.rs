@@ -7,7 +7,7 @@
 //! (u32 bit set, `SceneTag::to_bits`) and allows the `merge` layout. Version-2 records decode
 //! to scenes without tags.
 
-use crate::scene::{Agent, AgentClass, Ego, Lane, Layout, LineType, Map, Scene, SceneTag, TrackState};
+use crate::scene::{Agent, AgentClass, Body, Ego, Lane, Layout, LineType, Map, Scene, SceneTag, TrackState};
 
 /// The record version `encode` writes.
 pub const VERSION: u32 = 3;
@@ -270,17 +270,18 @@ impl Dec<'_> {
         let class = AgentClass::from_id(c).ok_or(format!("unknown agent class {c}"))?;
         let (length, width, height) = (self.f()?, self.f()?, self.f()?);
         let is_static = self.u8()? != 0;
-        Ok(Agent {
+        let body = Body {
             id,
             class,
             length,
             width,
             height,
             is_static,
-            state: self.state()?,
-            history: self.states()?,
-            future: self.states()?,
-        })
+        };
+        let state = self.state()?;
+        let history = self.states()?;
+        let future = self.states()?;
+        Ok(Agent::new(body, state, history, future))
     }
 
     /// One lane: centreline, width, successors, speed limit, painted lines, junction flag.
