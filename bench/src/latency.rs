@@ -3,7 +3,7 @@
 
 use std::time::{Duration, Instant};
 use tisa_core::sampling::Sampling;
-use tisa_runtime::{Encoded, EncoderInput, PlanSpec, Planner, Runtime, RuntimeError, SceneTask, Tensor};
+use tisa_runtime::{Encoded, EncoderInput, PlanSpec, Planner, RowSharing, Runtime, RuntimeError, SceneTask, Tensor};
 
 /// The encoding of `input` (one scene), repeated to `batch` rows.
 pub fn encode_batch(rt: &dyn Runtime, input: &EncoderInput, batch: usize) -> Result<Encoded, RuntimeError> {
@@ -102,12 +102,22 @@ pub fn encoder(rt: &dyn Runtime, input: &EncoderInput) -> Result<Duration, Runti
 
 /// One whole plan (encoder + T steps + sampling + kinematics) of the scene `input`.
 pub fn plan(rt: &dyn Runtime, planner: &Planner, input: &EncoderInput, spec: &PlanSpec) -> Result<Duration, String> {
+    plan_sharing(rt, planner, input, spec, RowSharing::ByPrefix)
+}
+
+/// A whole plan with its samples' decoder rows shared as `sharing` says.
+pub fn plan_sharing(
+    rt: &dyn Runtime,
+    planner: &Planner,
+    input: &EncoderInput,
+    spec: &PlanSpec,
+    sharing: RowSharing,
+) -> Result<Duration, String> {
     let t = Instant::now();
-    std::hint::black_box(
-        planner
-            .plan(rt, input, SceneTask::new(spec))
-            .map_err(|e| e.to_string())?,
-    );
+    let out = planner
+        .plan_scenes_observed(rt, input, &[SceneTask::new(spec)], sharing, &mut |_, _| {})
+        .map_err(|e| e.to_string())?;
+    std::hint::black_box(out);
     Ok(t.elapsed())
 }
 

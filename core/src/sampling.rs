@@ -66,6 +66,63 @@ pub struct Choice {
     pub log_prob: f64,
 }
 
+/// One row of logits made ready for choices ([`Sampler::prepare`]).
+#[derive(Debug)]
+pub struct Draws<'s> {
+    logits: &'s [f32],
+    weights: &'s [f64],
+    blocks: &'s [f64],
+    keys: &'s [u64],
+    how: How,
+}
+
+#[derive(Debug, Clone, Copy)]
+enum How {
+    /// An empty row: index 0, a NaN log-probability (a sampled mode still takes its draw).
+    Empty { sampled: bool },
+    /// The choice is the same whatever the stream.
+    Greedy(Choice),
+    /// A draw from `weights` (over the `keys` when `top_k`), with ln Σ exp(logits − max).
+    Weighted {
+        top_k: bool,
+        max: f64,
+        total: f64,
+        ln_sum: f64,
+    },
+}
+
+impl Draws<'_> {
+    /// The choice of one stream: one `f64` of `rng` when sampling, none when greedy.
+    pub fn choose(&self, rng: &mut ChaCha8Rng) -> Choice {
+        match self.how {
+            How::Empty { sampled } => {
+                if sampled {
+                    rng.random::<f64>();
+                }
+                Choice {
+                    index: 0,
+                    log_prob: f64::NAN,
+                }
+            }
+            How::Greedy(choice) => choice,
+            How::Weighted {
+                top_k,
+                max,
+                total,
+                ln_sum,
+            } => {
+                let u = rng.random::<f64>();
+                let pick = draw(self.weights, self.blocks, u * total);
+                let index = if top_k { key_index(self.keys[pick]) } else { pick };
+                Choice {
+                    index,
+                    log_prob: (self.logits[index] as f64 - max) - ln_sum,
+                }
+            }
+        }
+    }
+}
+
 /// Reusable scratch for choosing actions row after row: keep one per loop (or thread) and call
 /// [`Sampler::choose`] for each row. Results do not depend on what the scratch held before.
 #[derive(Debug, Clone)]
@@ -112,60 +169,74 @@ impl Sampler {
     /// are kept in index order). Rows are expected finite; an empty row gives index 0 and a NaN
     /// log-probability.
     pub fn choose(&mut self, logits: &[f32], mode: Sampling, rng: &mut ChaCha8Rng) -> Choice {
+        self.prepare(logits, mode).choose(rng)
+    }
+
+    /// `logits` made ready for any number of choices with `mode`, each from its own stream: the
+    /// weights, their block sums and the log-probability's normaliser are computed once. Each
+    /// [`Draws::choose`] gives what [`Sampler::choose`] would with that stream, bit for bit.
+    pub fn prepare<'s>(&'s mut self, logits: &'s [f32], mode: Sampling) -> Draws<'s> {
         let n = logits.len();
-        if n == 0 {
-            if let Sampling::Sample { .. } = mode {
-                rng.random::<f64>();
+        let how = if n == 0 {
+            How::Empty {
+                sampled: matches!(mode, Sampling::Sample { .. }),
             }
-            return Choice {
-                index: 0,
-                log_prob: f64::NAN,
-            };
-        }
-        match mode {
-            Sampling::Greedy => {
-                let max = max_of(self.simd, logits);
-                let index = first_index_of(logits, max);
-                let sum = sum_exp(self.simd, logits, max as f64);
-                Choice {
-                    index,
-                    log_prob: (logits[index] as f64 - max as f64) - sum.ln(),
+        } else {
+            match mode {
+                Sampling::Greedy => {
+                    let max = max_of(self.simd, logits);
+                    let index = first_index_of(logits, max);
+                    let sum = sum_exp(self.simd, logits, max as f64);
+                    How::Greedy(Choice {
+                        index,
+                        log_prob: (logits[index] as f64 - max as f64) - sum.ln(),
+                    })
                 }
-            }
-            Sampling::Sample { temperature, top_k } => {
-                let t = temperature.max(1e-6) as f64;
-                let k = if top_k == 0 || top_k > n { n } else { top_k };
-                let u = rng.random::<f64>();
-                let (index, max, sum) = if k == n {
-                    let max = max_of(self.simd, logits) as f64;
-                    let total = fill_weights(self.simd, &mut self.weights, &mut self.blocks, logits, max, 1.0 / t);
-                    let index = draw(&self.weights, &self.blocks, u * total);
-                    // At T = 1 the weights are the log-probability's terms: one exponential each.
-                    let sum = if t == 1.0 {
-                        total
+                Sampling::Sample { temperature, top_k } => {
+                    let t = temperature.max(1e-6) as f64;
+                    let k = if top_k == 0 || top_k > n { n } else { top_k };
+                    if k == n {
+                        let max = max_of(self.simd, logits) as f64;
+                        let total = fill_weights(self.simd, &mut self.weights, &mut self.blocks, logits, max, 1.0 / t);
+                        // At T = 1 the weights are the log-probability's terms: one exponential each.
+                        let sum = if t == 1.0 {
+                            total
+                        } else {
+                            sum_exp(self.simd, logits, max)
+                        };
+                        How::Weighted {
+                            top_k: false,
+                            max,
+                            total,
+                            ln_sum: sum.ln(),
+                        }
                     } else {
-                        sum_exp(self.simd, logits, max)
-                    };
-                    (index, max, sum)
-                } else {
-                    self.top_k(logits, k);
-                    let max = logits[key_index(self.keys[0])] as f64;
-                    let inv_t = 1.0 / t;
-                    self.weights.clear();
-                    self.weights.extend(
-                        self.keys
-                            .iter()
-                            .map(|&key| exp_nonpositive((logits[key_index(key)] as f64 - max) * inv_t)),
-                    );
-                    let total = block_sums(&self.weights, &mut self.blocks);
-                    let pick = draw(&self.weights, &self.blocks, u * total);
-                    (key_index(self.keys[pick]), max, sum_exp(self.simd, logits, max))
-                };
-                Choice {
-                    index,
-                    log_prob: (logits[index] as f64 - max) - sum.ln(),
+                        self.top_k(logits, k);
+                        let max = logits[key_index(self.keys[0])] as f64;
+                        let inv_t = 1.0 / t;
+                        self.weights.clear();
+                        self.weights.extend(
+                            self.keys
+                                .iter()
+                                .map(|&key| exp_nonpositive((logits[key_index(key)] as f64 - max) * inv_t)),
+                        );
+                        let total = block_sums(&self.weights, &mut self.blocks);
+                        How::Weighted {
+                            top_k: true,
+                            max,
+                            total,
+                            ln_sum: sum_exp(self.simd, logits, max).ln(),
+                        }
+                    }
                 }
             }
+        };
+        Draws {
+            logits,
+            weights: &self.weights,
+            blocks: &self.blocks,
+            keys: &self.keys,
+            how,
         }
     }
 
@@ -586,6 +657,28 @@ mod tests {
             let b = Sampler::new().choose(row, mode, &mut rng_b);
             assert_eq!(a, b, "row {i} {mode:?}");
             assert_eq!(a.index, choose(row, mode, &mut rng_c), "row {i} {mode:?}");
+        }
+    }
+
+    #[test]
+    fn one_prepared_row_gives_each_stream_what_choose_gives_it() {
+        let mut cases = rows(6, 3, 8192, 3.0);
+        cases.push(vec![]);
+        cases.push(vec![0.5, -1.0, 0.5]);
+        let mut prepared = Sampler::new();
+        for (r, row) in cases.iter().enumerate() {
+            for mode in MODES {
+                let draws = prepared.prepare(row, mode);
+                for stream in 0..5 {
+                    let mut a = sample_rng(11, stream);
+                    let mut b = sample_rng(11, stream);
+                    let (x, y) = (draws.choose(&mut a), Sampler::new().choose(row, mode, &mut b));
+                    assert_eq!(x.index, y.index, "row {r} {mode:?} stream {stream}");
+                    assert_eq!(x.log_prob.to_bits(), y.log_prob.to_bits(), "row {r} {mode:?}");
+                    // Each took as much of its stream.
+                    assert_eq!(a.random::<u64>(), b.random::<u64>(), "row {r} {mode:?}");
+                }
+            }
         }
     }
 

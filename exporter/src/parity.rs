@@ -15,7 +15,8 @@ use tisa_core::{ActionBins, ModelConfig};
 use tisa_runtime::ort::OrtRuntime;
 use tisa_runtime::tract::TractRuntime;
 use tisa_runtime::{
-    Encoded, EncoderInput, GraphBytes, PlanSpec, Planner, Runtime, RuntimeKind, RuntimeOptions, SceneTask, Tensor,
+    Encoded, EncoderInput, GraphBytes, PlanSpec, Planner, RowSharing, Runtime, RuntimeKind, RuntimeOptions, SceneTask,
+    Tensor,
 };
 
 /// The contract: max |Δ| of logits between any runtime and burn.
@@ -269,9 +270,10 @@ pub(crate) fn greedy_plans(
         .collect();
     let tasks: Vec<SceneTask<'_>> = specs.iter().map(SceneTask::new).collect();
     let mut step_logits = Vec::with_capacity(cfg.horizon.steps);
-    let outputs = planner.plan_scenes_observed(runtime, inputs, &tasks, &mut |_, logits| {
+    let outputs = planner.plan_scenes_observed(runtime, inputs, &tasks, RowSharing::ByPrefix, &mut |_, logits| {
         step_logits.push(Tensor {
-            shape: vec![n, JOINT_ACTIONS],
+            // One row per scene still planned (each scene's greedy plan is one decoder row).
+            shape: vec![logits.len() / JOINT_ACTIONS, JOINT_ACTIONS],
             data: logits.to_vec(),
         })
     })?;

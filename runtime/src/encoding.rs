@@ -118,6 +118,62 @@ impl Encoded {
     }
 }
 
+/// A decoder's encoding as its rows are regrouped: the encoder's rows (one per scene) and which
+/// of them each decoder row reads. A runtime rebuilds its encoding inputs only when that changes.
+#[derive(Debug, Clone)]
+pub struct RowEncodings {
+    encoded: Encoded,
+    rows: Vec<usize>,
+}
+
+impl RowEncodings {
+    /// Decoder row i reads row `rows[i]` of `encoded`.
+    pub fn new(encoded: &Encoded, rows: &[usize]) -> Result<RowEncodings, String> {
+        if let Some(&r) = rows.iter().find(|&&r| r >= encoded.batch()) {
+            return Err(format!("row {r} of an encoding of {}", encoded.batch()));
+        }
+        Ok(RowEncodings {
+            encoded: encoded.clone(),
+            rows: rows.to_vec(),
+        })
+    }
+
+    /// The encoder's rows.
+    pub fn source(&self) -> &Encoded {
+        &self.encoded
+    }
+
+    /// The encoding row of each decoder row.
+    pub fn rows(&self) -> &[usize] {
+        &self.rows
+    }
+
+    /// The encoding of every decoder row (the encoder's own when that is what they read).
+    pub fn selected(&self) -> Result<Encoded, String> {
+        if is_identity(&self.rows, self.encoded.batch()) {
+            Ok(self.encoded.clone())
+        } else {
+            self.encoded.select_rows(&self.rows)
+        }
+    }
+
+    /// Decoder row j now continues row `parents[j]`; whether the rows' encodings changed.
+    pub fn regroup(&mut self, parents: &[usize]) -> Result<bool, String> {
+        let rows = parents
+            .iter()
+            .map(|&p| {
+                self.rows
+                    .get(p)
+                    .copied()
+                    .ok_or_else(|| format!("row {p} of a decoder of {}", self.rows.len()))
+            })
+            .collect::<Result<Vec<usize>, String>>()?;
+        let changed = rows != self.rows;
+        self.rows = rows;
+        Ok(changed)
+    }
+}
+
 /// Whether `rows` picks every row of a batch of `batch` once, in order.
 pub fn is_identity(rows: &[usize], batch: usize) -> bool {
     rows.len() == batch && rows.iter().enumerate().all(|(i, &r)| i == r)
@@ -163,5 +219,26 @@ mod tests {
         assert_eq!(r.tensors().count(), 3);
         assert!(e.select_rows(&[2]).is_err());
         assert!(is_identity(&[0, 1], 2) && !is_identity(&[0, 0], 2) && !is_identity(&[0], 2));
+    }
+
+    #[test]
+    fn row_encodings_follow_their_parents_and_say_when_they_change() {
+        let encoded = Encoded {
+            ego_token: Tensor::new(vec![2, 1], vec![10.0, 20.0]).unwrap(),
+            memory: vec![],
+        };
+        let mut rows = RowEncodings::new(&encoded, &[0, 1]).unwrap();
+        assert_eq!(rows.selected().unwrap(), encoded);
+        assert_eq!(rows.regroup(&[0, 1]), Ok(false));
+        assert_eq!(rows.regroup(&[1, 1, 0]), Ok(true));
+        assert_eq!(rows.rows(), &[1, 1, 0]);
+        assert_eq!(rows.selected().unwrap().ego_token.data, vec![20.0, 20.0, 10.0]);
+        assert_eq!(rows.regroup(&[2, 0]), Ok(true));
+        assert_eq!(rows.rows(), &[0, 1]);
+        assert!(rows.regroup(&[3]).unwrap_err().contains("row 3 of a decoder of 2"));
+        assert!(RowEncodings::new(&encoded, &[2])
+            .unwrap_err()
+            .contains("row 2 of an encoding of 2"));
+        assert_eq!(rows.source(), &encoded);
     }
 }

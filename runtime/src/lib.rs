@@ -35,6 +35,6 @@ pub use error::RuntimeError;
 #[cfg(all(feature = "tract", feature = "ort"))]
 pub use load::{load, load_each, Loaded};
 pub use model_dir::{ModelError, ModelFiles};
-pub use planner::{BatchShare, PlanError, PlanOutput, PlanSpec, PlanTiming, Planner, SceneTask};
+pub use planner::{BatchShare, PlanError, PlanOutput, PlanSpec, PlanTiming, Planner, RowSharing, SceneTask};
 pub use runtime::{GraphBytes, Runtime, RuntimeKind, RuntimeOptions, StepDecoder};
 pub use tensor::Tensor;

@@ -8,22 +8,26 @@
 //! `sample_rng(seed, i)`, so a seed gives the same candidates in every runtime whose logits agree.
 //! After the last step a [`Select`] picks each scene's plan among its candidates.
 //!
+//! Samples whose actions so far are the same have the same inputs at the next step, so they
+//! share one decoder row ([`StepDecoder::regroup`] gathers the KV cache as they part): the first
+//! step runs once per scene, and later steps once per distinct prefix. Each sample still draws
+//! from its own stream, from its prefix's logits.
+//!
 //! The random draws do not depend on the batch, but a runtime's numbers may: ORT's rows are
 //! bit-identical at any batch size and position, tract's can differ in the last bits with the
 //! row's position (its matmul kernels treat edge rows differently), which is why the server
 //! batches requests only where its start-up probe finds them exact.
 
 use crate::candidate::{Candidate, MostLikely, Select};
-use crate::encoding::EncoderInput;
+use crate::encoding::{is_identity, EncoderInput};
 use crate::error::RuntimeError;
 use crate::runtime::{Runtime, StepDecoder};
-use rand_chacha::ChaCha8Rng;
-use std::ops::Range;
+use rollout::Rollout;
 use std::time::Instant;
-use tisa_core::actions::{ActionBins, ActionIndex, JOINT_ACTIONS};
-use tisa_core::kinematics::{step, EgoState};
+use tisa_core::actions::{ActionBins, JOINT_ACTIONS};
+use tisa_core::kinematics::EgoState;
 use tisa_core::manifest::Manifest;
-use tisa_core::sampling::{sample_rng, Sampler, Sampling};
+use tisa_core::sampling::Sampling;
 use tisa_core::trajectory::Horizon;
 
 /// How to plan one scene.
@@ -61,10 +65,23 @@ impl PlanSpec {
         }
     }
 
-    /// The decoder rows this plan takes: one per sample.
+    /// The candidates this plan samples: the most decoder rows it takes (rows whose actions so
+    /// far agree share one).
     pub fn rows(&self) -> usize {
         self.samples.max(1)
     }
+}
+
+/// Whether the samples of a scene whose actions so far agree share one decoder row.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum RowSharing {
+    /// One row per distinct prefix of actions: the loop's way.
+    #[default]
+    ByPrefix,
+    /// One row per sample at every step: the same candidates (where a runtime's rows do not
+    /// depend on the batch) at the cost of a row per sample; the reference the shared loop is
+    /// checked and measured against.
+    PerSample,
 }
 
 fn never() -> bool {
@@ -140,15 +157,8 @@ pub struct Planner {
     pub horizon: Horizon,
 }
 
-fn ms(since: Instant) -> f64 {
+pub(crate) fn ms(since: Instant) -> f64 {
     since.elapsed().as_secs_f64() * 1e3
-}
-
-/// The rows of one scene while the loop runs.
-struct SceneRows {
-    rows: Range<usize>,
-    stopped: Option<PlanError>,
-    sampling_ms: f64,
 }
 
 impl Planner {
@@ -182,16 +192,18 @@ impl Planner {
         input: &EncoderInput,
         tasks: &[SceneTask<'_>],
     ) -> Result<Vec<Result<PlanOutput, PlanError>>, PlanError> {
-        self.plan_scenes_observed(runtime, input, tasks, &mut |_, _| {})
+        self.plan_scenes_observed(runtime, input, tasks, RowSharing::ByPrefix, &mut |_, _| {})
     }
 
-    /// [`Planner::plan_scenes`], showing `observe(k, logits)` the logits of every row after step k
-    /// (the parity check compares them across runtimes).
+    /// [`Planner::plan_scenes`] with the rows shared as `sharing` says, showing
+    /// `observe(k, logits)` the logits of every decoder row after step k (the parity check
+    /// compares them across runtimes).
     pub fn plan_scenes_observed(
         &self,
         runtime: &dyn Runtime,
         input: &EncoderInput,
         tasks: &[SceneTask<'_>],
+        sharing: RowSharing,
         observe: &mut dyn FnMut(usize, &[f32]),
     ) -> Result<Vec<Result<PlanOutput, PlanError>>, PlanError> {
         let start = Instant::now();
@@ -211,178 +223,60 @@ impl Planner {
                 tasks.len()
             )));
         }
-        let rows: Vec<usize> = tasks
-            .iter()
-            .enumerate()
-            .flat_map(|(scene, t)| std::iter::repeat_n(scene, t.spec.rows()))
-            .collect();
-        let mut decoder = runtime.decoder(&encoded, &rows)?;
+        let rollout = Rollout::new(tasks, self.horizon.steps, sharing);
+        let mut decoder = runtime.decoder(&encoded, &rollout.encoding_rows())?;
+        decoder.reserve(tasks.iter().map(|t| t.spec.rows()).sum())?;
         let timing = PlanTiming {
             encoder_ms: ms(t_enc),
             ..Default::default()
         };
-        self.decode(&mut *decoder, tasks, timing, start, observe)
+        self.decode(&mut *decoder, tasks, rollout, timing, start, observe)
     }
 
     /// The step loop over every row: the rows of `tasks[0]` first, then those of `tasks[1]`, and
-    /// so on. A scene that is cancelled or whose logits are not finite stops being sampled (its
-    /// rows still run with the others); the loop ends when all have stopped.
+    /// so on. Rows of a scene whose actions so far are the same share one decoder row (all of a
+    /// scene's rows at the first step), so a step runs once per distinct prefix, not per sample.
+    /// A scene that is cancelled or whose logits are not finite stops being sampled (its rows
+    /// leave the decoder at the next step); the loop ends when all have stopped.
     fn decode(
         &self,
         decoder: &mut dyn StepDecoder,
         tasks: &[SceneTask<'_>],
+        mut rollout: Rollout,
         mut timing: PlanTiming,
         start: Instant,
         observe: &mut dyn FnMut(usize, &[f32]),
     ) -> Result<Vec<Result<PlanOutput, PlanError>>, PlanError> {
         let steps = self.horizon.steps;
-        let mut rollout = Rollout::new(tasks, steps);
-        let n = rollout.states.len();
-        let mut inputs: Vec<[f32; 4]> = Vec::with_capacity(n);
-        let mut sampler = Sampler::new();
+        let mut inputs: Vec<[f32; 4]> = Vec::new();
         for k in 0..steps {
             rollout.poll_cancelled(tasks, k);
-            if rollout.scenes.iter().all(|s| s.stopped.is_some()) {
+            if rollout.all_stopped() {
                 break;
             }
             inputs.clear();
-            inputs.extend(rollout.states.iter().map(EgoState::to_input));
+            inputs.extend(rollout.decoder_states().map(EgoState::to_input));
             let t_step = Instant::now();
             let logits = decoder.step(&inputs)?;
             timing.steps_ms.push(ms(t_step));
-            if logits.len() != n * JOINT_ACTIONS {
+            if logits.len() != inputs.len() * JOINT_ACTIONS {
                 return Err(PlanError::BadOutput(format!(
-                    "{} logits for {n} rows of {JOINT_ACTIONS}",
-                    logits.len()
+                    "{} logits for {} rows of {JOINT_ACTIONS}",
+                    logits.len(),
+                    inputs.len()
                 )));
             }
             observe(k, logits);
-            rollout.advance(self, tasks, k, logits, &mut sampler)?;
+            let parents = rollout.advance(self, tasks, k, logits)?;
+            if k + 1 < steps && !rollout.all_stopped() && !is_identity(&parents, inputs.len()) {
+                decoder.regroup(&parents)?;
+            }
         }
         timing.total_ms = ms(start);
         Ok(rollout.into_plans(tasks, timing))
     }
 }
 
-/// Every row's state, random stream and candidate while the plan loop runs, grouped by scene.
-struct Rollout {
-    scenes: Vec<SceneRows>,
-    states: Vec<EgoState>,
-    rngs: Vec<ChaCha8Rng>,
-    candidates: Vec<Candidate>,
-}
-
-impl Rollout {
-    /// Each task's rows at its initial speed, sample i of a task drawing from `sample_rng(seed, i)`.
-    fn new(tasks: &[SceneTask<'_>], steps: usize) -> Rollout {
-        let mut scenes = Vec::with_capacity(tasks.len());
-        let mut states = Vec::new();
-        let mut rngs = Vec::new();
-        for t in tasks {
-            let first = states.len();
-            states.extend(std::iter::repeat_n(
-                EgoState::initial(t.spec.initial_speed),
-                t.spec.rows(),
-            ));
-            rngs.extend((0..t.spec.rows()).map(|i| sample_rng(t.spec.seed, i as u64)));
-            scenes.push(SceneRows {
-                rows: first..states.len(),
-                stopped: None,
-                sampling_ms: 0.0,
-            });
-        }
-        let candidates = states.iter().map(|s| Candidate::starting(*s, steps)).collect();
-        Rollout {
-            scenes,
-            states,
-            rngs,
-            candidates,
-        }
-    }
-
-    /// Stops the scenes whose callers have given up before step `k`.
-    fn poll_cancelled(&mut self, tasks: &[SceneTask<'_>], k: usize) {
-        for (t, scene) in tasks.iter().zip(&mut self.scenes) {
-            if scene.stopped.is_none() && (t.cancelled)() {
-                scene.stopped = Some(PlanError::Cancelled(k));
-            }
-        }
-    }
-
-    /// Step `k`'s action for every row of the scenes still sampled, from its row of `logits`,
-    /// and the state it leads to.
-    fn advance(
-        &mut self,
-        planner: &Planner,
-        tasks: &[SceneTask<'_>],
-        k: usize,
-        logits: &[f32],
-        sampler: &mut Sampler,
-    ) -> Result<(), PlanError> {
-        for (t, scene) in tasks.iter().zip(&mut self.scenes) {
-            if scene.stopped.is_some() {
-                continue;
-            }
-            let t_choose = Instant::now();
-            for i in scene.rows.clone() {
-                let row = &logits[i * JOINT_ACTIONS..(i + 1) * JOINT_ACTIONS];
-                // Branch-free, so it vectorises; it also brings the row into cache for the sampler.
-                if !row.iter().fold(true, |ok, l| ok & l.is_finite()) {
-                    scene.stopped = Some(PlanError::BadOutput(format!("non-finite logits at step {k}")));
-                    break;
-                }
-                let sampling = t.spec.sampling_of(i - scene.rows.start);
-                let choice = sampler.choose(row, sampling, &mut self.rngs[i]);
-                let index = ActionIndex::new(choice.index)
-                    .ok_or_else(|| PlanError::BadOutput(format!("action {} outside the vocabulary", choice.index)))?;
-                let action = planner.bins.action(index);
-                self.states[i] = step(&self.states[i], action, planner.horizon.dt);
-                let c = &mut self.candidates[i];
-                c.log_prob += choice.log_prob;
-                c.states.push(self.states[i]);
-                c.actions.push(action);
-                c.action_indices.push(index);
-            }
-            scene.sampling_ms += ms(t_choose);
-        }
-        Ok(())
-    }
-
-    /// Each scene's plan: the candidate its [`Select`] chose, or why it has none.
-    fn into_plans(self, tasks: &[SceneTask<'_>], timing: PlanTiming) -> Vec<Result<PlanOutput, PlanError>> {
-        let batch = BatchShare {
-            requests: tasks.len(),
-            rows: self.states.len(),
-        };
-        let mut rest = self.candidates.into_iter();
-        tasks
-            .iter()
-            .zip(self.scenes)
-            .map(|(t, scene)| {
-                let candidates: Vec<Candidate> = rest.by_ref().take(scene.rows.len()).collect();
-                if let Some(e) = scene.stopped {
-                    return Err(e);
-                }
-                let best = t.select.select(&candidates).map_err(PlanError::Select)?;
-                if best >= candidates.len() {
-                    return Err(PlanError::Select(format!(
-                        "candidate {best} chosen among {}",
-                        candidates.len()
-                    )));
-                }
-                Ok(PlanOutput {
-                    best,
-                    candidates,
-                    timing: PlanTiming {
-                        sampling_ms: scene.sampling_ms,
-                        ..timing.clone()
-                    },
-                    batch,
-                })
-            })
-            .collect()
-    }
-}
-
+mod rollout;
 #[cfg(test)]
 mod tests;

@@ -14,6 +14,19 @@ pub trait StepDecoder {
     /// [rows × 8192] row-major, valid until the next call.
     fn step(&mut self, states: &[[f32; 4]]) -> Result<&[f32], RuntimeError>;
 
+    /// From the next step on, row j continues row `parents[j]` of the last step (its cache and
+    /// the encoding row it read), so `parents.len()` rows run; a row may be continued by several
+    /// or by none. The plan loop calls it so that rows whose actions agree so far run once, and
+    /// to drop the rows of scenes it has stopped sampling.
+    fn regroup(&mut self, parents: &[usize]) -> Result<(), RuntimeError>;
+
+    /// Says that later regroups ask for at most `rows` rows, so that a decoder can size what it
+    /// repeats per row once instead of growing it (ORT's encoding buffers). Changes no result.
+    fn reserve(&mut self, rows: usize) -> Result<(), RuntimeError> {
+        let _ = rows;
+        Ok(())
+    }
+
     /// How many steps the cache holds.
     fn past_len(&self) -> usize;
 }

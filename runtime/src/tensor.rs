@@ -68,15 +68,7 @@ impl Tensor {
 
     /// A tensor whose row i is row `rows[i]` of this one (along axis 0).
     pub fn gather_rows(&self, rows: &[usize]) -> Result<Tensor, String> {
-        let batch = self.batch();
-        let width = self.data.len().checked_div(batch).unwrap_or(0);
-        let mut data = Vec::with_capacity(width * rows.len());
-        for &r in rows {
-            if r >= batch {
-                return Err(format!("row {r} of a batch of {batch}"));
-            }
-            data.extend_from_slice(&self.data[r * width..(r + 1) * width]);
-        }
+        let data = gather_rows(&self.data, self.batch(), rows)?;
         let mut shape = self.shape.clone();
         if shape.is_empty() {
             shape.push(1);
@@ -120,6 +112,19 @@ impl Tensor {
 /// The product of the dims, or `None` on overflow.
 pub fn element_count(shape: &[usize]) -> Option<usize> {
     shape.iter().try_fold(1usize, |acc, &d| acc.checked_mul(d))
+}
+
+/// The rows `rows` (along axis 0) of `data`, a row-major tensor of `batch` rows, in that order.
+pub fn gather_rows(data: &[f32], batch: usize, rows: &[usize]) -> Result<Vec<f32>, String> {
+    let width = data.len().checked_div(batch).unwrap_or(0);
+    let mut out = Vec::with_capacity(width * rows.len());
+    for &r in rows {
+        if r >= batch {
+            return Err(format!("row {r} of a batch of {batch}"));
+        }
+        out.extend_from_slice(&data[r * width..(r + 1) * width]);
+    }
+    Ok(out)
 }
 
 #[cfg(test)]

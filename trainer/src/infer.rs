@@ -96,22 +96,23 @@ impl Runtime for BurnRuntime<'_> {
         if let Some(&r) = rows.iter().find(|&&r| r >= encoded.batch()) {
             return Err(burn_error(format!("row {r} of an encoding of {}", encoded.batch())));
         }
-        let ego_token = pick_rows(to_burn::<2>(&encoded.ego_token, &self.device)?, rows, &self.device);
-        let memory = self
-            .memory(encoded)?
-            .into_iter()
-            .map(|(k, v)| (pick_rows(k, rows, &self.device), pick_rows(v, rows, &self.device)))
-            .collect();
-        Ok(Box::new(BurnDecoder {
+        let source_ego = to_burn::<2>(&encoded.ego_token, &self.device)?;
+        let source_memory = self.memory(encoded)?;
+        let mut decoder = BurnDecoder {
             model: self.model,
             device: self.device.clone(),
-            ego_token,
-            memory,
+            ego_token: source_ego.clone(),
+            memory: source_memory.clone(),
+            source_ego,
+            source_memory,
+            encoding_rows: rows.to_vec(),
             cache: KvCache::new(),
             rows: rows.len(),
             past_len: 0,
             logits: Vec::new(),
-        }))
+        };
+        decoder.bind_encodings();
+        Ok(Box::new(decoder))
     }
 
     fn decode_full(&self, encoded: &Encoded, states: &HostTensor) -> Result<HostTensor, RuntimeError> {
@@ -125,12 +126,29 @@ impl Runtime for BurnRuntime<'_> {
 struct BurnDecoder<'m> {
     model: &'m TisaPlanner,
     device: Device,
+    /// The rows' encodings (picked from the encoder's by `encoding_rows`).
     ego_token: Tensor<2>,
     memory: Vec<(Tensor<4>, Tensor<4>)>,
+    source_ego: Tensor<2>,
+    source_memory: Vec<(Tensor<4>, Tensor<4>)>,
+    /// The encoder row each decoder row reads.
+    encoding_rows: Vec<usize>,
     cache: KvCache,
     rows: usize,
     past_len: usize,
     logits: Vec<f32>,
+}
+
+impl BurnDecoder<'_> {
+    fn bind_encodings(&mut self) {
+        let (rows, device) = (&self.encoding_rows, &self.device);
+        self.ego_token = pick_rows(self.source_ego.clone(), rows, device);
+        self.memory = self
+            .source_memory
+            .iter()
+            .map(|(k, v)| (pick_rows(k.clone(), rows, device), pick_rows(v.clone(), rows, device)))
+            .collect();
+    }
 }
 
 impl StepDecoder for BurnDecoder<'_> {
@@ -150,6 +168,24 @@ impl StepDecoder for BurnDecoder<'_> {
             .try_to_vec::<f32>()
             .map_err(|e| burn_error(format!("reading logits: {e:?}")))?;
         Ok(&self.logits)
+    }
+
+    fn regroup(&mut self, parents: &[usize]) -> Result<(), RuntimeError> {
+        if let Some(&p) = parents.iter().find(|&&p| p >= self.rows) {
+            return Err(burn_error(format!("row {p} of a decoder of {}", self.rows)));
+        }
+        let device = &self.device;
+        for (k, v) in &mut self.cache.layers {
+            *k = pick_rows(k.clone(), parents, device);
+            *v = pick_rows(v.clone(), parents, device);
+        }
+        let encoding_rows: Vec<usize> = parents.iter().map(|&p| self.encoding_rows[p]).collect();
+        if encoding_rows != self.encoding_rows {
+            self.encoding_rows = encoding_rows;
+            self.bind_encodings();
+        }
+        self.rows = parents.len();
+        Ok(())
     }
 
     fn past_len(&self) -> usize {

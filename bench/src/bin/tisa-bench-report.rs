@@ -12,12 +12,13 @@ use std::sync::Arc;
 use std::time::Duration;
 use tisa_bench::floor::{floor_seconds, peak_flops, read_bandwidth, step_cost};
 use tisa_bench::latency::{
-    cached_decode, encode_batch, encoder, median_of, one_step, plan, recomputed_decode, samples_spec,
+    cached_decode, encode_batch, encoder, median_of, one_step, plan, plan_sharing, recomputed_decode, samples_spec,
 };
 use tisa_bench::load::{mean_batch, percentile, run, LoadConfig};
+use tisa_core::actions::JOINT_ACTIONS;
 use tisa_core::manifest::ModelConfig;
 use tisa_core::status::StatusVector;
-use tisa_runtime::{EncoderInput, ModelFiles, Planner, Runtime, RuntimeKind, RuntimeOptions};
+use tisa_runtime::{EncoderInput, ModelFiles, Planner, RowSharing, Runtime, RuntimeKind, RuntimeOptions, SceneTask};
 use tisa_server::config::{BatchConfig, ServerConfig};
 use tisa_server::http::serve::RunningServer;
 use tisa_server::http::App;
@@ -187,6 +188,10 @@ impl Bench {
 
     fn steps(&self) -> usize {
         self.model.manifest.horizon.steps
+    }
+
+    fn planner_of_model(&self) -> Planner {
+        Planner::of(&self.model.manifest)
     }
 }
 
@@ -374,26 +379,66 @@ fn cache_vs_recompute(md: &mut String, bench: &Bench) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Table 3: the encoder alone and whole plans of 1, 16 and 128 samples.
+/// Table 3: the encoder alone and whole plans of 1, 16 and 128 samples; 128 samples also with a
+/// decoder row per sample (samples sharing a prefix share one in the loop).
 fn encoder_and_plans(md: &mut String, bench: &Bench) -> anyhow::Result<()> {
     let (cli, input) = (&bench.cli, &bench.input);
     writeln!(md, "\n## Encoder and whole plans (ms)\n")?;
-    writeln!(md, "| runtime | encoder | plan, 1 sample (greedy) | plan, 16 samples | plan, 128 samples | 128 / 1 |\n|---|---|---|---|---|---|")?;
-    let planner = Planner::of(&bench.model.manifest);
+    writeln!(
+        md,
+        "Samples whose actions so far agree share a decoder row (the loop's way); the last columns plan the \
+         same 128 samples with a row each, the same candidates.\n"
+    )?;
+    writeln!(md, "| runtime | encoder | plan, 1 sample (greedy) | plan, 16 samples | plan, 128 samples | 128 / 1 | 128 samples, a row each | shared / a row each |\n|---|---|---|---|---|---|---|---|")?;
+    let planner = bench.planner_of_model();
+    let reps = cli.reps.min(7);
     for r in &bench.runtimes {
         let enc = median_of(cli.reps, || encoder(&**r, input))?.as_secs_f64() * 1e3;
         let mut row = format!("| {} | {enc:.2} |", r.name());
         let mut plans = Vec::new();
         for samples in [1usize, 16, 128] {
             let spec = samples_spec(samples, bench.status.speed());
-            let p = median_of(cli.reps.min(7), || plan(&**r, &planner, input, &spec))
+            let p = median_of(reps, || plan(&**r, &planner, input, &spec))
                 .map_err(|e| anyhow::anyhow!(e))?
                 .as_secs_f64()
                 * 1e3;
             plans.push(p);
             row += &format!(" {p:.2} |");
         }
-        writeln!(md, "{row} {:.1} (goal ≤ 8) |", plans[2] / plans[0])?;
+        let spec = samples_spec(128, bench.status.speed());
+        let own = median_of(reps, || {
+            plan_sharing(&**r, &planner, input, &spec, RowSharing::PerSample)
+        })
+        .map_err(|e| anyhow::anyhow!(e))?
+        .as_secs_f64()
+            * 1e3;
+        writeln!(
+            md,
+            "{row} {:.1} (goal ≤ 8) | {own:.2} | {:.2} |",
+            plans[2] / plans[0],
+            plans[2] / own
+        )?;
+    }
+    if let Some(r) = bench.runtimes.first() {
+        let spec = samples_spec(128, bench.status.speed());
+        let mut rows = Vec::new();
+        bench
+            .planner_of_model()
+            .plan_scenes_observed(
+                &**r,
+                input,
+                &[SceneTask::new(&spec)],
+                RowSharing::ByPrefix,
+                &mut |_, l| rows.push((l.len() / JOINT_ACTIONS).to_string()),
+            )
+            .map_err(|e| anyhow::anyhow!(e))?;
+        writeln!(
+            md,
+            "\nThe 128-sample plan ran {} decoder rows at its {} steps ({}).",
+            rows.join(", "),
+            rows.len(),
+            r.name()
+        )?;
     }
     Ok(())
 }

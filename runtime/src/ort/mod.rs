@@ -2,20 +2,21 @@
 //! process, sessions made once per graph and pooled, the KV cache passed from output to input as
 //! ORT values.
 
+mod decoder;
 mod graph;
 mod library;
 
 pub use graph::OrtGraph;
 pub use library::{find_ort_library, OrtLibrarySource};
 
-use crate::encoding::{is_identity, Encoded, EncoderInput};
+use crate::encoding::{Encoded, EncoderInput, RowEncodings};
 use crate::error::RuntimeError;
-use crate::pool::PoolGuard;
 use crate::runtime::{GraphBytes, Runtime, RuntimeOptions, StepDecoder};
 use crate::tensor::Tensor as HostTensor;
-use graph::{f32_view, from_ort, ort_view, to_ort};
-use ort::session::{Session, SessionInputValue};
-use ort::value::{DynValue, Tensor};
+use decoder::{BoundEncoding, OrtDecoder};
+use graph::{from_ort, ort_view, to_ort};
+use ort::session::SessionInputValue;
+use ort::value::DynValue;
 use tisa_core::graph::{self as contract, GraphContract, DECODER_FULL_FILE, ENCODER_FILE, STEP_FILE};
 use tisa_core::ModelConfig;
 
@@ -102,15 +103,19 @@ impl Runtime for OrtRuntime {
     }
 
     fn decoder<'a>(&'a self, encoded: &Encoded, rows: &[usize]) -> Result<Box<dyn StepDecoder + 'a>, RuntimeError> {
-        let picked;
-        let encoded = if is_identity(rows, encoded.batch()) {
-            encoded
-        } else {
-            picked = encoded.select_rows(rows).map_err(|m| RuntimeError::new(STEP_FILE, m))?;
-            &picked
-        };
-        let batch = encoded.batch();
-        let empty = HostTensor::zeros(vec![batch, self.config.n_heads, 0, self.config.d_head()]);
+        if self.memory_names.len() != encoded.memory.len() * 2 {
+            return Err(RuntimeError::new(
+                STEP_FILE,
+                format!(
+                    "{} memory tensors, the graph takes {}",
+                    encoded.memory.len() * 2,
+                    self.memory_names.len()
+                ),
+            ));
+        }
+        let encodings = RowEncodings::new(encoded, rows).map_err(|m| RuntimeError::new(STEP_FILE, m))?;
+        let bound = BoundEncoding::new(&encodings)?;
+        let empty = HostTensor::zeros(vec![rows.len(), self.config.n_heads, 0, self.config.d_head()]);
         let past = self
             .past_names
             .iter()
@@ -119,11 +124,13 @@ impl Runtime for OrtRuntime {
         Ok(Box::new(OrtDecoder {
             graph: &self.step,
             session: self.step.sessions.take()?,
-            ego: to_ort(STEP_FILE, &encoded.ego_token)?,
-            memory: self.memory_values(encoded)?,
+            memory_names: &self.memory_names,
             past_names: &self.past_names,
+            encodings,
+            bound,
             past,
-            batch,
+            rows: rows.len(),
+            reserved: 0,
             past_len: 0,
             logits: None,
         }))
@@ -140,57 +147,5 @@ impl Runtime for OrtRuntime {
         let mut session = self.full.sessions.take()?;
         let out = self.full.run_with(&mut session, inputs)?;
         from_ort(g, &out[0])
-    }
-}
-
-struct OrtDecoder<'a> {
-    graph: &'a OrtGraph,
-    session: PoolGuard<'a, Session, RuntimeError>,
-    ego: DynValue,
-    memory: Vec<(&'a str, DynValue)>,
-    past_names: &'a [String],
-    /// The previous step's presents, fed back as they are.
-    past: Vec<DynValue>,
-    batch: usize,
-    past_len: usize,
-    logits: Option<DynValue>,
-}
-
-impl StepDecoder for OrtDecoder<'_> {
-    fn step(&mut self, states: &[[f32; 4]]) -> Result<&[f32], RuntimeError> {
-        let g = STEP_FILE;
-        if states.len() != self.batch {
-            return Err(RuntimeError::new(
-                g,
-                format!("{} states for a batch of {}", states.len(), self.batch),
-            ));
-        }
-        let flat: Vec<f32> = states.iter().flatten().copied().collect();
-        let st = Tensor::from_array((vec![self.batch, 4], flat))
-            .map_err(|e| RuntimeError::new(g, e.to_string()))?
-            .into_dyn();
-        let mut inputs: Vec<(&str, SessionInputValue<'_>)> =
-            Vec::with_capacity(2 + self.memory.len() + self.past.len());
-        inputs.push((contract::EGO_TOKEN, (&self.ego).into()));
-        inputs.push((contract::STATE, (&st).into()));
-        inputs.extend(self.memory.iter().map(|(n, v)| (*n, v.into())));
-        inputs.extend(
-            self.past_names
-                .iter()
-                .zip(&self.past)
-                .map(|(n, v)| (n.as_str(), v.into())),
-        );
-        let mut out = self.graph.run_with(&mut self.session, inputs)?;
-        self.past = out.split_off(1);
-        self.past_len += 1;
-        self.logits = out.pop();
-        match &self.logits {
-            Some(l) => Ok(f32_view(g, l)?.1),
-            None => Err(RuntimeError::new(g, "no logits")),
-        }
-    }
-
-    fn past_len(&self) -> usize {
-        self.past_len
     }
 }

@@ -2,6 +2,7 @@ use super::*;
 use crate::encoding::Encoded;
 use crate::runtime::StepDecoder;
 use crate::tensor::Tensor;
+use tisa_core::actions::ActionIndex;
 
 /// A stand-in model whose rows are independent: the encoder's token is (speed, Σ BEV) of each
 /// scene; a step's logits peak where the token and the state put them, and are NaN for a scene
@@ -34,6 +35,19 @@ impl StepDecoder for PeakDecoder {
         }
         self.past += 1;
         Ok(&self.logits)
+    }
+
+    fn regroup(&mut self, parents: &[usize]) -> Result<(), RuntimeError> {
+        self.tokens = parents
+            .iter()
+            .map(|&p| {
+                self.tokens
+                    .get(p)
+                    .copied()
+                    .ok_or_else(|| RuntimeError::new("peak", "row"))
+            })
+            .collect::<Result<_, _>>()?;
+        Ok(())
     }
 
     fn past_len(&self) -> usize {
@@ -241,21 +255,129 @@ fn a_cancelled_scene_stops_alone() {
     assert!(out.iter().all(|r| matches!(r, Err(PlanError::Cancelled(0)))));
 }
 
+/// The decoder rows of step k: one per distinct prefix of k actions among each scene's samples.
+fn distinct_prefixes(outputs: &[PlanOutput], k: usize) -> usize {
+    outputs
+        .iter()
+        .map(|o| {
+            let mut prefixes: Vec<&[ActionIndex]> = o.candidates.iter().map(|c| &c.action_indices[..k]).collect();
+            prefixes.sort();
+            prefixes.dedup();
+            prefixes.len()
+        })
+        .sum()
+}
+
 #[test]
 fn the_observer_sees_every_steps_logits_and_a_mismatched_batch_is_refused() {
     let (inputs, specs) = mix();
-    let rows: usize = specs.iter().map(PlanSpec::rows).sum();
-    let mut seen = Vec::new();
-    planner()
-        .plan_scenes_observed(&PeakModel, &stacked(&inputs), &tasks(&specs), &mut |k, logits| {
-            seen.push((k, logits.len()))
-        })
-        .unwrap();
-    assert_eq!(seen, (0..8).map(|k| (k, rows * JOINT_ACTIONS)).collect::<Vec<_>>());
+    for sharing in [RowSharing::ByPrefix, RowSharing::PerSample] {
+        let mut seen = Vec::new();
+        let out: Vec<PlanOutput> = planner()
+            .plan_scenes_observed(
+                &PeakModel,
+                &stacked(&inputs),
+                &tasks(&specs),
+                sharing,
+                &mut |k, logits| seen.push((k, logits.len())),
+            )
+            .unwrap()
+            .into_iter()
+            .map(Result::unwrap)
+            .collect();
+        let rows = |k| match sharing {
+            RowSharing::ByPrefix => distinct_prefixes(&out, k),
+            RowSharing::PerSample => specs.iter().map(PlanSpec::rows).sum(),
+        };
+        let expected: Vec<_> = (0..8).map(|k| (k, rows(k) * JOINT_ACTIONS)).collect();
+        assert_eq!(seen, expected, "{sharing:?}");
+    }
     let e = planner()
         .plan_scenes(&PeakModel, &inputs[0], &tasks(&specs))
         .unwrap_err();
     assert!(e.to_string().contains("1 scenes in the input for 5 tasks"), "{e}");
+}
+
+/// A scene whose samples keep to few actions (top-2 of a sharp peak): their prefixes agree
+/// often and part at every step.
+fn narrow(samples: usize, greedy_first: bool) -> PlanSpec {
+    PlanSpec {
+        initial_speed: 6.0,
+        samples,
+        sampling: Sampling::Sample {
+            temperature: 8.0,
+            top_k: 2,
+        },
+        seed: 21,
+        greedy_first,
+    }
+}
+
+#[test]
+fn samples_sharing_a_prefix_share_a_row_and_get_what_a_row_each_gives() {
+    let (mut inputs, mut specs) = mix();
+    inputs.push(scene(7, 6.0));
+    specs.push(narrow(24, false));
+    inputs.push(scene(8, 6.0));
+    specs.push(narrow(9, true));
+    let plan = |sharing| {
+        let mut rows_per_step = Vec::new();
+        let out = planner()
+            .plan_scenes_observed(&PeakModel, &stacked(&inputs), &tasks(&specs), sharing, &mut |_, l| {
+                rows_per_step.push(l.len() / JOINT_ACTIONS)
+            })
+            .unwrap();
+        (out.into_iter().map(Result::unwrap).collect::<Vec<_>>(), rows_per_step)
+    };
+    let (shared, shared_rows) = plan(RowSharing::ByPrefix);
+    let (own, own_rows) = plan(RowSharing::PerSample);
+    for (s, (a, b)) in shared.iter().zip(&own).enumerate() {
+        assert_eq!(a.candidates, b.candidates, "scene {s}");
+        assert_eq!(a.best, b.best, "scene {s}");
+    }
+    let samples: usize = specs.iter().map(PlanSpec::rows).sum();
+    assert_eq!(own_rows, vec![samples; 8]);
+    assert_eq!(shared_rows[0], specs.len(), "one row per scene at the first step");
+    // The narrow scenes' samples part slowly: later steps still share rows.
+    let narrow_rows = distinct_prefixes(&shared[5..], 3);
+    assert!(narrow_rows > 2 && narrow_rows < 33, "{narrow_rows}");
+    assert!(
+        shared_rows.iter().all(|&r| r <= samples) && shared_rows[7] < samples,
+        "{shared_rows:?}"
+    );
+}
+
+#[test]
+fn a_failed_scene_leaves_the_decoder_and_the_others_keep_their_plans() {
+    let (mut inputs, mut specs) = mix();
+    inputs.push(scene(7, 6.0));
+    specs.push(narrow(24, false));
+    inputs[1].status.data[4] = -1.0;
+    let mut rows_per_step = Vec::new();
+    let out = planner()
+        .plan_scenes_observed(
+            &PeakModel,
+            &stacked(&inputs),
+            &tasks(&specs),
+            RowSharing::ByPrefix,
+            &mut |_, l| rows_per_step.push(l.len() / JOINT_ACTIONS),
+        )
+        .unwrap();
+    assert!(matches!(out[1], Err(PlanError::BadOutput(_))));
+    let planned: Vec<PlanOutput> = out
+        .into_iter()
+        .enumerate()
+        .filter(|(i, _)| *i != 1)
+        .map(|(_, r)| r.unwrap())
+        .collect();
+    // After the first step scene 1 has no decoder row.
+    assert_eq!(rows_per_step[1], distinct_prefixes(&planned, 1));
+    for (i, p) in [0, 2, 3, 4, 5].into_iter().zip(&planned) {
+        let alone = planner()
+            .plan(&PeakModel, &inputs[i], SceneTask::new(&specs[i]))
+            .unwrap();
+        assert_eq!(p.candidates, alone.candidates, "scene {i}");
+    }
 }
 
 #[test]

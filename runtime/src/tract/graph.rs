@@ -105,6 +105,11 @@ impl TractGraph {
         Ok((g, inputs, outputs))
     }
 
+    /// How many plans specialised to axis sizes the graph holds at most.
+    pub fn plan_capacity(&self) -> usize {
+        self.plans.capacity()
+    }
+
     /// Runs on inputs in the caller's order; returns outputs in the caller's order.
     pub fn run(&self, inputs: &[TValue]) -> Result<Vec<TValue>, RuntimeError> {
         let ordered: TVec<TValue> = self.input_order.iter().map(|&k| inputs[k].clone()).collect();

@@ -165,6 +165,11 @@ impl SpecialisedPlans {
         Ok(made)
     }
 
+    /// How many specialised plans the graph holds at most.
+    pub fn capacity(&self) -> usize {
+        self.max_plans
+    }
+
     /// How many specialised plans are held now.
     #[cfg(test)]
     pub fn held(&self) -> usize {
