@@ -4,7 +4,9 @@
 //!
 //! [`Sampler::choose`] is the hot path: one call per row gives the action and its
 //! temperature-1 log-probability, with scratch kept between calls (no allocation per row) and
-//! top-k by partial selection. Its arithmetic (the exponential included) is written out here in a
+//! top-k by partial selection. [`Sampler::prepare`] does a row's work once for several streams
+//! drawing from it (the samples that share a decoder row), each [`Draws::choose`] what
+//! `choose` would give that stream. Its arithmetic (the exponential included) is written out here in a
 //! fixed order, without fused multiply-adds or libm, and vectorised with AVX2 / AVX-512 where the
 //! CPU has them, with the same bits on every path: a seed gives the same indices on every machine
 //! (only the final `ln` of the log-probability is libm's). [`choose`] and [`log_prob`] are the

@@ -52,17 +52,23 @@ impl OrtRuntime {
         })
     }
 
-    fn memory_values(&self, encoded: &Encoded) -> Result<Vec<(&str, DynValue)>, RuntimeError> {
-        if self.memory_names.len() != encoded.memory.len() * 2 {
-            return Err(RuntimeError::new(
-                STEP_FILE,
-                format!(
-                    "{} memory tensors, the graph takes {}",
-                    encoded.memory.len() * 2,
-                    self.memory_names.len()
-                ),
-            ));
+    /// The encoding holds the memory tensors the step graph takes.
+    fn check_memory(&self, encoded: &Encoded) -> Result<(), RuntimeError> {
+        if self.memory_names.len() == encoded.memory.len() * 2 {
+            return Ok(());
         }
+        Err(RuntimeError::new(
+            STEP_FILE,
+            format!(
+                "{} memory tensors, the graph takes {}",
+                encoded.memory.len() * 2,
+                self.memory_names.len()
+            ),
+        ))
+    }
+
+    fn memory_values(&self, encoded: &Encoded) -> Result<Vec<(&str, DynValue)>, RuntimeError> {
+        self.check_memory(encoded)?;
         let values = encoded.memory.iter().flat_map(|(k, v)| [k, v]);
         self.memory_names
             .iter()
@@ -103,16 +109,7 @@ impl Runtime for OrtRuntime {
     }
 
     fn decoder<'a>(&'a self, encoded: &Encoded, rows: &[usize]) -> Result<Box<dyn StepDecoder + 'a>, RuntimeError> {
-        if self.memory_names.len() != encoded.memory.len() * 2 {
-            return Err(RuntimeError::new(
-                STEP_FILE,
-                format!(
-                    "{} memory tensors, the graph takes {}",
-                    encoded.memory.len() * 2,
-                    self.memory_names.len()
-                ),
-            ));
-        }
+        self.check_memory(encoded)?;
         let encodings = RowEncodings::new(encoded, rows).map_err(|m| RuntimeError::new(STEP_FILE, m))?;
         let bound = BoundEncoding::new(&encodings)?;
         let empty = HostTensor::zeros(vec![rows.len(), self.config.n_heads, 0, self.config.d_head()]);
