@@ -1,6 +1,7 @@
 //! The one plan loop over burn, tract and ONNX Runtime: the same seed gives the same sampled plan
 //! — every candidate, its actions, states and log-probability — and the same chosen plan in all
-//! three, on real scenes, from a trained checkpoint and its graphs.
+//! three, on real scenes, from a trained checkpoint and its graphs; and burn's samples sharing
+//! decoder rows by prefix get the candidates of a row per sample.
 
 mod common;
 
@@ -9,7 +10,7 @@ use tisa_core::sampling::Sampling;
 use tisa_exporter::export::graphs_of;
 use tisa_exporter::parity::ServedRuntimes;
 use tisa_exporter::scenes::scene_batches;
-use tisa_runtime::{GraphBytes, PlanOutput, PlanSpec, Runtime, SceneTask};
+use tisa_runtime::{GraphBytes, PlanOutput, PlanSpec, RowSharing, Runtime, SceneTask};
 use tisa_trainer::infer::BurnRuntime;
 
 #[test]
@@ -74,6 +75,49 @@ fn one_seed_gives_the_same_candidates_in_burn_tract_and_ort() {
                     y.log_prob
                 );
             }
+        }
+    }
+}
+
+#[test]
+fn burns_samples_sharing_rows_get_the_candidates_of_a_row_each() {
+    let (cfg, model) = tisa_trainer::checkpoint::load_model(common::tiny_run()).expect("load");
+    let burn = BurnRuntime::new(&model);
+    let input = scene_batches(&cfg, 2, 23, 2).expect("scenes").remove(0);
+    let specs: Vec<PlanSpec> = (0..2)
+        .map(|i| PlanSpec {
+            initial_speed: input.status.data[i * 8 + 4] as f64,
+            samples: 24,
+            sampling: Sampling::Sample {
+                temperature: 0.7,
+                top_k: 8,
+            },
+            seed: 300 + i as u64,
+            greedy_first: i == 0,
+        })
+        .collect();
+    let tasks: Vec<SceneTask<'_>> = specs.iter().map(SceneTask::new).collect();
+    let planner = burn.planner();
+    let plan = |sharing| -> (Vec<PlanOutput>, usize) {
+        let mut rows = 0;
+        let out = planner
+            .plan_scenes_observed(&burn, &input, &tasks, sharing, &mut |_, l| {
+                rows += l.len() / tisa_core::actions::JOINT_ACTIONS
+            })
+            .expect("the batch plans");
+        (out.into_iter().map(|r| r.expect("the scene plans")).collect(), rows)
+    };
+    let (shared, shared_rows) = plan(RowSharing::ByPrefix);
+    let (own, own_rows) = plan(RowSharing::PerSample);
+    assert!(
+        shared_rows < own_rows,
+        "{shared_rows} row-steps shared, {own_rows} a row each"
+    );
+    for (s, (a, b)) in shared.iter().zip(&own).enumerate() {
+        assert_eq!(a.best, b.best, "scene {s}");
+        for (c, (x, y)) in a.candidates.iter().zip(&b.candidates).enumerate() {
+            assert_eq!(x.action_indices, y.action_indices, "scene {s} candidate {c}");
+            assert!((x.log_prob - y.log_prob).abs() < 1e-4, "scene {s} candidate {c}");
         }
     }
 }
