@@ -3,6 +3,7 @@
 //! runtimes in the parity check.
 
 use crate::tensor::Tensor;
+use std::borrow::Cow;
 use tisa_core::graph::GraphContract;
 use tisa_core::ModelConfig;
 
@@ -148,12 +149,13 @@ impl RowEncodings {
         &self.rows
     }
 
-    /// The encoding of every decoder row (the encoder's own when that is what they read).
-    pub fn selected(&self) -> Result<Encoded, String> {
+    /// The encoding of every decoder row (the encoder's own, not a copy, when that is what they
+    /// read).
+    pub fn selected(&self) -> Result<Cow<'_, Encoded>, String> {
         if is_identity(&self.rows, self.encoded.batch()) {
-            Ok(self.encoded.clone())
+            Ok(Cow::Borrowed(&self.encoded))
         } else {
-            self.encoded.select_rows(&self.rows)
+            self.encoded.select_rows(&self.rows).map(Cow::Owned)
         }
     }
 
@@ -228,7 +230,7 @@ mod tests {
             memory: vec![],
         };
         let mut rows = RowEncodings::new(&encoded, &[0, 1]).unwrap();
-        assert_eq!(rows.selected().unwrap(), encoded);
+        assert_eq!(*rows.selected().unwrap(), encoded);
         assert_eq!(rows.regroup(&[0, 1]), Ok(false));
         assert_eq!(rows.regroup(&[1, 1, 0]), Ok(true));
         assert_eq!(rows.rows(), &[1, 1, 0]);

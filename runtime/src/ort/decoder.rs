@@ -63,7 +63,7 @@ impl BoundEncoding {
                 let repeat = vec![r; rows.len().next_power_of_two().max(reserve)];
                 encodings.source().select_rows(&repeat).map_err(err)?
             }
-            None => encodings.selected().map_err(err)?,
+            None => encodings.selected().map_err(err)?.into_owned(),
         };
         self.repeated = one;
         self.tensors = std::iter::once(encoded.ego_token)
